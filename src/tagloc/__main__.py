@@ -1,0 +1,3 @@
+from tagloc.cli import main
+
+raise SystemExit(main())
