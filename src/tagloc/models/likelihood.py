@@ -1,0 +1,190 @@
+"""Likelihood-field laser models of ROS amcl: ``likelihood_field`` and ``likelihood_field_prob``.
+
+For a beam end point at distance ``z`` [m] from the nearest obstacle (capped at
+``laser_likelihood_max_dist``; off the map ``z`` is that cap) the beam probability is
+
+    pz = z_hit · exp(−z² / (2 σ_hit²)) + z_rand / range_max.
+
+``likelihood_field`` combines the beams as ROS does, ``p = 1 + Σ pz³`` (amcl's "ad-hoc
+weighting scheme"); ``likelihood_field_prob`` uses the product ``Π pz``, computed here as a
+sum of logs (see :class:`LikelihoodFieldProbModel` for beam skipping). Max-range and NaN
+readings are skipped (:mod:`tagloc.models.lidar`).
+
+Speed: ``pz³`` (or ``log pz``) is precomputed for every cell once per map, so a beam costs
+one rigid transform, two floors and one table lookup; beam end points are computed in grid
+coordinates [cells]. See ``tagloc bench amcl`` for the timings.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from tagloc.maps import distance_field
+from tagloc.models.lidar import LaserSetup, grid_frame
+
+
+@numba.njit(cache=True, nogil=True, fastmath=True)
+def _weigh_sum(particles, n, weights, ex, ey, table, outside, frame):
+    """weights[j] *= 1 + Σ_b table[cell of end point b]; returns Σ weights."""
+    ox, oy, c0, s0, oyaw, inv_res = frame
+    h, w = table.shape
+    nb = ex.shape[0]
+    total = 0.0
+    for j in range(n):
+        dx = particles[j, 0] - ox
+        dy = particles[j, 1] - oy
+        gx = (c0 * dx + s0 * dy) * inv_res
+        gy = (c0 * dy - s0 * dx) * inv_res
+        th = particles[j, 2] - oyaw
+        c = math.cos(th)
+        s = math.sin(th)
+        p = 1.0
+        for b in range(nb):
+            u = gx + c * ex[b] - s * ey[b]
+            v = gy + s * ex[b] + c * ey[b]
+            iu = int(math.floor(u))
+            iv = int(math.floor(v))
+            if iu >= 0 and iv >= 0 and iu < w and iv < h:
+                p += table[iv, iu]
+            else:
+                p += outside
+        weights[j] *= p
+        total += weights[j]
+    return total
+
+
+@numba.njit(cache=True, nogil=True, fastmath=True)
+def _log_terms(particles, n, ex, ey, table, outside, near, frame, logp, temp, count):
+    """Σ_b log pz per particle into ``logp``; with ``temp`` (N, M) also keep every term and
+    count in ``count[b]`` the particles whose end point b lies within beam_skip_distance."""
+    ox, oy, c0, s0, oyaw, inv_res = frame
+    h, w = table.shape
+    nb = ex.shape[0]
+    keep = temp.shape[0] > 0
+    for j in range(n):
+        dx = particles[j, 0] - ox
+        dy = particles[j, 1] - oy
+        gx = (c0 * dx + s0 * dy) * inv_res
+        gy = (c0 * dy - s0 * dx) * inv_res
+        th = particles[j, 2] - oyaw
+        c = math.cos(th)
+        s = math.sin(th)
+        acc = 0.0
+        for b in range(nb):
+            u = gx + c * ex[b] - s * ey[b]
+            v = gy + s * ex[b] + c * ey[b]
+            iu = int(math.floor(u))
+            iv = int(math.floor(v))
+            if iu >= 0 and iv >= 0 and iu < w and iv < h:
+                t = table[iv, iu]
+                if keep and near[iv, iu]:
+                    count[b] += 1
+            else:
+                t = outside
+            acc += t
+            if keep:
+                temp[j, b] = t
+        logp[j] = acc
+
+
+@numba.njit(cache=True, nogil=True)
+def _masked_sums(temp, n, mask, logp):
+    for j in range(n):
+        acc = 0.0
+        for b in range(mask.shape[0]):
+            if mask[b]:
+                acc += temp[j, b]
+        logp[j] = acc
+
+
+class _FieldBase:
+    """Shared set-up: the distance field, the per-beam end points and the grid frame."""
+
+    def __init__(self, grid, laser: LaserSetup, *, z_hit, z_rand, sigma_hit, likelihood_max_dist):
+        self.laser = laser
+        self.dist = distance_field(grid, likelihood_max_dist).astype(np.float64)
+        denom = 2.0 * sigma_hit * sigma_hit
+        self.pz = z_hit * np.exp(-(self.dist**2) / denom) + z_rand / laser.range_max
+        self.pz_outside = z_hit * math.exp(-(likelihood_max_dist**2) / denom) + z_rand / laser.range_max
+        self.frame = np.array(grid_frame(grid))
+        self.res = grid.resolution
+
+    def _endpoints(self, ranges):
+        obs, bearings = self.laser.clean(ranges)
+        keep = obs < self.laser.range_max
+        ex, ey = self.laser.endpoints_in_base(obs[keep], bearings[keep])
+        return np.ascontiguousarray(ex / self.res), np.ascontiguousarray(ey / self.res)
+
+
+class LikelihoodFieldModel(_FieldBase):
+    """ROS amcl ``likelihood_field``: ``weight *= 1 + Σ pz³``."""
+
+    def __init__(self, grid, laser, *, z_hit, z_rand, sigma_hit, likelihood_max_dist):
+        super().__init__(grid, laser, z_hit=z_hit, z_rand=z_rand, sigma_hit=sigma_hit,
+                         likelihood_max_dist=likelihood_max_dist)
+        self.table = np.ascontiguousarray(self.pz**3)
+        self.outside = self.pz_outside**3
+
+    def weigh(self, particles, n, weights, ranges, converged=False):
+        """Multiply ``weights[:n]`` by each particle's scan likelihood.
+
+        Returns the natural log of the factor that the stored weights omit (0 here: they
+        are the true unnormalised products).
+        """
+        ex, ey = self._endpoints(ranges)
+        _weigh_sum(particles, n, weights, ex, ey, self.table, self.outside, self.frame)
+        return 0.0
+
+
+class LikelihoodFieldProbModel(_FieldBase):
+    """ROS amcl ``likelihood_field_prob``: ``weight *= Π pz``, with optional beam skipping.
+
+    Beam skipping (``do_beamskip``, only once the filter has converged, as in ROS): a beam is
+    kept when more than ``beam_skip_threshold`` of the particles put its end point within
+    ``beam_skip_distance`` of an obstacle; if the skipped beams reach
+    ``beam_skip_error_threshold`` of all beams, every beam is used. Unlike ROS, beams that
+    were skipped as max-range or NaN count as skipped and never reuse stale values.
+
+    The product is accumulated as a sum of logs and the weights are rescaled by the largest
+    log-likelihood, so 180 beams cannot underflow to zero (ROS's ``exp(log_p)`` can).
+    """
+
+    def __init__(self, grid, laser, *, z_hit, z_rand, sigma_hit, likelihood_max_dist, do_beamskip,
+                 beam_skip_distance, beam_skip_threshold, beam_skip_error_threshold, max_particles):
+        super().__init__(grid, laser, z_hit=z_hit, z_rand=z_rand, sigma_hit=sigma_hit,
+                         likelihood_max_dist=likelihood_max_dist)
+        self.table = np.ascontiguousarray(np.log(self.pz))
+        self.outside = math.log(self.pz_outside)
+        self.near = np.ascontiguousarray(self.dist < beam_skip_distance)
+        self.do_beamskip = do_beamskip
+        self.threshold = beam_skip_threshold
+        self.error_threshold = beam_skip_error_threshold
+        self.logp = np.empty(max_particles)
+        n_used = laser.used.size
+        self.temp = np.empty((max_particles if do_beamskip else 0, n_used))
+        self.count = np.zeros(n_used, dtype=np.int64)
+        self.last_skipped = 0
+
+    def weigh(self, particles, n, weights, ranges, converged=False):
+        """Multiply ``weights[:n]`` by ``Π pz / exp(m)``; returns ``m``, the largest log-likelihood."""
+        ex, ey = self._endpoints(ranges)
+        nb = ex.size
+        skip = self.do_beamskip and converged
+        temp = self.temp[:, :nb] if skip else self.temp[:0, :nb]
+        count = self.count[:nb]
+        count[:] = 0
+        logp = self.logp[:n]
+        _log_terms(particles, n, ex, ey, self.table, self.outside, self.near, self.frame, logp, temp, count)
+        self.last_skipped = 0
+        if skip and nb:
+            mask = count / n > self.threshold
+            skipped = int(nb - mask.sum())
+            if skipped < nb * self.error_threshold:
+                self.last_skipped = skipped
+                _masked_sums(temp, n, mask, logp)
+        m = float(logp.max()) if n else 0.0
+        weights[:n] *= np.exp(logp - m)
+        return m
