@@ -17,8 +17,8 @@ unknown, exact DDA of :func:`tagloc.maps.cast_ray`) instead of at its centre (Br
 which removes amcl's half-cell range bias.
 
 Speed: a ray first jumps through open space by the distance to the nearest blocking cell
-(sphere tracing on a precomputed distance transform; a jump of ``d − √2`` cells can never
-skip a blocking cell) and finishes with exact DDA near walls, so the result equals a pure DDA
+(sphere tracing on a precomputed cell-to-cell clearance, so a jump can never skip a
+blocking cell) and finishes with exact DDA near walls, so the result equals a pure DDA
 cast. Ray directions are rotated, not recomputed with trigonometry, per beam.
 """
 
@@ -34,48 +34,60 @@ from tagloc.maps import cast_ray
 from tagloc.maps.raycast import blocking_mask
 from tagloc.models.lidar import LaserSetup, grid_frame
 
-_JUMP_MIN = 2.5  # cells of clearance below which the cast switches to DDA
+_JUMP_MIN = 1.0  # cells of clearance below which the cast switches to DDA
 _DDA_CELLS = 2.0  # cells walked by DDA before clearance is checked again
-_SAFE = math.sqrt(2.0)  # half diagonals of the start cell and of the blocking cell
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def trace_ray(blocked, clearance, gx, gy, dx, dy, max_cells):
-    """Distance [cells] to the first blocking cell, or inf beyond ``max_cells``.
+@numba.njit(cache=True, nogil=True)
+def trace_rays(blocked, clearance, gx, gy, dxs, dys, max_cells, out, t, idx):
+    """Distances [cells] from grid point (gx, gy) along unit directions (dxs, dys) to the first
+    blocking cell, or inf beyond ``max_cells``, into ``out``.
 
-    Same result as ``cast_ray(blocked, gx, gy, dx, dy, max_cells)``; ``clearance`` is the
-    distance transform of ``~blocked`` padded by one blocking cell on every side.
+    The same results as ``cast_ray`` for each ray; ``clearance`` is :func:`box_clearance` of
+    ``blocked``; ``t`` and ``idx`` are scratch arrays as long as ``dxs``. The rays advance in
+    lockstep, one step each per pass, so that the CPU overlaps their dependency chains
+    (about 2x faster than one ray after another).
     """
+    nb = dxs.shape[0]
     h, w = blocked.shape
     ix = int(math.floor(gx))
     iy = int(math.floor(gy))
-    if ix < 0 or iy < 0 or ix >= w or iy >= h:
-        return 0.0
-    t = 0.0
-    px, py = gx, gy
-    while True:
-        d = clearance[iy + 1, ix + 1]
-        if d >= _JUMP_MIN:
-            t += d - _SAFE
-        else:
-            seg = cast_ray(blocked, px, py, dx, dy, _DDA_CELLS)
-            if seg != math.inf:
-                t += seg
-                return t if t <= max_cells else math.inf
-            t += _DDA_CELLS
-        if t > max_cells:
-            return math.inf
-        px = gx + t * dx
-        py = gy + t * dy
-        ix = int(math.floor(px))
-        iy = int(math.floor(py))
-        if ix < 0 or iy < 0 or ix >= w or iy >= h:
-            return t
+    if ix < 0 or iy < 0 or ix >= w or iy >= h or blocked[iy, ix]:
+        out[:nb] = 0.0
+        return
+    for b in range(nb):
+        t[b] = 0.0
+        idx[b] = b
+    active = nb
+    while active > 0:
+        na = 0
+        for a in range(active):
+            b = idx[a]
+            tb = t[b]
+            px = gx + tb * dxs[b]
+            py = gy + tb * dys[b]
+            d = clearance[int(math.floor(py)) + 1, int(math.floor(px)) + 1]
+            if d >= _JUMP_MIN:
+                tb += d
+            else:
+                seg = cast_ray(blocked, px, py, dxs[b], dys[b], _DDA_CELLS)
+                if seg != math.inf:
+                    tb += seg
+                    out[b] = tb if tb <= max_cells else math.inf
+                    continue
+                tb += _DDA_CELLS
+            if tb > max_cells:
+                out[b] = math.inf
+                continue
+            t[b] = tb
+            idx[na] = b
+            na += 1
+        active = na
 
 
 @numba.njit(cache=True, nogil=True, fastmath=True)
 def _weigh_beam(particles, n, weights, laser, cb, sb, obs, const, short, z_hit, inv_denom,
-                blocked, clearance, frame, max_cells, res):
+                blocked, clearance, frame, max_cells, res, dxs, dys, out, t, idx):
     ox, oy, c0, s0, oyaw, inv_res = frame
     lx, ly, lth = laser[0], laser[1], laser[2]
     nb = obs.shape[0]
@@ -90,12 +102,13 @@ def _weigh_beam(particles, n, weights, laser, cb, sb, obs, const, short, z_hit, 
         gy = (c0 * dy - s0 * dx) * inv_res + (s * lx + c * ly) * inv_res
         cl = math.cos(th + lth)
         sl = math.sin(th + lth)
+        for b in range(nb):
+            dxs[b] = cl * cb[b] - sl * sb[b]
+            dys[b] = sl * cb[b] + cl * sb[b]
+        trace_rays(blocked, clearance, gx, gy, dxs, dys, max_cells, out, t, idx)
         p = 1.0
         for b in range(nb):
-            rx = cl * cb[b] - sl * sb[b]
-            ry = sl * cb[b] + cl * sb[b]
-            t = trace_ray(blocked, clearance, gx, gy, rx, ry, max_cells)
-            m = max_cells * res if t == math.inf else t * res
+            m = max_cells * res if out[b] == math.inf else out[b] * res
             z = obs[b] - m
             pz = z_hit * math.exp(-z * z * inv_denom) + const[b]
             if z < 0.0:
@@ -106,20 +119,33 @@ def _weigh_beam(particles, n, weights, laser, cb, sb, obs, const, short, z_hit, 
     return total
 
 
+def box_clearance(blocked):
+    """Per cell, the smallest distance [cells] from any point of it to any blocking cell.
+
+    Returns an (H + 2, W + 2) float64 array for the grid padded by one blocking cell on every
+    side. Between cells offset by (i, j) the squares are ``√(max(0,|i|−1)² + max(0,|j|−1)²)``
+    apart, which is the centre distance to the blocking set dilated by 3 × 3 cells.
+    """
+    padded = np.pad(blocked, 1, constant_values=True)
+    dilated = ndimage.binary_dilation(padded, structure=np.ones((3, 3), bool))
+    return np.ascontiguousarray(ndimage.distance_transform_edt(~dilated))
+
+
 class BeamModel:
     """ROS amcl ``beam`` model (see the module docstring)."""
 
     def __init__(self, grid, laser: LaserSetup, *, z_hit, z_short, z_max, z_rand, sigma_hit, lambda_short):
         self.laser = laser
         self.blocked = blocking_mask(grid)
-        padded = np.pad(~self.blocked, 1, constant_values=False)
-        self.clearance = np.ascontiguousarray(ndimage.distance_transform_edt(padded))
+        self.clearance = box_clearance(self.blocked)
         self.frame = np.array(grid_frame(grid))
         self.res = grid.resolution
         self.z_hit, self.z_short, self.z_max, self.z_rand = z_hit, z_short, z_max, z_rand
         self.inv_denom = 1.0 / (2.0 * sigma_hit * sigma_hit)
         self.lambda_short = lambda_short
         self.laser_pose = np.array(laser.laser_in_base)
+        self._scratch = np.zeros((4, laser.used.size))
+        self._idx = np.zeros(laser.used.size, dtype=np.int64)
 
     def weigh(self, particles, n, weights, ranges, converged=False):
         """Multiply ``weights[:n]`` by ``1 + Σ pz³``; returns 0 (the weights are exact)."""
@@ -127,6 +153,9 @@ class BeamModel:
         rmax = self.laser.range_max
         const = np.where(obs == rmax, self.z_max, 0.0) + np.where(obs < rmax, self.z_rand / rmax, 0.0)
         short = self.z_short * self.lambda_short * np.exp(-self.lambda_short * obs)
+        nb = obs.size
+        dxs, dys, out, t = self._scratch[:, :nb]
         _weigh_beam(particles, n, weights, self.laser_pose, np.cos(bearings), np.sin(bearings), obs, const, short,
-                    self.z_hit, self.inv_denom, self.blocked, self.clearance, self.frame, rmax / self.res, self.res)
+                    self.z_hit, self.inv_denom, self.blocked, self.clearance, self.frame, rmax / self.res, self.res,
+                    dxs, dys, out, t, self._idx[:nb])
         return 0.0
