@@ -334,8 +334,11 @@ class Amcl:
             One scan [m], in the order of ``beam_angles``; NaN, inf and out-of-range values are
             handled as described in :mod:`tagloc.models.lidar`.
 
-        As ``pf_update_sensor``: ``w_avg`` is the mean of the unnormalised weights; the
-        averages start at the first ``w_avg``; a zero total resets the weights to uniform.
+        As ``pf_update_sensor``, the averages start at the first ``w_avg`` and a zero total
+        resets the weights to uniform. ``w_avg`` is the prior-weighted mean scan likelihood
+        ``Σ w·p`` (Probabilistic Robotics, Table 8.3, where the prior weights are uniform);
+        ROS uses ``Σ w·p / N``, which makes the ``w_fast/w_slow`` test depend on the particle
+        count, so that recovery never fires once KLD has shrunk the set.
         """
         n = self._n
         w = self._w[:n]
@@ -344,7 +347,7 @@ class Amcl:
         if total > 0 and math.isfinite(total):
             w /= total
             self.n_effective = 1.0 / float(np.dot(w, w))
-            w_avg = math.exp(math.log(total / n) + log_scale)
+            w_avg = math.exp(math.log(total) + log_scale)
             if w_avg > 0 and math.isfinite(w_avg):
                 a_s, a_f = self.cfg.recovery_alpha_slow, self.cfg.recovery_alpha_fast
                 self.w_slow = w_avg if self.w_slow == 0.0 else self.w_slow + a_s * (w_avg - self.w_slow)
