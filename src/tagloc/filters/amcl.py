@@ -31,6 +31,7 @@ class AmclConfig:
 
     Only the parameters of the filter itself; frame names, rates and topics belong to the
     ROS node. ``laser_min_range`` / ``laser_max_range`` ≤ 0 mean "use the sensor's".
+    ``laser_likelihood_surface`` is tagloc's (off = ROS): see :mod:`tagloc.models.likelihood`.
     """
 
     min_particles: int = 100
@@ -60,6 +61,7 @@ class AmclConfig:
     laser_sigma_hit: float = 0.2
     laser_lambda_short: float = 0.1
     laser_likelihood_max_dist: float = 2.0
+    laser_likelihood_surface: bool = False
     do_beamskip: bool = False
     beam_skip_distance: float = 0.5
     beam_skip_threshold: float = 0.3
@@ -88,6 +90,9 @@ class AmclConfig:
             raise ConfigError(f"resample_interval={self.resample_interval} must be >= 1")
         if self.laser_max_beams < 2:
             raise ConfigError(f"laser_max_beams={self.laser_max_beams} must be >= 2")
+        for name in [f for f, t in self.__dataclass_fields__.items() if t.type == "bool"]:
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ConfigError(f"{name}={getattr(self, name)!r} must be true or false")
         floats = [f for f, t in self.__dataclass_fields__.items() if t.type == "float"]
         for name in floats:
             value = getattr(self, name)
@@ -217,7 +222,7 @@ class Amcl:
     def _make_model(self):
         c = self.cfg
         field = dict(z_hit=c.laser_z_hit, z_rand=c.laser_z_rand, sigma_hit=c.laser_sigma_hit,
-                     likelihood_max_dist=c.laser_likelihood_max_dist)
+                     likelihood_max_dist=c.laser_likelihood_max_dist, surface=c.laser_likelihood_surface)
         if c.laser_model_type == "likelihood_field":
             return LikelihoodFieldModel(self.grid, self.laser, **field)
         if c.laser_model_type == "likelihood_field_prob":

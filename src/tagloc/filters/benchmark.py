@@ -15,9 +15,15 @@ Initial conditions as the peer's:
 Both: ``update_min_d = update_min_a = 0`` and ``resample_interval = 1``, because the peer
 updates and resamples on every scan of the (already 0.2 m / 0.2 rad gated) log. The laser
 pose, ``range_min`` and ``range_max`` come from the log; ``inf`` ranges are max-range
-readings. ``max_beams`` is ``laser_max_beams`` (60 → 61 beams of 1081, as the peer). All other
-parameters are ROS 1 amcl defaults unless ``params`` overrides them; the JSON records the
-full parameter set of every configuration.
+readings. ``max_beams`` is ``laser_max_beams`` (60 → 61 beams of 1081, as the peer).
+
+Tuned away from the ROS 1 defaults (:data:`BENCH_PARAMS`, for every model and mode):
+``laser_likelihood_surface = True`` (the hallway map is drawn with solid walls, see
+:mod:`tagloc.models.likelihood`), ``odom_model_type = "diff-corrected"`` with
+``odom_alpha1..4 = 0.05`` (real, moderate motion noise: about 4.5 cm and 2.6° per 0.2 m
+step; ROS's ``diff`` with 0.2 gives under 1 cm, too little for global localisation to climb
+to the true pose). Everything else is ROS's default unless ``params`` overrides it; the JSON
+records the full parameter set of every configuration.
 
 The timed interval is one :meth:`Amcl.update` plus :meth:`Amcl.estimate` (motion, sensor,
 resampling, clustering), measured with ``time.perf_counter``; the numba kernels are compiled
@@ -45,6 +51,8 @@ TRACKING_SIGMA = (0.1, 0.1, 0.1)
 CONVERGE_TOL_M = 0.3
 WINDOW = 40
 GLOBAL_MIN_PARTICLES = 500
+BENCH_PARAMS = dict(laser_likelihood_surface=True, odom_model_type="diff-corrected", odom_alpha1=0.05,
+                    odom_alpha2=0.05, odom_alpha3=0.05, odom_alpha4=0.05)
 _LOG_KEYS = ("map", "resolution", "origin", "gt_poses", "odom_poses", "scans", "beam_angles", "range_max",
              "range_min", "laser_pose")
 
@@ -82,7 +90,7 @@ def bench_config(mode: str, model: str, particles: int, max_beams: int, params: 
     """The :class:`AmclConfig` of one benchmark configuration (see the module docstring)."""
     if mode not in MODES:
         raise InputError(f"mode {mode!r} is not one of {', '.join(MODES)}")
-    values = dict(laser_model_type=model, laser_max_beams=max_beams, max_particles=particles,
+    values = dict(BENCH_PARAMS, laser_model_type=model, laser_max_beams=max_beams, max_particles=particles,
                   update_min_d=0.0, update_min_a=0.0, resample_interval=1)
     if mode == "tracking":
         values.update(min_particles=particles, recovery_alpha_slow=0.0, recovery_alpha_fast=0.0)
@@ -310,6 +318,7 @@ def run_benchmark(log_path, models=("likelihood_field",), particles=(500, 2000, 
         log=dict(path=str(log_path), n_scans=n_total, n_beams=int(log["scans"].shape[1]),
                  route_length_m=log["meta"].get("route_length_m")),
         params={f"{m}/{mode}/N{n}/B{b}": dataclasses.asdict(c) for (m, mode, n, b), c in configs.items()},
+        bench_params=BENCH_PARAMS,
         param_overrides=params or {},
         runs=runs,
         summary=aggregate(runs),

@@ -10,6 +10,12 @@ weighting scheme"); ``likelihood_field_prob`` uses the product ``Π pz``, comput
 sum of logs (see :class:`LikelihoodFieldProbModel` for beam skipping). Max-range and NaN
 readings are skipped (:mod:`tagloc.models.lidar`).
 
+``laser_likelihood_surface`` (tagloc's addition, default off = ROS): measure ``z`` to the
+nearest obstacle *surface* cell (an obstacle cell with a non-obstacle 4-neighbour) instead of
+the nearest obstacle cell. A laser only measures surfaces; with ROS's field an end point deep
+inside a solid block of obstacle cells scores as a perfect hit, so on maps drawn with solid
+walls (like the benchmark's hallway) poses facing thick walls look as good as the true pose.
+
 Speed: ``pz³`` (or ``log pz``) is precomputed for every cell once per map, so a beam costs
 one rigid transform, two floors and one table lookup; beam end points are computed in grid
 coordinates [cells]. See ``tagloc bench amcl`` for the timings.
@@ -21,6 +27,7 @@ import math
 
 import numba
 import numpy as np
+from scipy import ndimage
 
 from tagloc.maps import distance_field
 from tagloc.models.lidar import LaserSetup, grid_frame
@@ -100,12 +107,30 @@ def _masked_sums(temp, n, mask, logp):
         logp[j] = acc
 
 
+def surface_distance_field(grid, max_dist: float) -> np.ndarray:
+    """Distance [m] from each cell centre to the nearest obstacle surface cell, capped at ``max_dist``.
+
+    A surface cell is an obstacle cell with at least one 4-neighbour inside the grid that is
+    not an obstacle. Returns float64 (H, W); ``max_dist`` everywhere when there is none.
+    """
+    occ = grid.occupied
+    pad = np.pad(occ, 1, constant_values=True)
+    interior = pad[:-2, 1:-1] & pad[2:, 1:-1] & pad[1:-1, :-2] & pad[1:-1, 2:]
+    surface = occ & ~interior
+    if not surface.any():
+        return np.full(occ.shape, float(max_dist))
+    return np.minimum(ndimage.distance_transform_edt(~surface) * grid.resolution, max_dist)
+
+
 class _FieldBase:
     """Shared set-up: the distance field, the per-beam end points and the grid frame."""
 
-    def __init__(self, grid, laser: LaserSetup, *, z_hit, z_rand, sigma_hit, likelihood_max_dist):
+    def __init__(self, grid, laser: LaserSetup, *, z_hit, z_rand, sigma_hit, likelihood_max_dist, surface=False):
         self.laser = laser
-        self.dist = distance_field(grid, likelihood_max_dist).astype(np.float64)
+        if surface:
+            self.dist = surface_distance_field(grid, likelihood_max_dist)
+        else:
+            self.dist = distance_field(grid, likelihood_max_dist).astype(np.float64)
         denom = 2.0 * sigma_hit * sigma_hit
         self.pz = z_hit * np.exp(-(self.dist**2) / denom) + z_rand / laser.range_max
         self.pz_outside = z_hit * math.exp(-(likelihood_max_dist**2) / denom) + z_rand / laser.range_max
@@ -122,9 +147,9 @@ class _FieldBase:
 class LikelihoodFieldModel(_FieldBase):
     """ROS amcl ``likelihood_field``: ``weight *= 1 + Σ pz³``."""
 
-    def __init__(self, grid, laser, *, z_hit, z_rand, sigma_hit, likelihood_max_dist):
+    def __init__(self, grid, laser, *, z_hit, z_rand, sigma_hit, likelihood_max_dist, surface=False):
         super().__init__(grid, laser, z_hit=z_hit, z_rand=z_rand, sigma_hit=sigma_hit,
-                         likelihood_max_dist=likelihood_max_dist)
+                         likelihood_max_dist=likelihood_max_dist, surface=surface)
         self.table = np.ascontiguousarray(self.pz**3)
         self.outside = self.pz_outside**3
 
@@ -153,9 +178,9 @@ class LikelihoodFieldProbModel(_FieldBase):
     """
 
     def __init__(self, grid, laser, *, z_hit, z_rand, sigma_hit, likelihood_max_dist, do_beamskip,
-                 beam_skip_distance, beam_skip_threshold, beam_skip_error_threshold, max_particles):
+                 beam_skip_distance, beam_skip_threshold, beam_skip_error_threshold, max_particles, surface=False):
         super().__init__(grid, laser, z_hit=z_hit, z_rand=z_rand, sigma_hit=sigma_hit,
-                         likelihood_max_dist=likelihood_max_dist)
+                         likelihood_max_dist=likelihood_max_dist, surface=surface)
         self.table = np.ascontiguousarray(np.log(self.pz))
         self.outside = math.log(self.pz_outside)
         self.near = np.ascontiguousarray(self.dist < beam_skip_distance)
