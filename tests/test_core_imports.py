@@ -7,6 +7,8 @@ CORE = [
     "tagloc.geometry",
     "tagloc.config",
     "tagloc.maps",
+    "tagloc.models",
+    "tagloc.filters",
 ]
 FORBIDDEN = ["rospy", "matplotlib", "genpy", "sensor_msgs", "nav_msgs", "geometry_msgs", "std_msgs"]
 
