@@ -1,0 +1,1 @@
+"""Waypoint graph routing and path following."""

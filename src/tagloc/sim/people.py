@@ -1,0 +1,116 @@
+"""Pedestrians who walk along the corridors (the waypoint graph's edges).
+
+Each person walks an edge at their own speed, offset to one side by a fixed lateral offset
+(shrunk where the corridor is narrow, so nobody walks through a door jamb), and at each node
+picks the next edge at random, turning back only at dead ends. The LiDAR sees them as
+circles; the map does not have them. Deterministic for the ``rng`` given.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tagloc.config import check_range
+from tagloc.errors import ConfigError
+from tagloc.sim.world import World
+
+
+@dataclass(frozen=True)
+class PeopleConfig:
+    """How many people, how fast [m/s] (mean and std), how wide [m], and how far off-centre [m]."""
+
+    count: int = 0
+    speed: float = 1.0
+    speed_sigma: float = 0.2
+    radius: float = 0.25
+    lateral_offset: float = 0.5
+    min_start_distance: float = 3.0
+
+    def __post_init__(self):
+        check_range("count", self.count, 0, 1000)
+        check_range("speed", self.speed, 0.0, 5.0)
+        check_range("speed_sigma", self.speed_sigma, 0.0)
+        check_range("radius", self.radius, 0.05, 1.0)
+        check_range("lateral_offset", self.lateral_offset, 0.0)
+        check_range("min_start_distance", self.min_start_distance, 0.0)
+
+
+class People:
+    """The pedestrians of a run.
+
+    Parameters
+    ----------
+    config : PeopleConfig
+    world : World
+        Needs a waypoint graph when ``config.count > 0``.
+    rng : numpy.random.Generator
+        Drives every random choice (start edges, speeds, sides, turns).
+    avoid_xy : array_like, shape (2,)
+        Nobody starts within ``min_start_distance`` of this point (the robot's start) [m].
+    """
+
+    def __init__(self, config: PeopleConfig, world: World, rng: np.random.Generator, avoid_xy=(0.0, 0.0)):
+        self.config = config
+        self._rng = rng
+        n = config.count
+        graph = world.waypoints
+        if n and (graph is None or len(graph.edges) == 0):
+            raise ConfigError(f"world {world.name!r} has no waypoint graph for people to walk on")
+        self._poses = graph.poses[:, :2] if n else np.zeros((0, 2))
+        self._adj = [[j for j, _ in row] for row in graph.neighbours()] if n else []
+        self._room = {}
+        if n:
+            for a, b in graph.edges.tolist():
+                t = np.linspace(0.0, 1.0, 25)[:, None]
+                pts = self._poses[a] + t * (self._poses[b] - self._poses[a])
+                room = max(0.0, float(world.clearance(pts).min()) - config.radius - 0.05)
+                self._room[(a, b)] = self._room[(b, a)] = room
+        self.a = np.zeros(n, np.int64)
+        self.b = np.zeros(n, np.int64)
+        self.s = np.zeros(n)
+        self.speed = np.maximum(0.1, config.speed + config.speed_sigma * rng.standard_normal(n)) if n else np.zeros(0)
+        self.side = rng.choice([-1.0, 1.0], size=n) if n else np.zeros(0)
+        edges = graph.edges if n else np.zeros((0, 2), np.int64)
+        avoid = np.asarray(avoid_xy, float)
+        for k in range(n):
+            for _ in range(100):
+                e = edges[rng.integers(len(edges))]
+                a, b = (e[0], e[1]) if rng.random() < 0.5 else (e[1], e[0])
+                s = rng.random() * self._length(a, b)
+                self.a[k], self.b[k], self.s[k] = a, b, s
+                if np.hypot(*(self._xy(k) - avoid)) >= config.min_start_distance:
+                    break
+
+    def _length(self, a: int, b: int) -> float:
+        return float(np.hypot(*(self._poses[b] - self._poses[a])))
+
+    def _xy(self, k: int) -> np.ndarray:
+        a, b = int(self.a[k]), int(self.b[k])
+        d = self._poses[b] - self._poses[a]
+        length = max(float(np.hypot(*d)), 1e-9)
+        normal = np.array([d[1], -d[0]]) / length
+        offset = self.side[k] * min(self.config.lateral_offset, self._room[(a, b)])
+        return self._poses[a] + d * (self.s[k] / length) + offset * normal
+
+    def advance(self, dt: float) -> None:
+        """Walk everyone forward by ``dt`` [s]."""
+        for k in range(len(self.s)):
+            go = self.speed[k] * dt
+            while True:
+                a, b = int(self.a[k]), int(self.b[k])
+                rest = self._length(a, b) - self.s[k]
+                if go < rest:
+                    self.s[k] += go
+                    break
+                go -= rest
+                options = [j for j in self._adj[b] if j != a] or [a]
+                self.a[k], self.b[k], self.s[k] = b, options[int(self._rng.integers(len(options)))], 0.0
+
+    def circles(self) -> np.ndarray:
+        """Current people (C, 3): x, y [m] in the map frame and radius [m]."""
+        if not len(self.s):
+            return np.zeros((0, 3))
+        xy = np.array([self._xy(k) for k in range(len(self.s))])
+        return np.concatenate([xy, np.full((len(xy), 1), self.config.radius)], axis=1)

@@ -1,0 +1,270 @@
+"""A step-wise simulation: robot, odometry, LiDAR, ceiling camera and people in a world.
+
+:class:`Simulation` advances a fixed physics clock (``physics_rate_hz``). Each sensor fires
+at its own rate, at the first physics tick at or after its due time, and is stamped with
+that tick's time. :meth:`Simulation.step` returns the events of one tick; :meth:`Simulation.run`
+yields them until the goal is reached or ``max_duration`` passes. A caller that localizes
+the robot feeds its estimate back with :meth:`Simulation.set_estimate` and, with
+``steer_from="estimate"``, the path follower steers from that estimate carried forward by
+odometry (as move_base steers from tf map→odom→base_link).
+
+Random streams: the seed is split (``numpy.random.SeedSequence.spawn``) into independent
+streams for odometry, LiDAR, camera and people, so turning the camera or people on does
+not change the LiDAR noise.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from tagloc.config import check_range
+from tagloc.errors import ConfigError
+from tagloc.geometry import compose, inverse
+from tagloc.planning.pursuit import PurePursuit, PurePursuitConfig
+from tagloc.sim.lidar import Lidar, LidarConfig
+from tagloc.sim.people import People, PeopleConfig
+from tagloc.sim.robot import DiffDriveRobot, RobotConfig
+from tagloc.sim.world import World
+
+STEER_FROM = ("ground_truth", "estimate")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Clock and run limits: physics rate [Hz], longest run [s], and the pose the follower uses."""
+
+    physics_rate_hz: float = 200.0
+    max_duration: float = 900.0
+    steer_from: str = "ground_truth"
+
+    def __post_init__(self):
+        check_range("physics_rate_hz", self.physics_rate_hz, 50.0)
+        check_range("max_duration", self.max_duration, 1e-3)
+        if self.steer_from not in STEER_FROM:
+            raise ValueError(f"steer_from={self.steer_from!r} is not one of {', '.join(STEER_FROM)}")
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    """True pose ``base_in_map`` (3,) and twist (v [m/s], ω [rad/s]) at ``stamp`` [s]."""
+
+    stamp: float
+    base_in_map: np.ndarray
+    twist: tuple
+
+
+@dataclass(frozen=True)
+class Odometry:
+    """Wheel odometry ``base_in_odom`` (3,) and its twist (v, ω) at ``stamp`` [s]."""
+
+    stamp: float
+    base_in_odom: np.ndarray
+    twist: tuple
+
+
+@dataclass(frozen=True)
+class Scan:
+    """LiDAR ranges (num_beams,) float32 [m] (inf: no return) at ``stamp`` [s]."""
+
+    stamp: float
+    ranges: np.ndarray
+
+
+@dataclass(frozen=True)
+class CameraFrame:
+    """Ceiling camera image (H, W) uint8 at ``stamp`` [s]."""
+
+    stamp: float
+    image: np.ndarray
+
+
+@dataclass(frozen=True)
+class WaypointReached:
+    """The follower reached route waypoint ``index`` (graph node ``node_id``) at ``stamp`` [s]."""
+
+    stamp: float
+    index: int
+    node_id: int
+    base_in_map: np.ndarray
+
+
+@dataclass(frozen=True)
+class GoalReached:
+    """The route is complete at ``stamp`` [s]."""
+
+    stamp: float
+    base_in_map: np.ndarray
+
+
+def start_pose(world: World, route: list[int]) -> np.ndarray:
+    """Pose (3,) at the route's first node, facing the second [map frame]."""
+    graph = world.waypoints
+    p0 = graph.poses[graph.index(route[0])]
+    if len(route) < 2:
+        return p0.copy()
+    p1 = graph.poses[graph.index(route[1])]
+    return np.array([p0[0], p0[1], math.atan2(p1[1] - p0[1], p1[0] - p0[0])])
+
+
+class _Clock:
+    """Due times of one periodic sensor."""
+
+    def __init__(self, rate_hz: float):
+        self.period = 1.0 / rate_hz
+        self.count = 0
+
+    def due(self, t: float) -> bool:
+        if t + 1e-9 >= self.count * self.period:
+            self.count = int(math.floor((t + 1e-9) / self.period)) + 1
+            return True
+        return False
+
+
+class Simulation:
+    """Drive a robot along a route of a world's waypoint graph and produce its sensor data.
+
+    Parameters
+    ----------
+    world : World
+        Must have a waypoint graph.
+    route : list of int
+        Node ids to drive through, e.g. from ``world.waypoints.route("2")``.
+    robot : RobotConfig
+    lidar : LidarConfig or None
+        None: no scans.
+    camera : object or None
+        A ``tagloc.sim.camera.CeilingCameraConfig``; None: no camera frames.
+    people : PeopleConfig
+    seed : int
+    config : SimConfig
+    follower : PurePursuitConfig or None
+        Defaults to the robot's velocity limits.
+    """
+
+    def __init__(
+        self,
+        world: World,
+        route: list[int],
+        robot: RobotConfig = RobotConfig(),
+        lidar: LidarConfig | None = LidarConfig(),
+        camera=None,
+        people: PeopleConfig = PeopleConfig(),
+        seed: int = 0,
+        config: SimConfig = SimConfig(),
+        follower: PurePursuitConfig | None = None,
+    ):
+        if world.waypoints is None:
+            raise ConfigError(f"world {world.name!r} has no waypoint graph to drive on")
+        if len(route) < 1:
+            raise ConfigError("a route needs at least one waypoint")
+        self.world = world
+        self.route = [int(i) for i in route]
+        self.config = config
+        streams = [np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(4)]
+        self._rng_odom, self._rng_lidar, self._rng_camera, rng_people = streams
+        self.robot = DiffDriveRobot(robot, start_pose(world, self.route))
+        if follower is None:
+            follower = PurePursuitConfig(max_vel_x=robot.max_vel_x, max_vel_theta=robot.max_vel_theta)
+        graph = world.waypoints
+        self.follower = PurePursuit(graph.poses[[graph.index(i) for i in self.route], :2], follower)
+        self.lidar = Lidar(lidar, world) if lidar is not None else None
+        self.camera = None
+        if camera is not None:
+            from tagloc.sim.camera import CeilingCamera
+
+            self.camera = CeilingCamera(camera, markers=world.marker_database(), ceiling_height=world.ceiling_height)
+        self.people = People(people, world, rng_people, avoid_xy=self.robot.base_in_world[:2])
+        self.tick = 0
+        self.dt = 1.0 / config.physics_rate_hz
+        self._clocks = {
+            "odom": _Clock(robot.odom_rate_hz),
+            "control": _Clock(follower.controller_frequency),
+            "lidar": _Clock(lidar.rate_hz) if lidar is not None else None,
+            "camera": _Clock(camera.rate_hz) if camera is not None else None,
+        }
+        self._cmd = (0.0, 0.0)
+        self._odom_in_map = self.robot.base_in_world
+        self._started = False
+        self.done = False
+        self.goal_reached = False
+        self.min_clearance = math.inf
+        self.min_people_clearance = math.inf
+        self.collision_ticks = 0
+
+    @property
+    def time(self) -> float:
+        """Simulated time [s] of the next tick."""
+        return self.tick * self.dt
+
+    @property
+    def base_in_map(self) -> np.ndarray:
+        """True pose (3,) of base_link in the map frame."""
+        return self.robot.base_in_world
+
+    def set_estimate(self, base_in_map) -> None:
+        """Tell the follower where the robot is now (3,) [map frame], as amcl's map→odom would."""
+        est = np.asarray(base_in_map, float)
+        self._odom_in_map = compose(est, inverse(self.robot.base_in_odom))
+
+    def steering_pose(self) -> np.ndarray:
+        """The pose (3,) the follower steers from: ground truth, or the estimate carried by odometry."""
+        if self.config.steer_from == "ground_truth":
+            return self.robot.base_in_world
+        return compose(self._odom_in_map, self.robot.base_in_odom)
+
+    def _check_clearance(self, xy: np.ndarray) -> None:
+        clear = float(self.world.clearance(xy)) - self.robot.config.footprint_radius
+        circles = self.people.circles()
+        if len(circles):
+            gaps = np.hypot(*(circles[:, :2] - xy).T) - circles[:, 2] - self.robot.config.footprint_radius
+            self.min_people_clearance = min(self.min_people_clearance, float(gaps.min()))
+        self.min_clearance = min(self.min_clearance, clear)
+        if clear < 0:
+            self.collision_ticks += 1
+
+    def step(self) -> list:
+        """Emit the events due at :attr:`time`, then advance the physics by one tick."""
+        if self.done:
+            return []
+        t = self.time
+        robot = self.robot
+        events: list = []
+        if not self._started:
+            self._started = True
+            events.append(WaypointReached(t, 0, self.route[0], robot.base_in_world))
+        if self._clocks["odom"].due(t):
+            events.append(GroundTruth(t, robot.base_in_world, (robot.v, robot.w)))
+            events.append(Odometry(t, robot.base_in_odom, robot.odom_twist))
+            self._check_clearance(robot.base_in_world[:2])
+        if self.lidar is not None and self._clocks["lidar"].due(t):
+            events.append(Scan(t, self.lidar.scan(robot.base_in_world, self._rng_lidar, self.people.circles())))
+        if self.camera is not None and self._clocks["camera"].due(t):
+            image = self.camera.render(
+                robot.base_in_world, self._rng_camera, turn_rate=robot.w, accel=(robot.accel, robot.v * robot.w)
+            )
+            events.append(CameraFrame(t, image))
+        if self._clocks["control"].due(t):
+            v, w, reached = self.follower.command(self.steering_pose())
+            self._cmd = (v, w)
+            for k in reached:
+                events.append(WaypointReached(t, k, self.route[k], robot.base_in_world))
+        if self.follower.done and abs(robot.v) < 1e-3 and abs(robot.w) < 1e-3:
+            self.done = self.goal_reached = True
+            events.append(GoalReached(t, robot.base_in_world))
+            return events
+        if t >= self.config.max_duration:
+            self.done = True
+            return events
+        robot.step(self._cmd[0], self._cmd[1], self.dt, self._rng_odom)
+        self.people.advance(self.dt)
+        self.tick += 1
+        return events
+
+    def run(self) -> Iterator:
+        """Yield every event, in time order, until the goal is reached or time runs out."""
+        while not self.done:
+            yield from self.step()
