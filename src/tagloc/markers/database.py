@@ -1,0 +1,210 @@
+"""Marker database: where each ceiling marker is in the map.
+
+Frame convention (documented in ``docs/markers.md``)
+----------------------------------------------------
+Each marker has the OpenCV ArUco marker frame: origin at the centre of the black square, x to the
+right of the printed image, y to its top, z out of the printed face. The database gives the pose of
+that frame in ``map`` as position ``x, y, z`` [m] and ``roll, pitch, yaw`` [rad], applied to a
+*face-down* reference orientation::
+
+    marker_in_map = T(x, y, z) · Rz(yaw) · Ry(pitch) · Rx(roll) · Rx(pi)
+
+so all angles zero is a ceiling marker whose face looks down (marker z = map −z), whose printed
+right edge points along map +x and whose printed top points along map −y. ``yaw`` turns it about
+the vertical. ``size`` is the side of the black square [m] (the white quiet zone is extra).
+
+YAML layout::
+
+    dictionary: DICT_APRILTAG_36h11    # default for every marker
+    size: 0.20                         # default side [m]
+    markers:
+      - {id: 0, x: 0.0, y: 0.0, z: 2.5}            # yaw, roll, pitch default to 0
+      - {id: 1, x: 3.0, y: 0.0, z: 2.5, yaw: 1.5708, size: 0.15}
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+from importlib import resources
+from pathlib import Path
+from typing import Any, Iterator, Mapping
+
+import numpy as np
+import yaml
+
+from tagloc.errors import FormatError, InputError
+from tagloc.markers.dictionaries import DEFAULT_DICTIONARY, check_dictionary, dictionary_length
+from tagloc.markers.se3 import matrix_from_rpy, rot_x, transform
+from tagloc.markers.yamlio import parse_yaml, read_yaml
+
+BUILTIN_DATABASES = ("cedri",)
+_MARKER_KEYS = ("id", "x", "y", "z", "roll", "pitch", "yaw", "size", "dictionary")
+_FACE_DOWN = rot_x(np.pi)
+
+
+@dataclass(frozen=True)
+class Marker:
+    """One marker: id, pose of its frame in map (see module docstring), side [m] and dictionary."""
+
+    id: int
+    x: float
+    y: float
+    z: float
+    roll: float = 0.0
+    pitch: float = 0.0
+    yaw: float = 0.0
+    size: float = 0.20
+    dictionary: str = DEFAULT_DICTIONARY
+
+    def __post_init__(self):
+        if isinstance(self.id, bool) or not isinstance(self.id, (int, np.integer)) or self.id < 0:
+            raise ValueError(f"marker id={self.id!r} must be a non-negative integer")
+        for name in ("x", "y", "z", "roll", "pitch", "yaw", "size"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+                raise ValueError(f"marker {self.id}: {name}={value!r} is not a number")
+            if not math.isfinite(value):
+                raise ValueError(f"marker {self.id}: {name}={value} must be finite")
+        if self.size <= 0:
+            raise ValueError(f"marker {self.id}: size={self.size} must be > 0")
+        check_dictionary(self.dictionary)
+        if self.id >= dictionary_length(self.dictionary):
+            raise ValueError(
+                f"marker id={self.id} is beyond {self.dictionary} ({dictionary_length(self.dictionary)} ids)"
+            )
+
+    def marker_in_map(self) -> np.ndarray:
+        """4×4 pose of the marker frame (OpenCV convention: z out of the face) in map."""
+        r = matrix_from_rpy(self.roll, self.pitch, self.yaw) @ _FACE_DOWN
+        return transform(r, (self.x, self.y, self.z))
+
+    def corners_in_marker(self) -> np.ndarray:
+        """The 4 black-square corners (4, 3) [m] in the marker frame, in OpenCV's detection order.
+
+        Top-left, top-right, bottom-right, bottom-left of the printed image (clockwise when seen).
+        """
+        return square_corners(self.size)
+
+    def corners_in_map(self) -> np.ndarray:
+        """The 4 corners (4, 3) [m] in map, same order as :meth:`corners_in_marker`."""
+        t = self.marker_in_map()
+        return self.corners_in_marker() @ t[:3, :3].T + t[:3, 3]
+
+
+def square_corners(size: float) -> np.ndarray:
+    """Corners (4, 3) of a square of side ``size`` [m] centred in its frame, OpenCV's order."""
+    h = size / 2.0
+    return np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
+
+
+class MarkerDatabase:
+    """A validated, immutable set of markers with lookup by id.
+
+    Parameters
+    ----------
+    markers : iterable of Marker
+        Ids must be unique.
+    source : str
+        Name used in error messages (a file path or builtin name).
+    """
+
+    def __init__(self, markers, source: str = "marker database"):
+        self._markers = tuple(markers)
+        self.source = source
+        by_id: dict[int, Marker] = {}
+        for m in self._markers:
+            if not isinstance(m, Marker):
+                raise FormatError(f"{source}: entries must be Marker, got {type(m).__name__}")
+            if m.id in by_id:
+                raise FormatError(f"{source}: marker id {m.id} appears twice")
+            by_id[m.id] = m
+        self._by_id = by_id
+
+    def __len__(self) -> int:
+        return len(self._markers)
+
+    def __iter__(self) -> Iterator[Marker]:
+        return iter(self._markers)
+
+    def __contains__(self, marker_id) -> bool:
+        return marker_id in self._by_id
+
+    def __getitem__(self, marker_id: int) -> Marker:
+        try:
+            return self._by_id[marker_id]
+        except KeyError:
+            raise InputError(f"{self.source}: no marker with id {marker_id}") from None
+
+    def get(self, marker_id: int) -> Marker | None:
+        """The marker with ``marker_id``, or None."""
+        return self._by_id.get(marker_id)
+
+    @property
+    def ids(self) -> tuple[int, ...]:
+        return tuple(m.id for m in self._markers)
+
+    @cached_property
+    def positions(self) -> np.ndarray:
+        """Marker centres (N, 3) [m] in map, in database order."""
+        return np.array([[m.x, m.y, m.z] for m in self._markers], float).reshape(-1, 3)
+
+    @property
+    def dictionaries(self) -> tuple[str, ...]:
+        """The distinct dictionaries used, in order of first appearance."""
+        return tuple(dict.fromkeys(m.dictionary for m in self._markers))
+
+    def to_mapping(self) -> dict[str, Any]:
+        """Plain dict in the YAML layout (every field written out)."""
+        return {
+            "markers": [
+                {k: (int(getattr(m, k)) if k == "id" else getattr(m, k)) for k in _MARKER_KEYS} for m in self._markers
+            ]
+        }
+
+
+def marker_db_from_mapping(data: Mapping[str, Any], source: str = "marker database") -> MarkerDatabase:
+    """Build a database from the YAML layout; FormatError names ``source``, entry and field."""
+    if not isinstance(data, Mapping):
+        raise FormatError(f"{source}: expected a mapping with a 'markers' list")
+    unknown = sorted(set(data) - {"markers", "dictionary", "size"})
+    if unknown:
+        raise FormatError(f"{source}: unknown key(s) {', '.join(map(str, unknown))}")
+    entries = data.get("markers")
+    if not isinstance(entries, list):
+        raise FormatError(f"{source}: 'markers' must be a list")
+    defaults = {"dictionary": data.get("dictionary", DEFAULT_DICTIONARY), "size": data.get("size", 0.20)}
+    markers = []
+    for index, entry in enumerate(entries):
+        where = f"{source}: markers[{index}]"
+        if not isinstance(entry, Mapping):
+            raise FormatError(f"{where}: expected a mapping with id, x, y, z")
+        bad = sorted(set(entry) - set(_MARKER_KEYS))
+        if bad:
+            raise FormatError(f"{where}: unknown key(s) {', '.join(map(str, bad))}")
+        missing = [k for k in ("id", "x", "y", "z") if k not in entry]
+        if missing:
+            raise FormatError(f"{where}: missing {', '.join(missing)}")
+        try:
+            markers.append(Marker(**{**defaults, **entry}))
+        except (TypeError, ValueError) as exc:
+            raise FormatError(f"{where}: {exc}") from None
+    return MarkerDatabase(markers, source)
+
+
+def load_marker_db(path_or_name: str | Path) -> MarkerDatabase:
+    """Load a marker database YAML file, or a builtin database by name (``'cedri'``)."""
+    if isinstance(path_or_name, str) and path_or_name in BUILTIN_DATABASES and not Path(path_or_name).exists():
+        source = f"builtin:{path_or_name}"
+        text = resources.files("tagloc").joinpath("data", "markers", f"{path_or_name}.yaml").read_text()
+        data = parse_yaml(text, source)
+    else:
+        source = str(path_or_name)
+        data = read_yaml(path_or_name, "marker database")
+    return marker_db_from_mapping(data, source)
+
+
+def save_marker_db(db: MarkerDatabase, path: str | Path) -> None:
+    """Write ``db`` as YAML (loadable by :func:`load_marker_db`)."""
+    Path(path).write_text(yaml.safe_dump(db.to_mapping(), sort_keys=False))
