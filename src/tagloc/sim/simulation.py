@@ -133,14 +133,15 @@ class Simulation:
         Must have a waypoint graph.
     route : list of int
         Node ids to drive through, e.g. from ``world.waypoints.route("2")``.
-    robot : RobotConfig
+    robot : RobotConfig, optional
     lidar : LidarConfig or None
         None: no scans.
     camera : object or None
         A ``tagloc.sim.camera.CeilingCameraConfig``; None: no camera frames.
-    people : PeopleConfig
+    people : PeopleConfig, optional
+        Default: nobody.
     seed : int
-    config : SimConfig
+    config : SimConfig, optional
     follower : PurePursuitConfig or None
         Defaults to the robot's velocity limits.
     """
@@ -149,14 +150,17 @@ class Simulation:
         self,
         world: World,
         route: list[int],
-        robot: RobotConfig = RobotConfig(),
-        lidar: LidarConfig | None = LidarConfig(),
+        robot: RobotConfig | None = None,
+        lidar: LidarConfig | None = None,
         camera=None,
-        people: PeopleConfig = PeopleConfig(),
+        people: PeopleConfig | None = None,
         seed: int = 0,
-        config: SimConfig = SimConfig(),
+        config: SimConfig | None = None,
         follower: PurePursuitConfig | None = None,
     ):
+        robot = robot or RobotConfig()
+        people = people or PeopleConfig()
+        config = config or SimConfig()
         if world.waypoints is None:
             raise ConfigError(f"world {world.name!r} has no waypoint graph to drive on")
         if len(route) < 1:

@@ -69,7 +69,8 @@ class World:
         The inner walls and the rooms behind glass doors, as given.
     marker_ids : ndarray, shape (M,), int
     marker_poses : ndarray, shape (M, 4)
-        x, y, z [m] and yaw [rad] of each ceiling marker in the map frame (marker facing down).
+        x, y, z [m] and yaw [rad] of each ceiling marker in the map frame, facing down; yaw 0 has
+        the printed right edge along map +x (the convention of ``tagloc.markers.database``).
     marker_sizes : ndarray, shape (M,)
         Black-square side [m].
     marker_dictionary : str
@@ -115,11 +116,33 @@ class World:
         """Distance [m] from points ``(..., 2)`` to the nearest blocking segment (doors included)."""
         return point_segment_distance(np.asarray(xy, float), self.segments).min(axis=-1)
 
+    def marker_database(self):
+        """The markers as a :class:`tagloc.markers.database.MarkerDatabase` (frame convention: docs/markers.md)."""
+        from tagloc.markers.database import Marker, MarkerDatabase
+
+        return MarkerDatabase(
+            [
+                Marker(
+                    int(i),
+                    float(x),
+                    float(y),
+                    float(z),
+                    yaw=float(yaw),
+                    size=float(s),
+                    dictionary=self.marker_dictionary,
+                )
+                for i, (x, y, z, yaw), s in zip(self.marker_ids, self.marker_poses, self.marker_sizes, strict=True)
+            ],
+            source=f"world {self.name}",
+        )
+
     def marker_table(self) -> list[dict]:
         """Markers as plain records ``{id, x, y, z, yaw, size}`` (SI units), sorted by id."""
         rows = []
         for i, (x, y, z, yaw), s in zip(self.marker_ids, self.marker_poses, self.marker_sizes, strict=True):
-            rows.append({"id": int(i), "x": float(x), "y": float(y), "z": float(z), "yaw": float(yaw), "size": float(s)})
+            rows.append(
+                {"id": int(i), "x": float(x), "y": float(y), "z": float(z), "yaw": float(yaw), "size": float(s)}
+            )
         return rows
 
 
@@ -241,7 +264,11 @@ def world_from_mapping(data, source: str = "world", base_dir: Path | None = None
         where = f"{source}: obstacles[{k}]"
         o = _record(o, {"name", "kind", "polygon"}, {"polygon"}, where)
         obstacles.append(
-            Obstacle(str(o.get("name", f"obstacle_{k}")), str(o.get("kind", "obstacle")), _points(o["polygon"], f"{where}.polygon", 3))
+            Obstacle(
+                str(o.get("name", f"obstacle_{k}")),
+                str(o.get("kind", "obstacle")),
+                _points(o["polygon"], f"{where}.polygon", 3),
+            )
         )
 
     wall_segs = np.concatenate([polyline_segments(outline, True)] + [polyline_segments(w, False) for w in walls])
@@ -314,7 +341,9 @@ def _markers(spec, ceiling: float, outline: np.ndarray, source: str):
         if not points_in_polygon(np.array([x, y]), outline):
             raise FormatError(f"{where}: marker {mid} at ({x:g}, {y:g}) lies outside the walls")
         if not 0 < z <= ceiling:
-            raise FormatError(f"{where}: marker {mid} at z={z:g} is not between the floor and the {ceiling:g} m ceiling")
+            raise FormatError(
+                f"{where}: marker {mid} at z={z:g} is not between the floor and the {ceiling:g} m ceiling"
+            )
         ids.append(mid)
         poses.append([x, y, z, _number(m.get("yaw", defaults["yaw"]), f"{where}.yaw")])
         sizes.append(size)
@@ -388,3 +417,15 @@ def rasterize(world: World, resolution: float = 0.05, margin: float = 1.0) -> Oc
         ok = grid.in_bounds(r, c)
         data[r[ok], c[ok]] = OCCUPIED
     return OccupancyGrid(data, resolution, grid.origin)
+
+
+def export_map(world: str | World, out_dir: str | Path, resolution: float = 0.05, force: bool = False) -> Path:
+    """Write :func:`rasterize` of ``world`` as ``<out_dir>/<name>.yaml`` + ``.pgm``; returns the YAML path."""
+    from tagloc.maps.grid import save_map
+
+    world = load_world(world) if not isinstance(world, World) else world
+    grid = rasterize(world, resolution)
+    yaml_path = Path(out_dir) / f"{world.name}.yaml"
+    if not force and (yaml_path.exists() or yaml_path.with_suffix(".pgm").exists()):
+        raise ConfigError(f"{yaml_path} exists; pass --force to overwrite it")
+    return save_map(grid, yaml_path)

@@ -1,0 +1,86 @@
+"""``tagloc simulate``: drive a route in a simulated world and write the run's log."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "simulate",
+        help="drive a route in a simulated world; write ground truth, odometry, scans, camera frames",
+        description="Simulate one run and write its log directory (format: docs/sim.md).",
+    )
+    p.add_argument("--world", default="cedri", help="built-in world name or world YAML path [cedri]")
+    p.add_argument("--route", default="1", help="route name (1, 2, 3), 'mapping' (every corridor) or START:GOAL [1]")
+    p.add_argument("--seed", type=int, default=0, help="random seed [0]")
+    p.add_argument("--out", required=True, type=Path, help="run directory to create")
+    p.add_argument("--force", action="store_true", help="replace an existing run directory")
+    p.add_argument("--robot", default="magni", help="robot preset: magni, cheap [magni]")
+    p.add_argument("--lidar", default="ust10lx", help="LiDAR preset: ust10lx, rplidar_a1, none [ust10lx]")
+    p.add_argument(
+        "--camera", default="none", help="ceiling camera: d435i_480, d435i_1080, a camera_info YAML, or none [none]"
+    )
+    p.add_argument("--camera-rate", type=float, default=10.0, help="camera frame rate [Hz] [10]")
+    p.add_argument("--camera-realistic", action="store_true", help="turn on the camera's noise/blur/lighting knobs")
+    p.add_argument("--people", type=int, default=0, help="number of pedestrians [0]")
+    p.add_argument("--people-speed", type=float, default=1.0, help="mean walking speed [m/s] [1.0]")
+    p.add_argument("--see-through-glass", action="store_true", help="LiDAR beams pass glass door panes")
+    p.add_argument("--physics-rate", type=float, default=200.0, help="physics integration rate [Hz] [200]")
+    p.add_argument("--max-duration", type=float, default=900.0, help="stop after this simulated time [s] [900]")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from tagloc.config import config_from_mapping
+    from tagloc.errors import ConfigError
+    from tagloc.sim.log import simulate
+    from tagloc.sim.people import PeopleConfig
+    from tagloc.sim.simulation import SimConfig
+
+    people = config_from_mapping(PeopleConfig, {"count": args.people, "speed": args.people_speed}, "--people")
+    sim_config = config_from_mapping(
+        SimConfig, {"physics_rate_hz": args.physics_rate, "max_duration": args.max_duration}, "--physics-rate"
+    )
+    camera = None
+    if args.camera != "none":
+        from tagloc.sim.camera import CeilingCameraConfig
+        from tagloc.sim.world import load_world
+
+        values = {
+            "camera": args.camera,
+            "rate_hz": args.camera_rate,
+            "dictionary": load_world(args.world).marker_dictionary,
+        }
+        try:
+            camera = CeilingCameraConfig.realistic(**values) if args.camera_realistic else CeilingCameraConfig(**values)
+        except ValueError as exc:
+            raise ConfigError(f"--camera: {exc}") from None
+    summary = simulate(
+        args.out,
+        world=args.world,
+        route=args.route,
+        seed=args.seed,
+        robot=args.robot,
+        lidar=None if args.lidar == "none" else args.lidar,
+        camera=camera,
+        people=people,
+        see_through_glass=args.see_through_glass,
+        sim_config=sim_config,
+        force=args.force,
+        progress=not args.no_progress,
+    )
+    c = summary.counts
+    goal = "reached" if summary.goal_reached else "NOT reached"
+    print(
+        f"{summary.out}: {summary.duration:.1f} s simulated, goal {goal}, "
+        f"{c['ground_truth']} poses, {c['odom']} odom, {c['scans']} scans, {c['camera']} camera frames, "
+        f"{c['waypoints']} waypoints; min clearance {summary.min_clearance:.2f} m, "
+        f"{summary.collision_ticks} collision ticks"
+    )
+    if not summary.camera_rendered:
+        print("note: camera frames were not rendered (no camera configured; see --camera)", file=sys.stderr)
+    return 0 if summary.goal_reached else 1
