@@ -1,0 +1,151 @@
+"""Whole runs: routes to completion, closed-loop steering, people, determinism and the log."""
+
+import math
+
+import numpy as np
+import pytest
+
+from tagloc.cli import main
+from tagloc.errors import ConfigError, InputError
+from tagloc.maps import load_map
+from tagloc.sim.lidar import LidarConfig
+from tagloc.sim.log import load_run, simulate
+from tagloc.sim.people import PeopleConfig
+from tagloc.sim.simulation import GoalReached, Scan, SimConfig, Simulation, WaypointReached
+from tagloc.sim.world import load_world, rasterize
+
+COARSE = SimConfig(physics_rate_hz=50.0)
+
+
+@pytest.fixture(scope="module")
+def cedri():
+    return load_world("cedri")
+
+
+@pytest.mark.parametrize("route", ["1", "2", "3", "mapping"])
+def test_routes_drive_to_completion_without_collision(cedri, route):
+    nodes = cedri.waypoints.route(route)
+    sim = Simulation(cedri, nodes, lidar=None, config=COARSE)
+    events = list(sim.run())
+    assert sim.goal_reached and isinstance(events[-1], GoalReached)
+    assert sim.collision_ticks == 0 and sim.min_clearance > 0.05
+    reached = [e.node_id for e in events if isinstance(e, WaypointReached)]
+    assert reached == nodes
+    goal = cedri.waypoints.poses[cedri.waypoints.index(nodes[-1]), :2]
+    assert np.hypot(*(sim.base_in_map[:2] - goal)) <= sim.follower.config.xy_goal_tolerance
+    length = cedri.waypoints.path_length(nodes)
+    assert length / sim.time <= 1.0 + 1e-9  # never faster than 1 m/s on average
+
+
+def test_closed_loop_steering_follows_the_given_estimate(cedri):
+    # The estimate says the robot is 0.2 m further left (+y) than it is: the robot ends 0.2 m right.
+    nodes = cedri.waypoints.route("0:9")
+    bias = np.array([0.0, 0.2, 0.0])
+    sim = Simulation(cedri, nodes, lidar=None, config=SimConfig(physics_rate_hz=50.0, steer_from="estimate"))
+    while not sim.done:
+        sim.set_estimate(sim.base_in_map + bias)
+        sim.step()
+    goal = cedri.waypoints.poses[cedri.waypoints.index(9), :2]
+    assert sim.goal_reached
+    np.testing.assert_allclose(sim.base_in_map[:2], goal - bias[:2], atol=0.16)
+
+
+def test_people_only_shorten_beams_and_follow_the_seed(cedri):
+    nodes = cedri.waypoints.route("0:7")
+    lidar = LidarConfig(rate_hz=10.0)
+
+    def scans(people):
+        sim = Simulation(cedri, nodes, lidar=lidar, people=people, seed=3, config=COARSE)
+        return np.array([e.ranges for e in sim.run() if isinstance(e, Scan)])
+
+    empty = scans(PeopleConfig())
+    crowd = scans(PeopleConfig(count=8, speed=1.2))
+    again = scans(PeopleConfig(count=8, speed=1.2))
+    assert np.array_equal(crowd, again)
+    both = np.isfinite(empty) & np.isfinite(crowd)
+    # Same seed → same noise draws; a person can only block a beam earlier.
+    assert np.all(crowd[both] <= empty[both] + 1e-6)
+    assert np.count_nonzero(crowd[both] < empty[both] - 0.05) > 100
+
+
+def test_runs_are_byte_identical_for_a_seed(tmp_path):
+    kwargs = dict(route="0:3", people=PeopleConfig(count=3), sim_config=COARSE)
+    a = simulate(tmp_path / "a", seed=7, **kwargs)
+    simulate(tmp_path / "b", seed=7, **kwargs)
+    simulate(tmp_path / "c", seed=8, **kwargs)
+    assert a.goal_reached and a.counts["scans"] > 100
+    names = sorted(p.name for p in (tmp_path / "a").iterdir())
+    assert names == ["ground_truth.npz", "meta.json", "odom.npz", "people.npz", "scans.npz", "waypoints.npz"]
+    for name in names:
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+    assert (tmp_path / "a" / "scans.npz").read_bytes() != (tmp_path / "c" / "scans.npz").read_bytes()
+    run = load_run(tmp_path / "a")
+    assert run.meta["camera_rendered"] is False and "not rendered" in run.meta["camera_note"]
+    assert run.scans["ranges"].shape == (a.counts["scans"], 1081)
+    stamps = run.scans["stamp"]
+    np.testing.assert_allclose(np.diff(stamps), 1 / 40, atol=1 / 50 + 1e-9)
+    assert run.ground_truth["base_in_map"].shape == (a.counts["ground_truth"], 3)
+
+
+def test_failed_run_leaves_nothing_and_existing_run_needs_force(tmp_path, cedri):
+    class Broken(Simulation):
+        def step(self):
+            if self.tick == 100:
+                raise RuntimeError("sensor exploded")
+            return super().step()
+
+    from tagloc.sim.log import record_run
+
+    sim = Broken(cedri, [0, 1], lidar=LidarConfig(), config=COARSE)
+    with pytest.raises(RuntimeError, match="exploded"):
+        record_run(sim, tmp_path / "run", {})
+    assert list(tmp_path.iterdir()) == []
+    simulate(tmp_path / "run", route="0:1", sim_config=COARSE, lidar=None)
+    with pytest.raises(ConfigError, match="exists; pass --force"):
+        simulate(tmp_path / "run", route="0:1", sim_config=COARSE)
+    with pytest.raises(InputError, match="unknown route"):
+        simulate(tmp_path / "other", route="9x")
+    with pytest.raises(ConfigError, match="unknown robot preset"):
+        simulate(tmp_path / "other", robot="tank")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+    summary = simulate(tmp_path / "run", route="0:1", sim_config=COARSE, force=True)
+    assert summary.counts["scans"] > 0
+
+
+def test_cli(tmp_path, capsys):
+    assert main(["world", "export-map", "cedri", "--resolution", "0.1", "--out", str(tmp_path / "map")]) == 0
+    grid = load_map(tmp_path / "map" / "cedri.yaml")
+    assert np.array_equal(grid.data, rasterize(load_world("cedri"), 0.1).data)
+    out = tmp_path / "run"
+    args = ["simulate", "--route", "0:1", "--lidar", "rplidar_a1", "--out", str(out), "--no-progress"]
+    assert main([*args, "--physics-rate", "50"]) == 0
+    assert "goal reached" in capsys.readouterr().out
+    assert main([*args, "--physics-rate", "50"]) == 1
+    assert "exists; pass --force" in capsys.readouterr().err
+    assert main([*args, "--force", "--lidar", "velodyne"]) == 1
+    assert "unknown LiDAR preset 'velodyne'" in capsys.readouterr().err
+    assert main([*args, "--force", "--camera", "gopro"]) == 1
+    assert "gopro: cannot read camera calibration" in capsys.readouterr().err
+    meta = load_run(out).meta
+    assert meta["lidar_preset"] == "rplidar_a1" and math.isclose(meta["lidar"]["rate_hz"], 5.5)
+
+
+def test_camera_frames_show_the_markers_overhead(tmp_path, cedri):
+    import cv2
+
+    from tagloc.sim.camera import CeilingCamera, CeilingCameraConfig
+
+    cfg = CeilingCameraConfig(camera="d435i_480")
+    summary = simulate(tmp_path / "cam", route="0:1", camera=cfg, lidar=None, sim_config=COARSE)
+    run = load_run(tmp_path / "cam")
+    assert summary.camera_rendered and run.meta["camera_rendered"] is True
+    assert len(run.camera_stamps) == summary.counts["camera"] >= 10 * int(summary.duration)
+    np.testing.assert_allclose(np.diff(run.camera_stamps), 0.1, atol=1 / 50 + 1e-9)
+    frame = run.camera_frame(0)
+    assert frame.shape == (480, 640) and frame.dtype == np.uint8
+    detector = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11))
+    corners, ids, _ = detector.detectMarkers(frame)
+    assert ids is not None and ids.ravel().tolist() == [0]
+    # At t = 0 the robot is at the start pose: the corners are where the camera model puts them.
+    expected = CeilingCamera(cfg, cedri.marker_database(), 2.5).expected_corners(run.ground_truth["base_in_map"][0])
+    assert np.abs(corners[0].reshape(4, 2) - expected[0]).max() < 0.5
