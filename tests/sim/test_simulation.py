@@ -149,3 +149,17 @@ def test_camera_frames_show_the_markers_overhead(tmp_path, cedri):
     # At t = 0 the robot is at the start pose: the corners are where the camera model puts them.
     expected = CeilingCamera(cfg, cedri.marker_database(), 2.5).expected_corners(run.ground_truth["base_in_map"][0])
     assert np.abs(corners[0].reshape(4, 2) - expected[0]).max() < 0.5
+
+
+def test_simulator_core_imports_no_matplotlib():
+    import os
+    import subprocess
+    import sys
+
+    from tests.conftest import REPO
+
+    mods = ["tagloc.sim.world", "tagloc.sim.simulation", "tagloc.sim.log", "tagloc.planning.pursuit"]
+    code = f"import importlib, sys\nfor m in {mods!r}: importlib.import_module(m)\nprint('matplotlib' in sys.modules)"
+    env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    assert out.stdout.strip() == "False"
