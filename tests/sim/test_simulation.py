@@ -50,6 +50,19 @@ def test_closed_loop_steering_follows_the_given_estimate(cedri):
     np.testing.assert_allclose(sim.base_in_map[:2], goal - bias[:2], atol=0.16)
 
 
+def test_kidnapped_robot_is_moved_but_odometry_does_not_see_it(cedri):
+    sim = Simulation(cedri, cedri.waypoints.route("0:9"), lidar=None, config=COARSE)
+    for _ in range(100):
+        sim.step()
+    odom_before = sim.robot.base_in_odom
+    sim.teleport([5.0, 0.5, 0.0])
+    np.testing.assert_array_equal(sim.base_in_map, [5.0, 0.5, 0.0])
+    np.testing.assert_array_equal(sim.robot.base_in_odom, odom_before)
+    while not sim.done:
+        sim.step()
+    assert sim.goal_reached
+
+
 def test_people_only_shorten_beams_and_follow_the_seed(cedri):
     nodes = cedri.waypoints.route("0:7")
     lidar = LidarConfig(rate_hz=10.0)
@@ -69,18 +82,23 @@ def test_people_only_shorten_beams_and_follow_the_seed(cedri):
 
 
 def test_runs_are_byte_identical_for_a_seed(tmp_path):
-    kwargs = dict(route="0:3", people=PeopleConfig(count=3), sim_config=COARSE)
+    from tagloc.sim.camera import CeilingCameraConfig
+
+    camera = CeilingCameraConfig.realistic(camera="d435i_480", rate_hz=2.0)
+    kwargs = dict(route="0:3", people=PeopleConfig(count=3), sim_config=COARSE, camera=camera)
     a = simulate(tmp_path / "a", seed=7, **kwargs)
     simulate(tmp_path / "b", seed=7, **kwargs)
     simulate(tmp_path / "c", seed=8, **kwargs)
     assert a.goal_reached and a.counts["scans"] > 100
-    names = sorted(p.name for p in (tmp_path / "a").iterdir())
-    assert names == ["ground_truth.npz", "meta.json", "odom.npz", "people.npz", "scans.npz", "waypoints.npz"]
+    names = sorted(str(p.relative_to(tmp_path / "a")) for p in (tmp_path / "a").rglob("*") if p.is_file())
+    frames = [f"camera/{k:06d}.png" for k in range(a.counts["camera"])]
+    logs = ["ground_truth.npz", "meta.json", "odom.npz", "people.npz", "scans.npz", "waypoints.npz"]
+    assert names == sorted([*frames, "camera.npz", *logs]) and len(frames) > 5
     for name in names:
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
     assert (tmp_path / "a" / "scans.npz").read_bytes() != (tmp_path / "c" / "scans.npz").read_bytes()
     run = load_run(tmp_path / "a")
-    assert run.meta["camera_rendered"] is False and "not rendered" in run.meta["camera_note"]
+    assert run.meta["camera_rendered"] is True and run.meta["camera"]["noise_std"] > 0
     assert run.scans["ranges"].shape == (a.counts["scans"], 1081)
     stamps = run.scans["stamp"]
     np.testing.assert_allclose(np.diff(stamps), 1 / 40, atol=1 / 50 + 1e-9)
@@ -101,6 +119,7 @@ def test_failed_run_leaves_nothing_and_existing_run_needs_force(tmp_path, cedri)
         record_run(sim, tmp_path / "run", {})
     assert list(tmp_path.iterdir()) == []
     simulate(tmp_path / "run", route="0:1", sim_config=COARSE, lidar=None)
+    assert "not rendered" in load_run(tmp_path / "run").meta["camera_note"]
     with pytest.raises(ConfigError, match="exists; pass --force"):
         simulate(tmp_path / "run", route="0:1", sim_config=COARSE)
     with pytest.raises(InputError, match="unknown route"):

@@ -214,6 +214,11 @@ class Simulation:
         est = np.asarray(base_in_map, float)
         self._odom_in_map = compose(est, inverse(self.robot.base_in_odom))
 
+    def teleport(self, base_in_map) -> None:
+        """Move the robot to ``base_in_map`` (3,) at once, at rest: a kidnapping. Odometry does not see it."""
+        self.robot.x, self.robot.y, self.robot.yaw = (float(v) for v in base_in_map)
+        self.robot.v = self.robot.w = 0.0
+
     def steering_pose(self) -> np.ndarray:
         """The pose (3,) the follower steers from: ground truth, or the estimate carried by odometry."""
         if self.config.steer_from == "ground_truth":
