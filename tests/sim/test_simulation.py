@@ -147,6 +147,19 @@ def test_cli(tmp_path, capsys):
     assert "gopro: cannot read camera calibration" in capsys.readouterr().err
     meta = load_run(out).meta
     assert meta["lidar_preset"] == "rplidar_a1" and math.isclose(meta["lidar"]["rate_hz"], 5.5)
+    robot_yaml = tmp_path / "robot.yaml"
+    robot_yaml.write_text("wheel_separation_error: 0.05\nslip_sigma: 0.0\n")
+    cam_yaml = tmp_path / "camera.yaml"
+    cam_yaml.write_text("camera: d435i_480\nrate_hz: 5.0\ncamera_in_base: [0.1, 0.0, 0.3, 0.0, 0.05, 0.0]\n")
+    more = ["--robot", str(robot_yaml), "--camera-config", str(cam_yaml), "--physics-rate", "50", "--force"]
+    assert main([*args, *more]) == 0
+    meta = load_run(out).meta
+    assert meta["robot_preset"] is None and meta["robot"]["wheel_separation_error"] == 0.05
+    assert meta["camera"]["camera_in_base"] == [0.1, 0.0, 0.3, 0.0, 0.05, 0.0] and meta["camera"]["rate_hz"] == 5.0
+    assert meta["outcome"]["counts"]["camera"] == pytest.approx(5.0 * meta["outcome"]["duration"], abs=1.5)
+    robot_yaml.write_text("wheel_base: 0.3\n")
+    assert main([*args, "--robot", str(robot_yaml), "--force"]) == 1
+    assert "unknown parameter(s) wheel_base for RobotConfig" in capsys.readouterr().err
 
 
 def test_camera_frames_show_the_markers_overhead(tmp_path, cedri):

@@ -18,12 +18,17 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed [0]")
     p.add_argument("--out", required=True, type=Path, help="run directory to create")
     p.add_argument("--force", action="store_true", help="replace an existing run directory")
-    p.add_argument("--robot", default="magni", help="robot preset: magni, cheap [magni]")
-    p.add_argument("--lidar", default="ust10lx", help="LiDAR preset: ust10lx, rplidar_a1, none [ust10lx]")
+    p.add_argument("--robot", default="magni", help="robot preset (magni, cheap) or RobotConfig YAML [magni]")
+    p.add_argument(
+        "--lidar", default="ust10lx", help="LiDAR preset (ust10lx, rplidar_a1), LidarConfig YAML, or none [ust10lx]"
+    )
     p.add_argument(
         "--camera", default="none", help="ceiling camera: d435i_480, d435i_1080, a camera_info YAML, or none [none]"
     )
     p.add_argument("--camera-rate", type=float, default=10.0, help="camera frame rate [Hz] [10]")
+    p.add_argument(
+        "--camera-config", type=Path, help="CeilingCameraConfig YAML (mount, tilt, knobs); --camera overrides its model"
+    )
     p.add_argument("--camera-realistic", action="store_true", help="turn on the camera's noise/blur/lighting knobs")
     p.add_argument("--people", type=int, default=0, help="number of pedestrians [0]")
     p.add_argument("--people-speed", type=float, default=1.0, help="mean walking speed [m/s] [1.0]")
@@ -35,7 +40,7 @@ def register(subparsers) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from tagloc.config import config_from_mapping
+    from tagloc.config import config_from_mapping, load_config
     from tagloc.errors import ConfigError
     from tagloc.sim.log import simulate
     from tagloc.sim.people import PeopleConfig
@@ -46,17 +51,20 @@ def _run(args: argparse.Namespace) -> int:
         SimConfig, {"physics_rate_hz": args.physics_rate, "max_duration": args.max_duration}, "--physics-rate"
     )
     camera = None
-    if args.camera != "none":
+    if args.camera != "none" or args.camera_config is not None:
         from tagloc.sim.camera import CeilingCameraConfig
         from tagloc.sim.world import load_world
 
-        values = {
-            "camera": args.camera,
-            "rate_hz": args.camera_rate,
-            "dictionary": load_world(args.world).marker_dictionary,
-        }
         try:
-            camera = CeilingCameraConfig.realistic(**values) if args.camera_realistic else CeilingCameraConfig(**values)
+            if args.camera_config is not None:
+                camera = load_config(CeilingCameraConfig, args.camera_config)
+                if args.camera != "none":
+                    camera = camera.replace(camera=args.camera)
+            else:
+                values = {"camera": args.camera, "rate_hz": args.camera_rate}
+                values["dictionary"] = load_world(args.world).marker_dictionary
+                make = CeilingCameraConfig.realistic if args.camera_realistic else CeilingCameraConfig
+                camera = make(**values)
         except ValueError as exc:
             raise ConfigError(f"--camera: {exc}") from None
     summary = simulate(

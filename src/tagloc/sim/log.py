@@ -32,10 +32,11 @@ from pathlib import Path
 
 import numpy as np
 
+from tagloc.config import load_config
 from tagloc.errors import ConfigError, FormatError
-from tagloc.sim.lidar import LidarConfig, lidar_preset
+from tagloc.sim.lidar import LIDAR_PRESETS, LidarConfig, lidar_preset
 from tagloc.sim.people import PeopleConfig
-from tagloc.sim.robot import RobotConfig, robot_preset
+from tagloc.sim.robot import ROBOT_PRESETS, RobotConfig, robot_preset
 from tagloc.sim.simulation import (
     CameraFrame,
     GoalReached,
@@ -230,6 +231,13 @@ def _record(sim: Simulation, tmp: Path, meta: dict, progress: bool) -> RunSummar
     )
 
 
+def _preset_or_file(spec, cls, preset):
+    """A config from a preset name, a YAML file of its keys (``*.yaml``/``*.yml``), or the config itself."""
+    if isinstance(spec, str) and spec.endswith((".yaml", ".yml")):
+        return load_config(cls, spec)
+    return preset(spec) if isinstance(spec, str) else spec
+
+
 def simulate(
     out: str | Path,
     world: str | World = "cedri",
@@ -257,7 +265,8 @@ def simulate(
         every corridor) or ``START:GOAL`` node ids.
     seed : int
     robot, lidar : str or config
-        Presets by name (``magni``/``cheap``; ``ust10lx``/``rplidar_a1``) or configs; lidar None: no scans.
+        Presets by name (``magni``/``cheap``; ``ust10lx``/``rplidar_a1``), YAML files of config keys
+        (``*.yaml``), or configs; lidar None: no scans.
     camera : CeilingCameraConfig or None
         None: no camera frames (``meta.json`` says so).
     people : PeopleConfig, optional
@@ -276,8 +285,8 @@ def simulate(
     if world_obj.waypoints is None:
         raise ConfigError(f"world {world_obj.name!r} has no waypoint graph, so it has no routes")
     nodes = world_obj.waypoints.route(route)
-    robot_cfg = robot_preset(robot) if isinstance(robot, str) else robot
-    lidar_cfg = lidar_preset(lidar) if isinstance(lidar, str) else lidar
+    robot_cfg = _preset_or_file(robot, RobotConfig, robot_preset)
+    lidar_cfg = _preset_or_file(lidar, LidarConfig, lidar_preset)
     if lidar_cfg is not None and see_through_glass:
         lidar_cfg = dataclasses.replace(lidar_cfg, see_through_glass=True)
     people = people or PeopleConfig()
@@ -289,9 +298,9 @@ def simulate(
         "route_nodes": nodes,
         "seed": int(seed),
         "start_pose": sim.base_in_map,
-        "robot_preset": robot if isinstance(robot, str) else None,
+        "robot_preset": robot if isinstance(robot, str) and robot in ROBOT_PRESETS else None,
         "robot": robot_cfg,
-        "lidar_preset": lidar if isinstance(lidar, str) else None,
+        "lidar_preset": lidar if isinstance(lidar, str) and lidar in LIDAR_PRESETS else None,
         "lidar": lidar_cfg,
         "camera": camera,
         "camera_rendered": camera is not None,

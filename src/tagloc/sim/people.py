@@ -67,6 +67,7 @@ class People:
                 pts = self._poses[a] + t * (self._poses[b] - self._poses[a])
                 room = max(0.0, float(world.clearance(pts).min()) - config.radius - 0.05)
                 self._room[(a, b)] = self._room[(b, a)] = room
+        self._circles = None
         self.a = np.zeros(n, np.int64)
         self.b = np.zeros(n, np.int64)
         self.s = np.zeros(n)
@@ -87,30 +88,38 @@ class People:
         return float(np.hypot(*(self._poses[b] - self._poses[a])))
 
     def _xy(self, k: int) -> np.ndarray:
-        a, b = int(self.a[k]), int(self.b[k])
+        return self._positions(np.array([k]))[0]
+
+    def _positions(self, idx: np.ndarray) -> np.ndarray:
+        """Positions (len(idx), 2) [m] of the people ``idx``."""
+        a, b = self.a[idx], self.b[idx]
         d = self._poses[b] - self._poses[a]
-        length = max(float(np.hypot(*d)), 1e-9)
-        normal = np.array([d[1], -d[0]]) / length
-        offset = self.side[k] * min(self.config.lateral_offset, self._room[(a, b)])
-        return self._poses[a] + d * (self.s[k] / length) + offset * normal
+        length = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
+        normal = np.stack([d[:, 1], -d[:, 0]], axis=-1) / length[:, None]
+        room = np.array([self._room[(int(i), int(j))] for i, j in zip(a, b, strict=True)])
+        offset = self.side[idx] * np.minimum(self.config.lateral_offset, room)
+        return self._poses[a] + d * (self.s[idx] / length)[:, None] + offset[:, None] * normal
 
     def advance(self, dt: float) -> None:
         """Walk everyone forward by ``dt`` [s]."""
-        for k in range(len(self.s)):
-            go = self.speed[k] * dt
+        if not len(self.s):
+            return
+        self.s += self.speed * dt
+        self._circles = None
+        lengths = np.hypot(*(self._poses[self.b] - self._poses[self.a]).T)
+        for k in np.flatnonzero(self.s >= lengths):
             while True:
                 a, b = int(self.a[k]), int(self.b[k])
-                rest = self._length(a, b) - self.s[k]
-                if go < rest:
-                    self.s[k] += go
+                over = self.s[k] - self._length(a, b)
+                if over < 0:
                     break
-                go -= rest
                 options = [j for j in self._adj[b] if j != a] or [a]
-                self.a[k], self.b[k], self.s[k] = b, options[int(self._rng.integers(len(options)))], 0.0
+                self.a[k], self.b[k], self.s[k] = b, options[int(self._rng.integers(len(options)))], over
 
     def circles(self) -> np.ndarray:
         """Current people (C, 3): x, y [m] in the map frame and radius [m]."""
-        if not len(self.s):
-            return np.zeros((0, 3))
-        xy = np.array([self._xy(k) for k in range(len(self.s))])
-        return np.concatenate([xy, np.full((len(xy), 1), self.config.radius)], axis=1)
+        if self._circles is None:
+            n = len(self.s)
+            xy = self._positions(np.arange(n)) if n else np.zeros((0, 2))
+            self._circles = np.concatenate([xy, np.full((n, 1), self.config.radius)], axis=1)
+        return self._circles
