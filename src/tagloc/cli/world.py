@@ -113,7 +113,7 @@ def draw_world(world, out: Path, routes: list[str] = (), dpi: int = 150) -> None
             x, y = graph.poses[graph.names.index("narrow_door"), :2]
             ax.annotate(
                 "narrow door",
-                xy=(x + 0.1, y + 0.3),
+                xy=(x + 0.15, y + 0.25),
                 xytext=(x + 2.2, y - 1.4),
                 fontsize=8,
                 zorder=9,
