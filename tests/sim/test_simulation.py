@@ -195,3 +195,17 @@ def test_simulator_core_imports_no_matplotlib():
     env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
     assert out.stdout.strip() == "False"
+
+
+def test_replanning_from_a_wrong_estimate_sends_the_robot_elsewhere(cedri):
+    # As in the dissertation's scenario 3: planning from a bad estimate picks the wrong route.
+    graph = cedri.waypoints
+    sim = Simulation(cedri, [0], lidar=None, config=SimConfig(physics_rate_hz=50.0, steer_from="estimate"))
+    sim.step()
+    assert graph.plan([9.9, 0.3], 3) == [7, 5, 3]
+    sim.set_route(graph.plan([0.2, -0.1], 5))
+    assert sim.route == [0, 1, 3, 5]
+    events = list(sim.run())
+    reached = [(e.index, e.node_id) for e in events if isinstance(e, WaypointReached)]
+    assert reached == [(0, 0), (1, 1), (2, 3), (3, 5)]
+    assert sim.goal_reached and np.hypot(*(sim.base_in_map[:2] - [8.5, 0.0])) < 0.16

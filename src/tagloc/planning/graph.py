@@ -98,6 +98,16 @@ class WaypointGraph:
             path.append(prev[path[-1]])
         return [int(self.ids[i]) for i in reversed(path)]
 
+    def nearest(self, xy) -> int:
+        """Id of the node nearest to the point ``xy`` (2,) [m, map frame]."""
+        xy = np.asarray(xy, float)
+        return int(self.ids[np.argmin(np.hypot(*(self.poses[:, :2] - xy).T))])
+
+    def plan(self, xy, goal_id: int) -> list[int]:
+        """Dijkstra route from the node nearest ``xy`` (2,) [m] to ``goal_id``, as ``/robot_cedri`` plans
+        from the ``/amcl_pose`` estimate."""
+        return self.shortest_path(self.nearest(xy), goal_id)
+
     def path_length(self, node_ids: list[int]) -> float:
         """Euclidean length [m] of the polyline through ``node_ids``."""
         xy = self.poses[[self.index(i) for i in node_ids], :2]

@@ -175,6 +175,7 @@ class Simulation:
             follower = PurePursuitConfig(max_vel_x=robot.max_vel_x, max_vel_theta=robot.max_vel_theta)
         graph = world.waypoints
         self.follower = PurePursuit(graph.poses[[graph.index(i) for i in self.route], :2], follower)
+        self._first = 0
         self.lidar = Lidar(lidar, world) if lidar is not None else None
         self.camera = None
         if camera is not None:
@@ -213,6 +214,23 @@ class Simulation:
         """Tell the follower where the robot is now (3,) [map frame], as amcl's map→odom would."""
         est = np.asarray(base_in_map, float)
         self._odom_in_map = compose(est, inverse(self.robot.base_in_odom))
+
+    def set_route(self, route: list[int]) -> None:
+        """Drive through the nodes ``route`` from where the follower thinks the robot is now.
+
+        Re-planning, as ``/robot_cedri`` does for a new goal: e.g.
+        ``sim.set_route(graph.plan(estimate[:2], goal))``. :class:`WaypointReached` indices then
+        refer to this route; its first node is not taken as reached at once.
+        """
+        graph = self.world.waypoints
+        nodes = [int(i) for i in route]
+        if not nodes:
+            raise ConfigError("a route needs at least one waypoint")
+        points = graph.poses[[graph.index(i) for i in nodes], :2]
+        self.route = nodes
+        self.follower = PurePursuit(np.vstack([self.steering_pose()[:2], points]), self.follower.config)
+        self._first = 1
+        self.done = self.goal_reached = False
 
     def teleport(self, base_in_map) -> None:
         """Move the robot to ``base_in_map`` (3,) at once, at rest: a kidnapping. Odometry does not see it."""
@@ -260,7 +278,8 @@ class Simulation:
             v, w, reached = self.follower.command(self.steering_pose())
             self._cmd = (v, w)
             for k in reached:
-                events.append(WaypointReached(t, k, self.route[k], robot.base_in_world))
+                i = k - self._first
+                events.append(WaypointReached(t, i, self.route[i], robot.base_in_world))
         if self.follower.done and abs(robot.v) < 1e-3 and abs(robot.w) < 1e-3:
             self.done = self.goal_reached = True
             events.append(GoalReached(t, robot.base_in_world))
