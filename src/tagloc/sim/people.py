@@ -1,8 +1,10 @@
 """Pedestrians who walk along the corridors (the waypoint graph's edges).
 
 Each person walks an edge at their own speed, offset to one side by a fixed lateral offset
-(shrunk where the corridor is narrow, so nobody walks through a door jamb), and at each node
-picks the next edge at random, turning back only at dead ends. The LiDAR sees them as
+(shrunk where the corridor is narrow, so nobody walks through a door jamb; eased to the centre
+line over the last metre before a node, so paths are continuous), and at each node
+picks the next edge at random (from a stream of its own), turning back only at dead ends. They
+walk lazily: :meth:`People.advance` adds time, :meth:`People.circles` catches up. The LiDAR sees them as
 circles; the map does not have them. Deterministic for the ``rng`` given.
 """
 
@@ -15,6 +17,8 @@ import numpy as np
 from tagloc.config import check_range
 from tagloc.errors import ConfigError
 from tagloc.sim.world import World
+
+_RAMP = 1.0
 
 
 @dataclass(frozen=True)
@@ -53,21 +57,21 @@ class People:
 
     def __init__(self, config: PeopleConfig, world: World, rng: np.random.Generator, avoid_xy=(0.0, 0.0)):
         self.config = config
-        self._rng = rng
         n = config.count
         graph = world.waypoints
         if n and (graph is None or len(graph.edges) == 0):
             raise ConfigError(f"world {world.name!r} has no waypoint graph for people to walk on")
         self._poses = graph.poses[:, :2] if n else np.zeros((0, 2))
         self._adj = [[j for j, _ in row] for row in graph.neighbours()] if n else []
-        self._room = {}
+        self._room = np.zeros((len(self._poses), len(self._poses)))
         if n:
             for a, b in graph.edges.tolist():
                 t = np.linspace(0.0, 1.0, 25)[:, None]
                 pts = self._poses[a] + t * (self._poses[b] - self._poses[a])
                 room = max(0.0, float(world.clearance(pts).min()) - config.radius - 0.05)
-                self._room[(a, b)] = self._room[(b, a)] = room
+                self._room[a, b] = self._room[b, a] = room
         self._circles = None
+        self._pending = 0.0
         self.a = np.zeros(n, np.int64)
         self.b = np.zeros(n, np.int64)
         self.s = np.zeros(n)
@@ -83,6 +87,8 @@ class People:
                 self.a[k], self.b[k], self.s[k] = a, b, s
                 if np.hypot(*(self._xy(k) - avoid)) >= config.min_start_distance:
                     break
+        # One stream per person for the turns, so that their order in time does not matter.
+        self._turn_rngs = [np.random.default_rng(int(s)) for s in rng.integers(0, 2**63 - 1, size=n)]
 
     def _length(self, a: int, b: int) -> float:
         return float(np.hypot(*(self._poses[b] - self._poses[a])))
@@ -96,14 +102,17 @@ class People:
         d = self._poses[b] - self._poses[a]
         length = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
         normal = np.stack([d[:, 1], -d[:, 0]], axis=-1) / length[:, None]
-        room = np.array([self._room[(int(i), int(j))] for i, j in zip(a, b, strict=True)])
-        offset = self.side[idx] * np.minimum(self.config.lateral_offset, room)
+        # Full offset from 1 m into an edge to 1 m before its end, and on the centre line at nodes.
+        ramp = np.clip(np.minimum(self.s[idx], length - self.s[idx]) / _RAMP, 0.0, 1.0)
+        offset = self.side[idx] * np.minimum(self.config.lateral_offset, self._room[a, b]) * ramp
         return self._poses[a] + d * (self.s[idx] / length)[:, None] + offset[:, None] * normal
 
     def advance(self, dt: float) -> None:
-        """Walk everyone forward by ``dt`` [s]."""
-        if not len(self.s):
-            return
+        """Walk everyone forward by ``dt`` [s] (done lazily, when :meth:`circles` is next asked for)."""
+        self._pending += dt
+
+    def _walk(self) -> None:
+        dt, self._pending = self._pending, 0.0
         self.s += self.speed * dt
         self._circles = None
         lengths = np.hypot(*(self._poses[self.b] - self._poses[self.a]).T)
@@ -114,10 +123,13 @@ class People:
                 if over < 0:
                     break
                 options = [j for j in self._adj[b] if j != a] or [a]
-                self.a[k], self.b[k], self.s[k] = b, options[int(self._rng.integers(len(options)))], over
+                turn = int(self._turn_rngs[k].integers(len(options)))
+                self.a[k], self.b[k], self.s[k] = b, options[turn], over
 
     def circles(self) -> np.ndarray:
         """Current people (C, 3): x, y [m] in the map frame and radius [m]."""
+        if self._pending > 0.0 and len(self.s):
+            self._walk()
         if self._circles is None:
             n = len(self.s)
             xy = self._positions(np.arange(n)) if n else np.zeros((0, 2))
