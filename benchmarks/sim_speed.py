@@ -2,7 +2,8 @@
 
 Drives route 2 of ``cedri`` (the longest of the three) from ground truth with the UST-10LX at
 40 Hz (1081 beams), odometry at 50 Hz on a 200 Hz physics clock, and the ceiling camera at
-10 Hz: none, 640×480 and 1920×1080; plus a run with 10 people. Prints a table and writes JSON.
+10 Hz: none, 640×480 and 1920×1080; plus a run with 10 people. Prints a table and writes JSON
+with the factor by wall time and by this process's CPU time (fairer on a shared machine).
 
     python benchmarks/sim_speed.py [--route 2] [--out benchmarks/results/sim_speed.json]
 """
@@ -42,14 +43,17 @@ def run_case(world, nodes, camera, people, seed=0) -> dict:
         world, nodes, robot_preset("magni"), lidar_preset("ust10lx"), cam, PeopleConfig(count=people), seed
     )
     counts: dict[str, int] = {}
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     for ev in sim.run():
         counts[type(ev).__name__] = counts.get(type(ev).__name__, 0) + 1
     wall = time.perf_counter() - start
+    cpu = time.process_time() - cpu_start
     return {
         "sim_seconds": sim.time,
         "wall_seconds": wall,
+        "cpu_seconds": cpu,
         "realtime_factor": sim.time / wall,
+        "realtime_factor_cpu": sim.time / cpu,
         "events": dict(sorted(counts.items())),
         "goal_reached": sim.goal_reached,
     }
@@ -65,11 +69,14 @@ def main() -> None:
     nodes = world.waypoints.route(args.route)
     run_case(world, world.waypoints.route("0:1"), "d435i_480", 1)  # compile numba kernels, warm caches
     results = {}
-    print(f"{'case':42s} {'sim s':>7s} {'wall s':>7s} {'× real time':>12s}")
+    print(f"{'case':42s} {'sim s':>7s} {'wall s':>7s} {'cpu s':>7s} {'× real (wall)':>14s} {'× real (cpu)':>13s}")
     for name, case in CASES.items():
         r = run_case(world, nodes, **case)
         results[name] = r
-        print(f"{name:42s} {r['sim_seconds']:7.1f} {r['wall_seconds']:7.2f} {r['realtime_factor']:12.1f}")
+        print(
+            f"{name:42s} {r['sim_seconds']:7.1f} {r['wall_seconds']:7.2f} {r['cpu_seconds']:7.2f} "
+            f"{r['realtime_factor']:14.1f} {r['realtime_factor_cpu']:13.1f}"
+        )
     report = {
         "benchmark": "sim_speed",
         "world": "cedri",
