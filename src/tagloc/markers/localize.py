@@ -1,0 +1,314 @@
+"""Robot pose from ceiling markers (the dissertation's Algorithm 1, with gating and a covariance).
+
+For each detected marker: look it up in the database, solve its pose, gate it, and turn it into
+``base_in_map`` in SE(2) with a covariance. Two solvers:
+
+- ``ippe``: IPPE_SQUARE gives ``marker_in_camera``; Algorithm 1 gives
+  ``base_in_map = marker_in_map ∘ marker_in_camera⁻¹ ∘ camera_in_base⁻¹``, projected to SE(2).
+  Of IPPE's two solutions the one whose marker normal agrees with the known camera tilt is used
+  when the marker is horizontal (ceiling), else the one with the lower reprojection error.
+- ``planar``: the robot's 3 DoF fitted directly to the corners (:func:`~tagloc.markers.pose.solve_planar`).
+
+With several markers accepted, ``closest`` keeps the nearest one (the dissertation's rule) and
+``fused`` combines all (a joint planar fit, or the information-weighted mean for ``ippe``).
+
+Covariance model (diagonal in map; ``d`` camera–marker distance [m], ``h`` its vertical part,
+``theta`` viewing angle, ``e`` RMS reprojection error [px], ``f`` focal length [px], ``s`` marker
+side [px], ``sigma_eff² = sigma_px² + e²``)::
+
+    var_xy  = sigma_xy_min² + (d · sigma_eff / (2 f cos theta))² + (h · sigma_tilt)²  [+ ippe: (d · k · sigma_eff · f / s²)²]
+    var_yaw = sigma_yaw_min² + (sigma_eff / (s cos theta))²
+
+The ``ippe`` term models its noisy marker tilt, which moves the camera sideways by ``d`` times the
+tilt error; ``k = ippe_rotation_gain``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+from tagloc.config import check_range
+from tagloc.geometry import wrap_angle
+from tagloc.markers.camera import CameraModel
+from tagloc.markers.database import Marker, MarkerDatabase
+from tagloc.markers.detection import Detection, MarkerDetector
+from tagloc.markers.pose import MarkerPose, base_from_marker, solve_ippe, solve_planar
+from tagloc.markers.se3 import invert, se2_from_transform, transform_from_se2, transform_from_xyzrpy
+
+SOLVERS = ("planar", "ippe")
+COMBINE = ("fused", "closest")
+#: Rejection reasons, in the order they are checked.
+REASONS = ("unknown_id", "image_edge", "solver_failed", "reprojection", "ambiguity", "viewing_angle")
+
+
+@dataclass(frozen=True)
+class MarkerLocalizerConfig:
+    """Gating thresholds and covariance model of marker fixes.
+
+    Parameters
+    ----------
+    solver : str
+        ``planar`` or ``ippe``.
+    combine : str
+        ``fused`` or ``closest``.
+    max_viewing_angle : float
+        Reject a marker seen more obliquely than this [rad] (angle between its normal and the line of sight).
+    edge_margin : float
+        Reject a marker with a corner closer than this to the image border [px].
+    max_reprojection_error : float
+        Reject a fit whose RMS reprojection error exceeds this [px].
+    max_ambiguity_ratio : float
+        ``ippe``: reject when the two IPPE solutions fit about equally well (ratio above this) and
+        differ by more than ``ambiguity_min_angle``.
+    ambiguity_min_angle : float
+        [rad]; see above.
+    sigma_px, sigma_xy_min, sigma_yaw_min, sigma_tilt, ippe_rotation_gain : float
+        Covariance model (module docstring): corner noise [px], floors [m], [rad], unmodelled
+        camera tilt [rad], and the IPPE rotation-noise gain.
+    """
+
+    solver: str = "planar"
+    combine: str = "fused"
+    max_viewing_angle: float = math.radians(40.0)
+    edge_margin: float = 4.0
+    max_reprojection_error: float = 2.0
+    max_ambiguity_ratio: float = 0.9
+    ambiguity_min_angle: float = math.radians(5.0)
+    sigma_px: float = 0.1
+    sigma_xy_min: float = 0.005
+    sigma_yaw_min: float = 0.003
+    sigma_tilt: float = math.radians(0.5)
+    ippe_rotation_gain: float = 1.0
+
+    def __post_init__(self):
+        if self.solver not in SOLVERS:
+            raise ValueError(f"solver={self.solver!r} is not one of {', '.join(SOLVERS)}")
+        if self.combine not in COMBINE:
+            raise ValueError(f"combine={self.combine!r} is not one of {', '.join(COMBINE)}")
+        check_range("max_viewing_angle", self.max_viewing_angle, 0.0, math.pi / 2)
+        check_range("edge_margin", self.edge_margin, 0.0)
+        check_range("max_reprojection_error", self.max_reprojection_error, 0.0)
+        check_range("max_ambiguity_ratio", self.max_ambiguity_ratio, 0.0, 1.0)
+        check_range("ambiguity_min_angle", self.ambiguity_min_angle, 0.0, math.pi)
+        for name in ("sigma_px", "sigma_xy_min", "sigma_yaw_min", "sigma_tilt", "ippe_rotation_gain"):
+            check_range(name, getattr(self, name), 0.0)
+
+
+@dataclass(frozen=True)
+class MarkerObservation:
+    """One detected marker after solving and gating.
+
+    ``base_in_map`` (3,) and ``cov`` (3, 3) are set for an accepted marker; ``marker_in_camera``
+    (4, 4) whenever a pose could be solved. ``reason`` is "" for an accepted marker, else one of
+    :data:`REASONS`. ``distance`` [m], ``viewing_angle`` [rad] and ``reprojection_error`` [px] are
+    NaN when not computed.
+    """
+
+    detection: Detection
+    marker: Marker | None
+    accepted: bool
+    reason: str
+    marker_in_camera: np.ndarray | None = None
+    ippe: MarkerPose | None = None
+    base_in_map: np.ndarray | None = None
+    cov: np.ndarray | None = None
+    distance: float = float("nan")
+    viewing_angle: float = float("nan")
+    reprojection_error: float = float("nan")
+
+
+@dataclass(frozen=True)
+class MarkerFix:
+    """The robot pose from the accepted markers of one image.
+
+    Attributes
+    ----------
+    base_in_map : ndarray (3,)
+        ``[x, y, yaw]`` [m, m, rad].
+    cov : ndarray (3, 3)
+        Covariance [m², rad²].
+    marker_ids : tuple of int
+        Markers used.
+    """
+
+    base_in_map: np.ndarray
+    cov: np.ndarray
+    marker_ids: tuple[int, ...]
+
+
+def _as_transform(camera_in_base) -> np.ndarray:
+    a = np.asarray(camera_in_base, float)
+    if a.shape == (4, 4):
+        return a
+    if a.shape == (6,):
+        return transform_from_xyzrpy(*a)
+    raise ValueError(f"camera_in_base must be a 4x4 transform or (x, y, z, roll, pitch, yaw), got shape {a.shape}")
+
+
+def viewing_geometry(marker_in_camera) -> tuple[float, float]:
+    """Distance [m] from the camera to the marker centre and viewing angle [rad] (0 = head-on)."""
+    t = np.asarray(marker_in_camera, float)
+    pos = t[:3, 3]
+    d = float(np.linalg.norm(pos))
+    cos_a = float(np.clip(-(t[:3, 2] @ pos) / max(d, 1e-12), -1.0, 1.0))
+    return d, math.acos(cos_a)
+
+
+class MarkerLocalizer:
+    """Turns detections into gated robot-pose fixes, counting the reasons for every rejection.
+
+    Parameters
+    ----------
+    config : MarkerLocalizerConfig
+    camera : CameraModel
+    camera_in_base : ndarray (4, 4) or (6,)
+        Optical frame in base_link (4×4, or x, y, z [m], roll, pitch, yaw [rad]).
+    markers : MarkerDatabase
+    detector : MarkerDetector, optional
+        Used by :meth:`locate`.
+    """
+
+    def __init__(
+        self,
+        config: MarkerLocalizerConfig,
+        camera: CameraModel,
+        camera_in_base,
+        markers: MarkerDatabase,
+        detector: MarkerDetector | None = None,
+    ):
+        self.config = config
+        self.camera = camera
+        self.camera_in_base = _as_transform(camera_in_base)
+        self.markers = markers
+        self.detector = detector
+        self.rejections: Counter[str] = Counter()
+        self.accepted = 0
+
+    # ------------------------------------------------------------ covariance
+    def covariance(self, distance, height, viewing_angle, reprojection_error, side_px) -> np.ndarray:
+        """Covariance (3, 3) of a one-marker fix (module docstring)."""
+        cfg = self.config
+        f = (self.camera.fx + self.camera.fy) / 2.0
+        cos_t = max(math.cos(viewing_angle), 0.05)
+        sig2 = cfg.sigma_px**2 + reprojection_error**2
+        var_xy = cfg.sigma_xy_min**2 + sig2 * (distance / (2.0 * f * cos_t)) ** 2 + (height * cfg.sigma_tilt) ** 2
+        if cfg.solver == "ippe":
+            var_xy += sig2 * (distance * cfg.ippe_rotation_gain * f / max(side_px, 1.0) ** 2) ** 2
+        var_yaw = cfg.sigma_yaw_min**2 + sig2 / (max(side_px, 1.0) * cos_t) ** 2
+        return np.diag([var_xy, var_xy, var_yaw])
+
+    # ------------------------------------------------------------ one marker
+    def _choose_ippe(self, pose: MarkerPose, marker: Marker) -> np.ndarray:
+        normal_in_map = marker.marker_in_map()[:3, 2]
+        if np.hypot(normal_in_map[0], normal_in_map[1]) > 1e-6:
+            return pose.marker_in_camera
+        # Horizontal marker: its normal in the camera frame does not depend on the robot pose.
+        expected = self.camera_in_base[:3, :3].T @ normal_in_map
+        a = pose.marker_in_camera[:3, 2] @ expected
+        b = pose.alternative[:3, 2] @ expected
+        return pose.marker_in_camera if a >= b else pose.alternative
+
+    def observe_one(self, det: Detection) -> MarkerObservation:
+        """Solve and gate one detection (does not update the counters)."""
+        cfg, cam = self.config, self.camera
+        marker = self.markers.get(det.id)
+        if marker is None:
+            return MarkerObservation(det, None, False, "unknown_id")
+        c = det.corners
+        m = cfg.edge_margin
+        if (
+            np.any(c[:, 0] < m - 0.5)
+            or np.any(c[:, 1] < m - 0.5)
+            or np.any(c[:, 0] > cam.width - 0.5 - m)
+            or np.any(c[:, 1] > cam.height - 0.5 - m)
+        ):
+            return MarkerObservation(det, marker, False, "image_edge")
+        try:
+            ippe = solve_ippe(cam, c, marker.size)
+        except ValueError:
+            return MarkerObservation(det, marker, False, "solver_failed")
+        marker_in_map = marker.marker_in_map()
+        if cfg.solver == "ippe":
+            marker_in_camera = self._choose_ippe(ippe, marker)
+            base_in_map = se2_from_transform(base_from_marker(marker_in_map, marker_in_camera, self.camera_in_base))
+            error = ippe.error if marker_in_camera is ippe.marker_in_camera else ippe.alternative_error
+        else:
+            sol = solve_planar(cam, self.camera_in_base, marker.corners_in_map(), c)
+            if sol is None:
+                return MarkerObservation(det, marker, False, "solver_failed", ippe=ippe)
+            base_in_map, error = sol.base_in_map, sol.error
+            marker_in_camera = invert(transform_from_se2(base_in_map) @ self.camera_in_base) @ marker_in_map
+        distance, angle = viewing_geometry(marker_in_camera)
+        common = dict(
+            marker_in_camera=marker_in_camera,
+            ippe=ippe,
+            distance=distance,
+            viewing_angle=angle,
+            reprojection_error=error,
+        )
+        if not error <= cfg.max_reprojection_error:
+            return MarkerObservation(det, marker, False, "reprojection", **common)
+        if (
+            cfg.solver == "ippe"
+            and ippe.ambiguity_ratio > cfg.max_ambiguity_ratio
+            and ippe.flip_angle > cfg.ambiguity_min_angle
+        ):
+            return MarkerObservation(det, marker, False, "ambiguity", **common)
+        if angle > cfg.max_viewing_angle:
+            return MarkerObservation(det, marker, False, "viewing_angle", **common)
+        height = abs(marker_in_camera[2, 3])
+        cov = self.covariance(distance, height, angle, error, det.side_px)
+        return MarkerObservation(det, marker, True, "", base_in_map=base_in_map, cov=cov, **common)
+
+    # ------------------------------------------------------------ several
+    def observe(self, detections) -> tuple[list[MarkerObservation], MarkerFix | None]:
+        """Gate all detections of one image and combine the accepted ones; updates the counters."""
+        obs = [self.observe_one(d) for d in detections]
+        for o in obs:
+            if o.accepted:
+                self.accepted += 1
+            else:
+                self.rejections[o.reason] += 1
+        return obs, self.combine([o for o in obs if o.accepted])
+
+    def combine(self, accepted: list[MarkerObservation]) -> MarkerFix | None:
+        """One fix from accepted observations (``closest`` or ``fused``)."""
+        if not accepted:
+            return None
+        closest = min(accepted, key=lambda o: o.distance)
+        if self.config.combine == "closest" or len(accepted) == 1:
+            return MarkerFix(closest.base_in_map, closest.cov, (closest.marker.id,))
+        ids = tuple(o.marker.id for o in accepted)
+        # The unmodelled tilt is common to all markers of one image: it does not average out.
+        tilt = [np.diag([1.0, 1.0, 0.0]) * (o.marker_in_camera[2, 3] * self.config.sigma_tilt) ** 2 for o in accepted]
+        weights = [np.linalg.inv(o.cov - t) for o, t in zip(accepted, tilt, strict=True)]
+        info = sum(weights)
+        cov = np.linalg.inv(info) + sum(tilt) / len(tilt)
+        if self.config.solver == "planar":
+            corners = np.concatenate([o.marker.corners_in_map() for o in accepted])
+            pixels = np.concatenate([o.detection.corners for o in accepted])
+            sol = solve_planar(self.camera, self.camera_in_base, corners, pixels, initial=closest.base_in_map)
+            if sol is not None and sol.error <= self.config.max_reprojection_error:
+                return MarkerFix(sol.base_in_map, cov, ids)
+            return MarkerFix(closest.base_in_map, closest.cov, (closest.marker.id,))
+        xy = np.linalg.solve(
+            info[:2, :2], sum(w[:2, :2] @ o.base_in_map[:2] for w, o in zip(weights, accepted, strict=True))
+        )
+        wy = np.array([w[2, 2] for w in weights])
+        yaws = np.array([o.base_in_map[2] for o in accepted])
+        yaw = math.atan2(np.sum(wy * np.sin(yaws)), np.sum(wy * np.cos(yaws)))
+        return MarkerFix(np.array([xy[0], xy[1], wrap_angle(yaw)]), cov, ids)
+
+    def locate(self, image, source: str = "image") -> tuple[list[MarkerObservation], MarkerFix | None]:
+        """Detect, gate and combine in one image (needs ``detector``)."""
+        if self.detector is None:
+            raise ValueError("MarkerLocalizer.locate needs a detector")
+        return self.observe(self.detector.detect(image, source))
+
+    def rejection_summary(self) -> dict[str, int]:
+        """Counts of accepted markers and of each rejection reason so far."""
+        return {"accepted": self.accepted, **{r: self.rejections.get(r, 0) for r in REASONS}}
