@@ -1,0 +1,1 @@
+"""Marker-based correction of a particle filter: policies, consistency check, triggers."""

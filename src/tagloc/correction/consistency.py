@@ -1,0 +1,90 @@
+"""Consistency check: flag markers whose database pose disagrees with a well-localized filter.
+
+Each time a marker gives a fix while the filter is well localized (position standard deviation
+below ``well_localized_std``), the fix is compared with the filter estimate. A marker is flagged
+once it has disagreed (squared Mahalanobis distance above the threshold) at least
+``min_disagreements`` times and in at least ``min_disagreement_rate`` of its checks. The mean
+residual ``fix - estimate`` of a flagged marker estimates how far it is off (e.g. mounted in the
+wrong place). Flagged markers are not used for corrections.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tagloc.config import check_range
+from tagloc.correction.policies import mahalanobis2, pose_residuals
+
+
+@dataclass(frozen=True)
+class ConsistencyConfig:
+    """Parameters of :class:`ConsistencyMonitor` (see module docstring)."""
+
+    well_localized_std: float = 0.15
+    mahalanobis_threshold: float = 16.27
+    min_disagreements: int = 3
+    min_disagreement_rate: float = 0.5
+
+    def __post_init__(self):
+        check_range("well_localized_std", self.well_localized_std, 0.0)
+        check_range("mahalanobis_threshold", self.mahalanobis_threshold, 0.0)
+        check_range("min_disagreements", self.min_disagreements, 1)
+        check_range("min_disagreement_rate", self.min_disagreement_rate, 0.0, 1.0)
+
+
+@dataclass
+class MarkerRecord:
+    """Checks of one marker: counts and the summed residual ``fix - estimate`` [m, m, rad]."""
+
+    checks: int = 0
+    disagreements: int = 0
+    residual_sum: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    @property
+    def mean_residual(self) -> np.ndarray:
+        return self.residual_sum / max(self.checks, 1)
+
+
+class ConsistencyMonitor:
+    """Keeps per-marker agreement statistics between marker fixes and the filter."""
+
+    def __init__(self, config: ConsistencyConfig = ConsistencyConfig()):
+        self.config = config
+        self.records: dict[int, MarkerRecord] = {}
+
+    def well_localized(self, estimate_cov) -> bool:
+        """True when the filter's position standard deviation (largest axis) is below the limit."""
+        c = np.asarray(estimate_cov, float)[:2, :2]
+        return bool(np.sqrt(np.linalg.eigvalsh(c).max()) <= self.config.well_localized_std)
+
+    def check(self, marker_id: int, fix_pose, fix_cov, estimate_pose, estimate_cov) -> bool | None:
+        """Record one fix of ``marker_id``; True if it agrees, False if not, None if not checked.
+
+        Not checked means the filter is not well localized (then it cannot judge the marker).
+        """
+        if not self.well_localized(estimate_cov):
+            return None
+        rec = self.records.setdefault(int(marker_id), MarkerRecord())
+        d2 = mahalanobis2(estimate_pose, estimate_cov, fix_pose, fix_cov)
+        rec.checks += 1
+        rec.residual_sum += pose_residuals(np.asarray(fix_pose, float)[None, :], estimate_pose)[0]
+        agrees = d2 <= self.config.mahalanobis_threshold
+        if not agrees:
+            rec.disagreements += 1
+        return agrees
+
+    def is_flagged(self, marker_id: int) -> bool:
+        rec = self.records.get(int(marker_id))
+        if rec is None:
+            return False
+        cfg = self.config
+        return (
+            rec.disagreements >= cfg.min_disagreements and rec.disagreements >= cfg.min_disagreement_rate * rec.checks
+        )
+
+    @property
+    def flagged(self) -> dict[int, np.ndarray]:
+        """Flagged marker ids and their mean residual ``fix - estimate`` (3,)."""
+        return {i: r.mean_residual for i, r in self.records.items() if self.is_flagged(i)}
