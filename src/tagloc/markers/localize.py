@@ -16,7 +16,8 @@ Covariance model (diagonal in map; ``d`` camera–marker distance [m], ``h`` its
 ``theta`` viewing angle, ``e`` RMS reprojection error [px], ``f`` focal length [px], ``s`` marker
 side [px], ``sigma_eff² = sigma_px² + e²``)::
 
-    var_xy  = sigma_xy_min² + (d · sigma_eff / (2 f cos theta))² + (h · sigma_tilt)²  [+ ippe: (d · k · sigma_eff · f / s²)²]
+    var_xy  = sigma_xy_min² + (d · sigma_eff / (2 f cos theta))² + (h · sigma_tilt)²
+              [+ for ippe: (d · k · sigma_eff · f / s²)²]
     var_yaw = sigma_yaw_min² + (sigma_eff / (s cos theta))²
 
 The ``ippe`` term models its noisy marker tilt, which moves the camera sideways by ``d`` times the

@@ -1,0 +1,157 @@
+"""Algorithm 1, both solvers, gating and covariance; accuracy on rendered ceiling images."""
+
+import math
+
+import numpy as np
+import pytest
+
+from tagloc.errors import InputError
+from tagloc.geometry import wrap_angle
+from tagloc.markers.camera import camera_preset
+from tagloc.markers.database import Marker, MarkerDatabase, load_marker_db
+from tagloc.markers.detection import Detection, DetectorConfig, MarkerDetector
+from tagloc.markers.localize import MarkerLocalizer, MarkerLocalizerConfig, viewing_geometry
+from tagloc.markers.pose import base_from_marker, solve_ippe, solve_planar
+from tagloc.markers.se3 import invert, se2_from_transform, transform_from_se2, transform_from_xyzrpy
+from tagloc.sim.camera import CeilingCamera, CeilingCameraConfig
+
+CAM = camera_preset("d435i_480")
+CAMERA_IN_BASE = transform_from_xyzrpy(0.1, -0.05, 0.3, 0.0, 0.0, 0.0)
+
+
+def _project(marker, base, camera_in_base=CAMERA_IN_BASE, camera=CAM):
+    world_in_cam = invert(transform_from_se2(base) @ camera_in_base)
+    p = marker.corners_in_map() @ world_in_cam[:3, :3].T + world_in_cam[:3, 3]
+    return camera.project(p)
+
+
+def _det(marker_id, corners):
+    side = float(np.mean(np.linalg.norm(corners - np.roll(corners, 1, axis=0), axis=1)))
+    return Detection(marker_id, np.asarray(corners, float), side, 190.0, 0.01)
+
+
+def test_algorithm_1_against_a_constructed_camera():
+    marker = Marker(3, 6.0, 0.0, 2.5, yaw=0.3)
+    base = np.array([5.6, 0.25, 1.1])
+    corners = _project(marker, base)
+    pose = solve_ippe(CAM, corners, marker.size)
+    truth_marker_in_camera = invert(transform_from_se2(base) @ CAMERA_IN_BASE) @ marker.marker_in_map()
+    assert np.allclose(pose.marker_in_camera, truth_marker_in_camera, atol=1e-6)
+    base_in_map = base_from_marker(marker.marker_in_map(), pose.marker_in_camera, CAMERA_IN_BASE)
+    assert se2_from_transform(base_in_map) == pytest.approx(base, abs=1e-6)
+    assert abs(base_in_map[2, 3]) < 1e-6  # base_link on the floor
+    sol = solve_planar(CAM, CAMERA_IN_BASE, marker.corners_in_map(), corners)
+    assert sol.base_in_map == pytest.approx(base, abs=1e-9) and sol.error < 1e-6
+
+
+def test_planar_solver_fuses_several_markers():
+    db = [Marker(i, x, y, 2.5) for i, (x, y) in enumerate([(6, 1.5), (6, 0), (6.3, -0.4)])]
+    base = np.array([6.1, 0.2, -0.4])
+    rng = np.random.default_rng(31)
+    corners = np.concatenate([m.corners_in_map() for m in db])
+    pixels = np.concatenate([_project(m, base) for m in db]) + rng.normal(0, 0.3, (12, 2))
+    joint = solve_planar(CAM, CAMERA_IN_BASE, corners, pixels, initial=base + [0.05, -0.05, 0.02])
+    single = solve_planar(CAM, CAMERA_IN_BASE, corners[:4], pixels[:4])
+    assert np.linalg.norm(joint.base_in_map[:2] - base[:2]) < 0.01
+    assert np.linalg.norm(joint.base_in_map[:2] - base[:2]) <= np.linalg.norm(single.base_in_map[:2] - base[:2])
+
+
+def test_ippe_rejects_nan_corners():
+    with pytest.raises(InputError, match="finite"):
+        solve_ippe(CAM, np.full((4, 2), np.nan), 0.2)
+
+
+def _localizer(solver="planar", **kw):
+    db = MarkerDatabase([Marker(1, 0.0, 0.0, 2.5), Marker(2, 1.0, 0.0, 2.5)])
+    return MarkerLocalizer(MarkerLocalizerConfig(solver=solver, **kw), CAM, CAMERA_IN_BASE, db), db
+
+
+@pytest.mark.parametrize("solver", ["planar", "ippe"])
+def test_gating_rejects_each_bad_case(solver):
+    loc, db = _localizer(solver, max_viewing_angle=math.radians(20))
+    good = _det(1, _project(db[1], [0.0, 0.0, 0.4]))
+    obs, fix = loc.observe([good])
+    assert obs[0].accepted and fix is not None and fix.marker_ids == (1,)
+    assert fix.base_in_map == pytest.approx([0.0, 0.0, 0.4], abs=1e-6)
+    cases = {
+        "unknown_id": _det(9, good.corners),
+        "image_edge": _det(1, good.corners - good.corners.min(axis=0) + 1.0),  # 1 px from the border
+        "reprojection": _det(1, good.corners + [[8, 8], [0, 0], [0, 0], [0, 0]]),  # not a square's image
+        "viewing_angle": _det(2, _project(db[2], [0.0, 0.0, 0.0])),  # 22° off the optical axis
+    }
+    for reason, det in cases.items():
+        o = loc.observe_one(det)
+        assert (o.accepted, o.reason) == (False, reason), reason
+    loc.observe(list(cases.values()))
+    summary = loc.rejection_summary()
+    assert summary["accepted"] == 1
+    assert all(summary[r] == 1 for r in cases)
+
+
+def test_gating_rejects_an_ambiguous_ippe_pose():
+    # A wall marker (normal horizontal) seen nearly head-on from far: the two IPPE solutions fit equally.
+    marker = Marker(5, 4.0, 0.0, 0.3, roll=-math.pi / 2, pitch=0.0, yaw=math.pi / 2, size=0.1)
+    camera_in_base = transform_from_xyzrpy(0, 0, 0.3, -math.pi / 2, 0, -math.pi / 2)  # looking forward
+    db = MarkerDatabase([marker])
+    loc = MarkerLocalizer(MarkerLocalizerConfig(solver="ippe", max_ambiguity_ratio=0.5), CAM, camera_in_base, db)
+    base = np.array([0.0, 0.0, 0.05])
+    corners = _project(marker, base, camera_in_base)
+    rng = np.random.default_rng(33)
+    reasons = [loc.observe_one(_det(5, corners + rng.normal(0, 0.3, (4, 2)))).reason for _ in range(20)]
+    assert reasons.count("ambiguity") >= 5
+
+
+def test_covariance_grows_with_distance_angle_and_error():
+    for solver in ("planar", "ippe"):
+        loc, _ = _localizer(solver)
+        base = loc.covariance(2.2, 2.2, 0.1, 0.05, 56.0)
+        assert np.all(np.diag(loc.covariance(4.0, 4.0, 0.1, 0.05, 30.0)) > np.diag(base))
+        assert np.all(np.diag(loc.covariance(2.2, 2.2, 0.6, 0.05, 56.0)) > np.diag(base))
+        assert np.all(np.diag(loc.covariance(2.2, 2.2, 0.1, 1.0, 56.0)) > np.diag(base))
+
+
+def test_viewing_geometry():
+    t = transform_from_xyzrpy(0, 0, 2.0, math.pi, 0, 0)  # marker 2 m ahead, facing the camera
+    assert viewing_geometry(t) == pytest.approx((2.0, 0.0))
+    t = transform_from_xyzrpy(0, 0, 2.0, math.pi + 0.3, 0, 0)
+    assert viewing_geometry(t)[1] == pytest.approx(0.3)
+
+
+def _accuracy(config, solver_camera_in_base, solver, n, seed):
+    db = load_marker_db("cedri")
+    cam = CeilingCamera(config, markers=db)
+    det = MarkerDetector(DetectorConfig(), cam.camera)
+    loc = MarkerLocalizer(
+        MarkerLocalizerConfig(solver=solver, combine="closest"), cam.camera, solver_camera_in_base, db, det
+    )
+    rng = np.random.default_rng(seed)
+    pos, yaw = [], []
+    while len(pos) < n:
+        r = 2.2 * math.tan(math.radians(rng.uniform(0, 20)))  # marker within 20° (< 30°) of the optical axis
+        a = rng.uniform(-np.pi, np.pi)
+        base = np.array([3 + r * np.cos(a), r * np.sin(a), rng.uniform(-np.pi, np.pi)])
+        if 1 not in cam.expected_corners(base):
+            continue
+        _, fix = loc.locate(cam.render(base, rng))
+        assert fix is not None
+        pos.append(np.linalg.norm(fix.base_in_map[:2] - base[:2]))
+        yaw.append(abs(wrap_angle(fix.base_in_map[2] - base[2])))
+    return np.array(pos), np.degrees(yaw)
+
+
+def test_rendered_accuracy_no_noise():
+    pos, yaw = _accuracy(CeilingCameraConfig(), CeilingCameraConfig().camera_in_base, "planar", 15, 41)
+    assert pos.max() < 0.005 and yaw.max() < 0.2  # measured: 0.6 mm, 0.11°
+    pos, yaw = _accuracy(CeilingCameraConfig(), CeilingCameraConfig().camera_in_base, "ippe", 15, 41)
+    assert np.median(pos) < 0.01 and yaw.max() < 0.2  # IPPE's noisy tilt costs position (max ~4 cm)
+
+
+def test_rendered_accuracy_realistic_with_1deg_tilt():
+    tilt = (0.0, 0.0, 0.3, math.radians(1.0), 0.0, 0.0)
+    config = CeilingCameraConfig.realistic(camera_in_base=tilt)
+    pos, yaw = _accuracy(config, tilt, "planar", 15, 42)  # calibrated tilt
+    assert pos.max() < 0.03 and yaw.max() < 1.0
+    pos, yaw = _accuracy(config, (0.0, 0.0, 0.3, 0.0, 0.0, 0.0), "planar", 10, 43)  # tilt unknown to the solver
+    assert np.median(pos) == pytest.approx(2.2 * math.tan(math.radians(1.0)), abs=0.01)  # the tilt's lever arm
+    pos, yaw = _accuracy(config, tilt, "ippe", 15, 42)
+    assert np.median(pos) < 0.03 and yaw.max() < 1.0
