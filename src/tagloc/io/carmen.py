@@ -1,0 +1,256 @@
+"""CARMEN ``.clf`` laser logs (the "old" text format of the Freiburg/Radish SLAM datasets).
+
+One message per line, whitespace-separated, ``#`` starts a comment line. Read messages:
+
+``PARAM name value [ipc_timestamp ipc_hostname logger_timestamp]``
+``ODOM x y theta tv rv accel ipc_timestamp ipc_hostname logger_timestamp``
+``FLASER n r_1 … r_n x y theta odom_x odom_y odom_theta ipc_timestamp ipc_hostname logger_timestamp``
+
+Other message types (RLASER, TRUEPOS, SYNC, NMEA, …) are counted and skipped. Lines are sorted by
+``ipc_timestamp`` (Intel's log is not in time order). In FLASER, ``x y theta`` is the laser pose and
+``odom_x odom_y odom_theta`` the robot (base_link) odometry pose at scan time; the two differ by
+``PARAM robot_frontlaser_offset`` along the heading. A log without ODOM lines (MIT CSAIL style) is
+fine: the FLASER odometry triple is all SLAM needs.
+
+Beam geometry: ``PARAM laser_front_laser_fov`` / ``laser_front_laser_resolution`` [deg] when the log
+has them, otherwise the GMapping convention: first beam at −fov/2 (right), counter-clockwise, with
+fov = π for 180/181 beams (step π/180) and 360/361 beams (step π/360), else π spread evenly.
+
+No-return readings: a log marks them with one sentinel value, the largest reading (Intel 81.83 m,
+ACES 50.00 m). ``max_range`` is that value when it occurs at least twice and in at least 0.1 % of all
+readings (else inf); readings
+``>= max_range`` and readings ``<= 0`` are no returns (:attr:`CarmenLog.valid`).
+"""
+
+from __future__ import annotations
+
+import bz2
+import gzip
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from tagloc.errors import FormatError
+from tagloc.geometry import compose
+
+SENTINEL_MIN_FRACTION = 1e-3
+
+
+@dataclass(frozen=True, eq=False)
+class CarmenLog:
+    """The laser scans and odometry of one CARMEN log, sorted by ipc timestamp.
+
+    Attributes
+    ----------
+    path : Path
+        The file read.
+    scan_times : ndarray, shape (N,)
+        FLASER ``ipc_timestamp`` [s] (the timestamps of the Kümmerle relation files).
+    ranges : ndarray, shape (N, B)
+        Range readings [m], raw (sentinels kept; see :attr:`valid`).
+    angles : ndarray, shape (B,)
+        Beam angles in the laser frame [rad], counter-clockwise from the laser's x axis.
+    laser_poses : ndarray, shape (N, 3)
+        FLASER ``x y theta``: laser pose in the odometry frame (raw odometry) [m, rad].
+    odom_poses : ndarray, shape (N, 3)
+        FLASER ``odom_x odom_y odom_theta``: base_link in odom at scan time [m, rad].
+    odom_times, odom : ndarray, shape (M,), (M, 3)
+        The ODOM messages (empty when the log has none).
+    max_range : float
+        The no-return sentinel [m] (inf when the log has none).
+    frontlaser_offset : float
+        ``robot_frontlaser_offset`` [m]: laser_in_base = (offset, 0, 0).
+    params : dict
+        All PARAM values as strings.
+    skipped : dict
+        Count of skipped lines per message type.
+    """
+
+    path: Path
+    scan_times: np.ndarray
+    ranges: np.ndarray
+    angles: np.ndarray
+    laser_poses: np.ndarray
+    odom_poses: np.ndarray
+    odom_times: np.ndarray
+    odom: np.ndarray
+    max_range: float
+    frontlaser_offset: float
+    params: dict = field(default_factory=dict)
+    skipped: dict = field(default_factory=dict)
+
+    @property
+    def valid(self) -> np.ndarray:
+        """Boolean (N, B): readings that are real returns."""
+        return (self.ranges > 0.0) & (self.ranges < self.max_range) & np.isfinite(self.ranges)
+
+    @property
+    def laser_in_base(self) -> np.ndarray:
+        """Pose (3,) of the laser in base_link [m, rad]."""
+        return np.array([self.frontlaser_offset, 0.0, 0.0])
+
+    @property
+    def duration(self) -> float:
+        """Time span of the scans [s]."""
+        return float(self.scan_times[-1] - self.scan_times[0]) if len(self.scan_times) > 1 else 0.0
+
+    def __len__(self) -> int:
+        return len(self.scan_times)
+
+
+def open_text(path: Path):
+    """Open a text file, transparently decompressing ``.bz2`` and ``.gz``."""
+    if path.suffix == ".bz2":
+        return bz2.open(path, "rt")
+    if path.suffix == ".gz":
+        return gzip.open(path, "rt")
+    return open(path)
+
+
+def beam_angles(n: int, fov: float | None = None, resolution: float | None = None) -> np.ndarray:
+    """Beam angles [rad] of an ``n``-beam scan; see the module docstring for the convention."""
+    if resolution is not None:
+        step = resolution
+        first = -0.5 * (fov if fov is not None else step * (n - 1))
+    elif fov is not None:
+        step = fov / max(n - 1, 1)
+        first = -0.5 * fov
+    elif n in (180, 181):
+        step, first = math.pi / 180.0, -0.5 * math.pi
+    elif n in (360, 361):
+        step, first = math.pi / 360.0, -0.5 * math.pi
+    else:
+        step = math.pi / max(n - 1, 1)
+        first = -0.5 * math.pi
+    return first + step * np.arange(n)
+
+
+def _floats(tokens, where: str, names: str) -> list[float]:
+    try:
+        values = [float(t) for t in tokens]
+    except ValueError:
+        bad = next(t for t in tokens if not _is_float(t))
+        raise FormatError(f"{where}: {names}: {bad!r} is not a number") from None
+    if not all(math.isfinite(v) for v in values):
+        raise FormatError(f"{where}: {names}: non-finite value")
+    return values
+
+
+def _is_float(token: str) -> bool:
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return True
+
+
+def read_carmen(path: str | Path) -> CarmenLog:
+    """Read a CARMEN ``.clf`` (optionally ``.bz2``/``.gz``) log.
+
+    Raises
+    ------
+    FormatError
+        Naming the file and line number for a truncated or corrupt line, or when the log has
+        no FLASER line or scans with different beam counts.
+    """
+    path = Path(path)
+    scans, odoms, params, skipped = [], [], {}, {}
+    try:
+        with open_text(path) as fh:
+            for lineno, line in enumerate(fh, 1):
+                tok = line.split()
+                if not tok or tok[0].startswith("#"):
+                    continue
+                where = f"{path}:{lineno}"
+                kind = tok[0]
+                if kind == "FLASER":
+                    scans.append(_parse_flaser(tok, where))
+                elif kind == "ODOM":
+                    if len(tok) != 10:
+                        raise FormatError(f"{where}: ODOM needs 9 fields, got {len(tok) - 1} (truncated line?)")
+                    v = _floats(tok[1:4] + tok[7:8], where, "ODOM x y theta ipc_timestamp")
+                    odoms.append(v)
+                elif kind == "PARAM":
+                    if len(tok) < 3:
+                        raise FormatError(f"{where}: PARAM needs a name and a value")
+                    params[tok[1]] = tok[2]
+                else:
+                    skipped[kind] = skipped.get(kind, 0) + 1
+    except OSError as exc:
+        raise FormatError(f"{path}: cannot read log: {exc}") from None
+    except EOFError:
+        raise FormatError(f"{path}: compressed stream ends early (truncated file)") from None
+    if not scans:
+        raise FormatError(f"{path}: no FLASER line (not a CARMEN laser log?)")
+    n_beams = {len(s[1]) for s in scans}
+    if len(n_beams) != 1:
+        raise FormatError(f"{path}: FLASER lines have different beam counts {sorted(n_beams)}")
+    times = np.array([s[0] for s in scans])
+    order = np.argsort(times, kind="stable")
+    ranges = np.array([s[1] for s in scans])[order]
+    poses = np.array([s[2] for s in scans])[order]
+    odom = np.array(odoms, float).reshape(-1, 4)
+    odom = odom[np.argsort(odom[:, 3], kind="stable")]
+    offset = _param_float(params, "robot_frontlaser_offset", path, 0.0)
+    fov = _param_float(params, "laser_front_laser_fov", path, None)
+    res = _param_float(params, "laser_front_laser_resolution", path, None)
+    angles = beam_angles(ranges.shape[1], None if fov is None else math.radians(fov),
+                         None if res is None else math.radians(res))
+    return CarmenLog(
+        path=path,
+        scan_times=times[order],
+        ranges=ranges,
+        angles=angles,
+        laser_poses=poses[:, :3],
+        odom_poses=poses[:, 3:],
+        odom_times=odom[:, 3].copy(),
+        odom=odom[:, :3].copy(),
+        max_range=detect_max_range(ranges),
+        frontlaser_offset=offset,
+        params=params,
+        skipped=skipped,
+    )
+
+
+def _parse_flaser(tok: list[str], where: str):
+    if len(tok) < 2:
+        raise FormatError(f"{where}: FLASER without a beam count (truncated line?)")
+    try:
+        n = int(tok[1])
+    except ValueError:
+        raise FormatError(f"{where}: FLASER beam count {tok[1]!r} is not an integer") from None
+    if n <= 0:
+        raise FormatError(f"{where}: FLASER beam count {n} must be positive")
+    if len(tok) != n + 11:
+        raise FormatError(f"{where}: FLASER with {n} beams needs {n + 10} fields, got {len(tok) - 1} (truncated line?)")
+    ranges = _floats(tok[2:2 + n], where, "FLASER ranges")
+    pose = _floats(tok[2 + n:8 + n], where, "FLASER x y theta odom_x odom_y odom_theta")
+    (stamp,) = _floats(tok[8 + n:9 + n], where, "FLASER ipc_timestamp")
+    return stamp, ranges, pose
+
+
+def _param_float(params: dict, name: str, path: Path, default):
+    if name not in params:
+        return default
+    try:
+        value = float(params[name])
+    except ValueError:
+        raise FormatError(f"{path}: PARAM {name}={params[name]!r} is not a number") from None
+    if not math.isfinite(value):
+        raise FormatError(f"{path}: PARAM {name}={value} must be finite")
+    return value
+
+
+def detect_max_range(ranges: np.ndarray) -> float:
+    """The no-return sentinel of ``ranges`` [m]: the largest reading if frequent enough, else inf."""
+    top = float(np.max(ranges))
+    if top <= 0 or np.count_nonzero(ranges >= top) < max(2.0, SENTINEL_MIN_FRACTION * ranges.size):
+        return math.inf
+    return top
+
+
+def base_poses_from_laser(laser_poses: np.ndarray, frontlaser_offset: float) -> np.ndarray:
+    """base_link poses (N, 3) from laser poses (N, 3) with laser_in_base = (offset, 0, 0)."""
+    return compose(laser_poses, np.array([-frontlaser_offset, 0.0, 0.0]))

@@ -1,0 +1,96 @@
+import bz2
+import math
+
+import numpy as np
+import pytest
+
+from tagloc.errors import FormatError
+from tagloc.io import read_carmen
+from tagloc.io.carmen import beam_angles
+from tests.conftest import shared_path
+
+
+def _flaser(ranges, pose, odom, stamp):
+    vals = " ".join(f"{r:.2f}" for r in ranges)
+    p = " ".join(f"{v:.6f}" for v in (*pose, *odom))
+    return f"FLASER {len(ranges)} {vals} {p} {stamp:.6f} nohost 0.0\n"
+
+
+def test_synthetic_log_sorted_offset_and_sentinel(tmp_path):
+    path = tmp_path / "toy.clf"
+    r = [1.0, 2.0, 81.83, 3.0]
+    path.write_text(
+        "# comment\n"
+        "PARAM robot_frontlaser_offset 0.25 nohost 0\n"
+        + _flaser(r, (1.25, 0, 0), (1, 0, 0), 10.5)
+        + "ODOM 1 0 0 0 0 0 10.4 nohost 0.1\n"
+        + "TRUEPOS 0 0 0 0 0 0 10.45 nohost 0\n"
+        + _flaser([81.83] * 4, (0.25, 0, 0), (0, 0, 0), 10.0)
+    )
+    log = read_carmen(path)
+    assert list(log.scan_times) == [10.0, 10.5]
+    np.testing.assert_allclose(log.odom_poses[1], [1, 0, 0])
+    assert log.frontlaser_offset == 0.25
+    assert log.max_range == pytest.approx(81.83)
+    assert log.valid.sum() == 3
+    assert log.skipped == {"TRUEPOS": 1}
+    assert len(log.odom) == 1
+
+
+def test_log_without_odom_uses_flaser_pose(tmp_path):
+    path = tmp_path / "csail.clf"
+    path.write_text(_flaser([1, 2, 3], (0.5, 0.1, 0.2), (0.5, 0.1, 0.2), 1.0))
+    log = read_carmen(path)
+    assert len(log.odom) == 0
+    np.testing.assert_allclose(log.odom_poses, [[0.5, 0.1, 0.2]])
+    assert math.isinf(log.max_range)
+
+
+def test_beam_angles_gmapping_convention():
+    a = beam_angles(180)
+    assert a[0] == pytest.approx(-math.pi / 2) and a[1] - a[0] == pytest.approx(math.pi / 180)
+    assert beam_angles(361)[-1] == pytest.approx(math.pi / 2 + math.pi / 360 * 0)
+    assert beam_angles(5, fov=math.radians(240))[-1] == pytest.approx(math.radians(120))
+
+
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        ("FLASER 4 1 2 3\n", "bad.clf:2: FLASER with 4 beams needs 14 fields, got 4"),
+        ("ODOM 1 0 x 0 0 0 1 nohost 0\n", "bad.clf:2: ODOM x y theta ipc_timestamp: 'x' is not a number"),
+        ("ODOM 1 0 0 0 0\n", "bad.clf:2: ODOM needs 9 fields, got 5"),
+        ("FLASER four 1\n", "bad.clf:2: FLASER beam count 'four' is not an integer"),
+    ],
+)
+def test_corrupt_line_names_line_number(tmp_path, bad, message):
+    path = tmp_path / "bad.clf"
+    path.write_text(_flaser([1, 2, 3, 4], (0, 0, 0), (0, 0, 0), 1.0) + bad)
+    with pytest.raises(FormatError, match=message):
+        read_carmen(path)
+
+
+def test_truncated_bz2(tmp_path):
+    path = tmp_path / "cut.clf.bz2"
+    data = bz2.compress(("".join(_flaser([1, 2, 3], (0, 0, 0), (0, 0, 0), t) for t in range(200))).encode())
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(FormatError, match="truncated"):
+        read_carmen(path)
+
+
+def test_intel_log():
+    log = read_carmen(shared_path("datasets", "intel-lab", "intel.clf.bz2"))
+    assert log.ranges.shape == (13631, 180)
+    assert len(log.odom) == 26915
+    assert np.all(np.diff(log.scan_times) >= 0)
+    assert log.max_range == pytest.approx(81.83)
+    assert log.ranges[log.valid].max() == pytest.approx(26.37)
+    assert log.duration == pytest.approx(2691.3, abs=0.1)
+    np.testing.assert_array_equal(log.laser_poses, log.odom_poses)
+
+
+def test_aces_log():
+    log = read_carmen(shared_path("datasets", "aces", "aces.clf.bz2"))
+    assert log.ranges.shape == (7374, 180)
+    assert log.max_range == pytest.approx(50.0)
+    assert log.ranges[log.valid].max() == pytest.approx(49.91)
+    assert log.scan_times[0] == pytest.approx(70.29, abs=0.01)
