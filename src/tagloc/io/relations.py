@@ -51,7 +51,8 @@ def read_relations(path: str | Path) -> Relations:
         if not tok or tok[0].startswith("#"):
             continue
         if len(tok) != 8:
-            raise FormatError(f"{path}:{lineno}: a relation needs 8 numbers (t1 t2 x y z roll pitch yaw), got {len(tok)}")
+            raise FormatError(f"{path}:{lineno}: a relation needs 8 numbers (t1 t2 x y z roll pitch yaw), "
+                              f"got {len(tok)}")
         try:
             values = [float(t) for t in tok]
         except ValueError:
