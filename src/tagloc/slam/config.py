@@ -1,0 +1,94 @@
+"""Parameters of the graph SLAM (:mod:`tagloc.slam.mapper`).
+
+Names follow Cartographer's 2D options where the concept exists (``TRAJECTORY_BUILDER_2D`` and
+``POSE_GRAPH``), flattened with a prefix; angles are in radians, lengths in metres.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from tagloc.config import check_range
+
+
+@dataclass(frozen=True)
+class SlamConfig:
+    """Graph SLAM parameters (see ``docs/slam.md`` for what each one does)."""
+
+    # Scan preprocessing.
+    resolution: float = 0.05
+    min_range: float = 0.1
+    max_range: float = 20.0
+    missing_data_ray_length: float = 5.0
+    # Motion filter: a scan becomes a graph node when the robot moved this much since the last node.
+    motion_filter_max_distance: float = 0.2
+    motion_filter_max_angle: float = math.radians(5.0)
+    motion_filter_max_time: float = 5.0
+    # Submaps: probability grids built from num_range_data consecutive nodes (two overlap).
+    submaps_num_range_data: int = 60
+    hit_probability: float = 0.55
+    miss_probability: float = 0.49
+    min_probability: float = 0.1
+    max_probability: float = 0.9
+    # Local scan matching: correlative search around the odometry prediction, then Gauss-Newton.
+    csm_linear_search_window: float = 0.15
+    csm_angular_search_window: float = math.radians(8.0)
+    csm_angular_step: float = math.radians(0.5)
+    csm_translation_delta_cost_weight: float = 0.1
+    csm_rotation_delta_cost_weight: float = 0.1
+    ceres_occupied_space_weight: float = 1.0
+    ceres_translation_weight: float = 10.0
+    ceres_rotation_weight: float = 40.0
+    refine_max_iterations: int = 20
+    # Loop closure: branch-and-bound search of a node against older finished submaps.
+    constraint_sampling: int = 5
+    max_constraint_distance: float = 6.0
+    max_submaps_per_node: int = 6
+    loop_linear_search_window: float = 3.0
+    loop_angular_search_window: float = math.radians(20.0)
+    loop_angular_step: float = math.radians(0.3)
+    branch_and_bound_depth: int = 7
+    min_score: float = 0.55
+    # Pose graph (sparse Levenberg-Marquardt, Huber loss on loop closures).
+    optimize_every_n_nodes: int = 90
+    intra_translation_sigma: float = 0.02
+    intra_rotation_sigma: float = math.radians(0.5)
+    odometry_translation_sigma: float = 0.01
+    odometry_rotation_sigma: float = math.radians(0.3)
+    loop_translation_sigma: float = 0.02
+    loop_rotation_sigma: float = math.radians(0.5)
+    huber_scale: float = 3.0
+    optimizer_max_iterations: int = 20
+
+    def __post_init__(self):
+        check_range("resolution", self.resolution, 1e-3, 1.0)
+        check_range("min_range", self.min_range, 0.0)
+        check_range("max_range", self.max_range, self.min_range + 1e-6)
+        check_range("missing_data_ray_length", self.missing_data_ray_length, 0.0)
+        check_range("motion_filter_max_distance", self.motion_filter_max_distance, 0.0)
+        check_range("motion_filter_max_angle", self.motion_filter_max_angle, 0.0)
+        check_range("motion_filter_max_time", self.motion_filter_max_time, 0.0)
+        check_range("submaps_num_range_data", self.submaps_num_range_data, 2)
+        check_range("min_probability", self.min_probability, 1e-3, 0.5)
+        check_range("max_probability", self.max_probability, 0.5, 1 - 1e-3)
+        check_range("hit_probability", self.hit_probability, 0.5 + 1e-6, self.max_probability)
+        check_range("miss_probability", self.miss_probability, self.min_probability, 0.5 - 1e-6)
+        for name in ("csm_linear_search_window", "csm_angular_search_window", "loop_linear_search_window",
+                     "loop_angular_search_window", "csm_translation_delta_cost_weight",
+                     "csm_rotation_delta_cost_weight", "ceres_translation_weight", "ceres_rotation_weight"):
+            check_range(name, getattr(self, name), 0.0)
+        check_range("csm_angular_step", self.csm_angular_step, 1e-4, 0.5)
+        check_range("loop_angular_step", self.loop_angular_step, 1e-4, 0.5)
+        check_range("ceres_occupied_space_weight", self.ceres_occupied_space_weight, 1e-6)
+        check_range("refine_max_iterations", self.refine_max_iterations, 1, 1000)
+        check_range("constraint_sampling", self.constraint_sampling, 1)
+        check_range("max_constraint_distance", self.max_constraint_distance, 0.0)
+        check_range("max_submaps_per_node", self.max_submaps_per_node, 0)
+        check_range("branch_and_bound_depth", self.branch_and_bound_depth, 1, 12)
+        check_range("min_score", self.min_score, 0.0, 1.0)
+        check_range("optimize_every_n_nodes", self.optimize_every_n_nodes, 1)
+        for name in ("intra_translation_sigma", "intra_rotation_sigma", "odometry_translation_sigma",
+                     "odometry_rotation_sigma", "loop_translation_sigma", "loop_rotation_sigma", "huber_scale"):
+            check_range(name, getattr(self, name), 1e-9)
+        check_range("optimizer_max_iterations", self.optimizer_max_iterations, 1, 1000)

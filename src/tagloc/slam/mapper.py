@@ -1,0 +1,346 @@
+"""Graph SLAM for a 2-D laser and odometry, in the style of Cartographer (Hess et al., ICRA 2016).
+
+Local SLAM: every scan is matched against the older of the two active submaps, starting from the
+odometry prediction: a correlative search over a small window, then Gauss-Newton refinement. A
+scan that passes the motion filter becomes a graph *node* and is inserted into the active submaps;
+a submap is finished after ``2 × submaps_num_range_data`` insertions.
+
+Global SLAM: every ``constraint_sampling``-th node is searched with branch-and-bound against the
+nearest finished submaps; a match scoring at least ``min_score`` is refined and becomes a
+loop-closure constraint (Huber loss). Nodes and submaps form a sparse pose graph (node–submap
+constraints from local SLAM and loop closure, node–node constraints from consecutive local poses),
+optimised every ``optimize_every_n_nodes`` nodes and at the end.
+
+Scans between nodes keep their local-SLAM pose, corrected by the local→map correction
+interpolated in time between the neighbouring nodes. The map is rebuilt from all node scans at
+their optimised poses. Everything runs in the laser frame; the returned poses are base_link in
+map, using ``laser_in_base``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tagloc.geometry import compose, inverse, relative, wrap_angle
+from tagloc.maps import OccupancyGrid
+from tagloc.slam.config import SlamConfig
+from tagloc.slam.grid import ProbabilityGrid
+from tagloc.slam.matching import branch_and_bound, correlative_search, precompute_grids, refine
+from tagloc.slam.pose_graph import optimize_pose_graph
+
+SUBMAP_MARGIN = 10.0
+GRID_CACHE_SIZE = 8
+MAP_HIT_PROBABILITY = 0.7
+MAP_MISS_PROBABILITY = 0.4
+
+
+@dataclass
+class SlamResult:
+    """Output of :func:`run_slam`.
+
+    Attributes
+    ----------
+    times : ndarray, shape (N,)
+        Scan timestamps [s] (as given).
+    poses : ndarray, shape (N, 3)
+        base_link in map per scan [m, rad].
+    node_scans : ndarray of int, shape (K,)
+        Scan index of each graph node.
+    grid : OccupancyGrid
+        The map (0…100, -1 unknown).
+    stats : dict
+        Counts (nodes, submaps, loop closures, …) and timings [s].
+    """
+
+    times: np.ndarray
+    poses: np.ndarray
+    node_scans: np.ndarray
+    grid: OccupancyGrid
+    stats: dict = field(default_factory=dict)
+
+
+class _Submap:
+    def __init__(self, center, cfg: SlamConfig):
+        half = cfg.max_range + SUBMAP_MARGIN
+        n = int(math.ceil(2 * half / cfg.resolution))
+        corner = np.floor((np.asarray(center[:2]) - half) / cfg.resolution) * cfg.resolution
+        self.grid = ProbabilityGrid(corner, (n, n), cfg.resolution, cfg.hit_probability, cfg.miss_probability,
+                                    cfg.min_probability, cfg.max_probability)
+        self.nodes: list[int] = []
+        self.finished = False
+
+    @property
+    def pose_local(self) -> np.ndarray:
+        return np.array([self.grid.origin[0], self.grid.origin[1], 0.0])
+
+
+def scan_points(ranges, angles, valid, cfg: SlamConfig):
+    """Hits (K, 2) and no-return ray ends (M, 2) of one scan in the laser frame [m]."""
+    use = valid & (ranges >= cfg.min_range) & (ranges <= cfg.max_range)
+    c, s = np.cos(angles), np.sin(angles)
+    hits = np.column_stack([ranges[use] * c[use], ranges[use] * s[use]])
+    miss = ~use & ~(valid & (ranges < cfg.min_range))
+    if cfg.missing_data_ray_length > 0:
+        misses = cfg.missing_data_ray_length * np.column_stack([c[miss], s[miss]])
+    else:
+        misses = np.zeros((0, 2))
+    return hits, misses
+
+
+class _Graph:
+    """Nodes, submaps and constraints; global poses are kept in arrays for the optimiser."""
+
+    def __init__(self, cfg: SlamConfig):
+        self.cfg = cfg
+        self.node_local: list[np.ndarray] = []
+        self.node_global: list[np.ndarray] = []
+        self.node_scan: list[int] = []
+        self.submaps: list[_Submap] = []
+        self.submap_global: list[np.ndarray] = []
+        self.edges: list[tuple] = []
+        self.loop_closures = 0
+        self.cache: OrderedDict = OrderedDict()
+        self.t_ns = np.array([1 / cfg.intra_translation_sigma] * 2 + [1 / cfg.intra_rotation_sigma])
+        self.t_odom = np.array([1 / cfg.odometry_translation_sigma] * 2 + [1 / cfg.odometry_rotation_sigma])
+        self.t_loop = np.array([1 / cfg.loop_translation_sigma] * 2 + [1 / cfg.loop_rotation_sigma])
+
+    def correction(self) -> np.ndarray:
+        """local → map transform of the newest node."""
+        if not self.node_local:
+            return np.zeros(3)
+        return compose(self.node_global[-1], inverse(self.node_local[-1]))
+
+    def grids(self, s: int) -> np.ndarray:
+        if s in self.cache:
+            self.cache.move_to_end(s)
+            return self.cache[s]
+        g = precompute_grids(self.submaps[s].grid.prob, self.cfg.branch_and_bound_depth)
+        self.cache[s] = g
+        if len(self.cache) > GRID_CACHE_SIZE:
+            self.cache.popitem(last=False)
+        return g
+
+    def optimize(self) -> None:
+        n = len(self.node_global)
+        if not self.edges or n < 2:
+            return
+        x0 = np.array(self.node_global + self.submap_global)
+        kinds = np.array([e[0] for e in self.edges])
+        i = np.array([e[1] for e in self.edges])
+        j = np.array([e[2] for e in self.edges])
+        a = np.where(kinds == 0, i + n, i)
+        z = np.array([e[3] for e in self.edges])
+        info = np.array([e[4] for e in self.edges])
+        robust = np.array([e[5] for e in self.edges])
+        x, _ = optimize_pose_graph(x0, a, j, z, info, robust, self.cfg.huber_scale, self.cfg.optimizer_max_iterations)
+        self.node_global = list(x[:n])
+        self.submap_global = list(x[n:])
+
+    def search_loops(self, node: int, points: np.ndarray) -> None:
+        cfg = self.cfg
+        g = self.node_global[node]
+        candidates = []
+        for s, sm in enumerate(self.submaps):
+            if not sm.finished or node in sm.nodes:
+                continue
+            center = compose(self.submap_global[s], sm.center_in_submap)
+            d = math.hypot(center[0] - g[0], center[1] - g[1])
+            if d <= cfg.max_constraint_distance:
+                candidates.append((d, s))
+        candidates.sort()
+        for _, s in candidates[: cfg.max_submaps_per_node]:
+            sm = self.submaps[s]
+            guess = relative(self.submap_global[s], g)
+            best, score = branch_and_bound(self.grids(s), points, guess, cfg.resolution,
+                                           cfg.loop_linear_search_window, cfg.loop_angular_search_window,
+                                           cfg.loop_angular_step, cfg.min_score)
+            if score < cfg.min_score:
+                continue
+            pose, _ = refine(sm.grid.prob, points, best, best, cfg.resolution, cfg.ceres_occupied_space_weight,
+                             cfg.ceres_translation_weight, cfg.ceres_rotation_weight, cfg.refine_max_iterations,
+                             cfg.min_probability)
+            self.edges.append((0, s, node, pose, self.t_loop, True))
+            self.loop_closures += 1
+
+
+def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 0.0),
+             config: SlamConfig | None = None, progress: bool = False) -> SlamResult:
+    """Map a laser log.
+
+    Parameters
+    ----------
+    times : array_like, shape (N,)
+        Scan timestamps [s], non-decreasing.
+    ranges : array_like, shape (N, B)
+        Range readings [m].
+    angles : array_like, shape (B,)
+        Beam angles in the laser frame [rad].
+    valid : array_like of bool, shape (N, B)
+        Real returns (False = no return).
+    odom_poses : array_like, shape (N, 3)
+        base_link in odom at each scan [m, rad].
+    laser_in_base : (3,)
+        Laser pose in base_link [m, rad].
+    config : SlamConfig
+    progress : bool
+        Show a tqdm bar on stderr.
+    """
+    cfg = config or SlamConfig()
+    t_start = time.perf_counter()
+    times = np.asarray(times, float)
+    ranges = np.asarray(ranges, float)
+    angles = np.asarray(angles, float)
+    valid = np.asarray(valid, bool)
+    laser_in_base = np.asarray(laser_in_base, float)
+    laser_odom = compose(np.asarray(odom_poses, float), laser_in_base)
+    n_scans = len(times)
+    graph = _Graph(cfg)
+    local = np.zeros((n_scans, 3))
+    active: list[int] = []
+    last_node_time = -math.inf
+    nodes_since_opt = 0
+    iterator = range(n_scans)
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(iterator, desc="slam", unit="scan", mininterval=1.0)
+    for k in iterator:
+        hits, misses = scan_points(ranges[k], angles, valid[k], cfg)
+        if k == 0:
+            pose = laser_odom[0].copy()
+        else:
+            pose = compose(local[k - 1], relative(laser_odom[k - 1], laser_odom[k]))
+            if active and len(hits) >= 3:
+                sm = graph.submaps[active[0]]
+                pose = _match_local(sm.grid, hits, pose, cfg)
+        local[k] = pose
+        if graph.node_local:
+            d = relative(graph.node_local[-1], pose)
+            moved = (math.hypot(d[0], d[1]) > cfg.motion_filter_max_distance
+                     or abs(d[2]) > cfg.motion_filter_max_angle
+                     or times[k] - last_node_time > cfg.motion_filter_max_time)
+            if not moved:
+                continue
+        last_node_time = times[k]
+        active = _add_node(graph, active, k, pose, hits, misses, cfg)
+        nodes_since_opt += 1
+        node = len(graph.node_local) - 1
+        if node % cfg.constraint_sampling == 0 and len(hits) >= 3:
+            graph.search_loops(node, hits)
+        if nodes_since_opt >= cfg.optimize_every_n_nodes:
+            graph.optimize()
+            nodes_since_opt = 0
+    graph.optimize()
+    t_graph = time.perf_counter() - t_start
+    laser_map = _all_scan_poses(graph, local, times)
+    poses = compose(laser_map, inverse(laser_in_base))
+    grid = render_map(laser_map[graph.node_scan], ranges[graph.node_scan], angles, valid[graph.node_scan], cfg)
+    stats = {
+        "scans": n_scans,
+        "nodes": len(graph.node_local),
+        "submaps": len(graph.submaps),
+        "loop_closures": graph.loop_closures,
+        "constraints": len(graph.edges),
+        "slam_s": t_graph,
+        "map_s": time.perf_counter() - t_start - t_graph,
+    }
+    return SlamResult(times=times, poses=poses, node_scans=np.array(graph.node_scan, int), grid=grid, stats=stats)
+
+
+def _match_local(grid: ProbabilityGrid, hits, prediction, cfg: SlamConfig):
+    o = np.array([grid.origin[0], grid.origin[1], 0.0])
+    guess = prediction - o
+    best, _ = correlative_search(grid.prob, hits, guess, cfg.resolution, cfg.csm_linear_search_window,
+                                 cfg.csm_angular_search_window, cfg.csm_angular_step,
+                                 cfg.csm_translation_delta_cost_weight, cfg.csm_rotation_delta_cost_weight)
+    pose, _ = refine(grid.prob, hits, best, best, cfg.resolution, cfg.ceres_occupied_space_weight,
+                     cfg.ceres_translation_weight, cfg.ceres_rotation_weight, cfg.refine_max_iterations,
+                     cfg.min_probability)
+    pose = pose + o
+    pose[2] = wrap_angle(pose[2])
+    return pose
+
+
+def _add_node(graph: _Graph, active: list[int], k: int, pose, hits, misses, cfg: SlamConfig) -> list[int]:
+    corr = graph.correction()
+    node = len(graph.node_local)
+    graph.node_local.append(pose.copy())
+    graph.node_global.append(compose(corr, pose))
+    graph.node_scan.append(k)
+    if node > 0:
+        z = relative(graph.node_local[node - 1], pose)
+        graph.edges.append((1, node - 1, node, z, graph.t_odom, False))
+    if not active or graph.submaps[active[-1]].grid.inserted >= cfg.submaps_num_range_data:
+        graph.submaps.append(_Submap(pose, cfg))
+        graph.submap_global.append(compose(corr, graph.submaps[-1].pose_local))
+        active = active + [len(graph.submaps) - 1]
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    rot = np.array([[c, -s], [s, c]])
+    hits_l = hits @ rot.T + pose[:2]
+    misses_l = misses @ rot.T + pose[:2]
+    for s_id in active:
+        sm = graph.submaps[s_id]
+        sm.grid.insert(pose[:2], hits_l, misses_l)
+        sm.nodes.append(node)
+        graph.edges.append((0, s_id, node, relative(sm.pose_local, pose), graph.t_ns, False))
+    first = graph.submaps[active[0]]
+    if first.grid.inserted >= 2 * cfg.submaps_num_range_data:
+        _finish(graph, active[0])
+        active = active[1:]
+    return active
+
+
+def _finish(graph: _Graph, s: int) -> None:
+    sm = graph.submaps[s]
+    old = sm.pose_local
+    sm.grid.crop()
+    shift = sm.pose_local - old
+    sm.finished = True
+    sm.center_in_submap = np.array([0.5 * sm.grid.prob.shape[1] * sm.grid.resolution,
+                                    0.5 * sm.grid.prob.shape[0] * sm.grid.resolution, 0.0])
+    graph.submap_global[s] = compose(graph.submap_global[s], shift)
+    for idx, e in enumerate(graph.edges):
+        if e[0] == 0 and e[1] == s:
+            graph.edges[idx] = (0, s, e[2], compose(inverse(shift), e[3]), e[4], e[5])
+
+
+def _all_scan_poses(graph: _Graph, local: np.ndarray, times: np.ndarray) -> np.ndarray:
+    node_scan = np.array(graph.node_scan)
+    corr = compose(np.array(graph.node_global), inverse(np.array(graph.node_local)))
+    idx = np.clip(np.searchsorted(node_scan, np.arange(len(local)), side="right") - 1, 0, len(node_scan) - 1)
+    nxt = np.minimum(idx + 1, len(node_scan) - 1)
+    t0, t1 = times[node_scan[idx]], times[node_scan[nxt]]
+    f = np.where(t1 > t0, (times - t0) / np.where(t1 > t0, t1 - t0, 1.0), 0.0)
+    f = np.clip(f, 0.0, 1.0)[:, None]
+    c0, c1 = corr[idx], corr[nxt]
+    dyaw = wrap_angle(c1[:, 2] - c0[:, 2])
+    c = np.column_stack([c0[:, :2] + f * (c1[:, :2] - c0[:, :2]), c0[:, 2] + f[:, 0] * dyaw])
+    return compose(c, local)
+
+
+def render_map(laser_poses, ranges, angles, valid, cfg: SlamConfig) -> OccupancyGrid:
+    """Occupancy grid (map frame) from scans at laser poses (K, 3); cells never seen are -1."""
+    laser_poses = np.asarray(laser_poses, float)
+    reach = cfg.max_range
+    lo = laser_poses[:, :2].min(axis=0) - reach
+    hi = laser_poses[:, :2].max(axis=0) + reach
+    pts = []
+    for p, r, v in zip(laser_poses, ranges, valid, strict=True):
+        hits, _ = scan_points(r, angles, v, cfg)
+        pts.append(compose(p, np.column_stack([hits, np.zeros(len(hits))]))[:, :2] if len(hits) else np.zeros((0, 2)))
+    allpts = np.concatenate(pts + [laser_poses[:, :2]])
+    lo = np.maximum(lo, allpts.min(axis=0) - 1.0)
+    hi = np.minimum(hi, allpts.max(axis=0) + 1.0)
+    corner = np.floor(lo / cfg.resolution) * cfg.resolution
+    shape = (int(math.ceil((hi[1] - corner[1]) / cfg.resolution)), int(math.ceil((hi[0] - corner[0]) / cfg.resolution)))
+    grid = ProbabilityGrid(corner, shape, cfg.resolution, MAP_HIT_PROBABILITY, MAP_MISS_PROBABILITY, 0.02, 0.98)
+    for p, r, v, hits_map in zip(laser_poses, ranges, valid, pts, strict=True):
+        _, misses = scan_points(r, angles, v, cfg)
+        misses_map = compose(p, np.column_stack([misses, np.zeros(len(misses))]))[:, :2] if len(misses) else misses
+        grid.insert(p[:2], hits_map, misses_map)
+    return OccupancyGrid(grid.occupancy(), cfg.resolution, (float(corner[0]), float(corner[1]), 0.0))
