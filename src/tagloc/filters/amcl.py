@@ -315,6 +315,17 @@ class Amcl:
         self._force = True
 
     # -- the steps -----------------------------------------------------------------------
+    def advance(self, odom_pose) -> None:
+        """Move the particles to ``odom_pose`` (3,) with the motion model alone, without a scan.
+
+        Used before a marker correction, so that the fix and the particles refer to the same
+        instant. Before the first scan it only anchors the odometry.
+        """
+        odom = _finite_pose(odom_pose, "odom_pose")
+        if self._odom_ref is not None:
+            self.predict(self._odom_ref, odom)
+        self._odom_ref = odom
+
     def predict(self, odom_prev, odom_now) -> None:
         """Move every particle by one sampled step of the odometry motion model.
 
