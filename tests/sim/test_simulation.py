@@ -50,6 +50,20 @@ def test_closed_loop_steering_follows_the_given_estimate(cedri):
     np.testing.assert_allclose(sim.base_in_map[:2], goal - bias[:2], atol=0.16)
 
 
+def test_the_robot_stops_at_walls(cedri):
+    # An estimate 1.5 m too far left makes the follower steer the robot into the south wall (y = -1.25,
+    # x in [6.8, 9.7]).
+    config = SimConfig(physics_rate_hz=50.0, steer_from="estimate", max_duration=20.0)
+    sim = Simulation(cedri, cedri.waypoints.route("5:7"), lidar=None, config=config)
+    while not sim.done:
+        sim.set_estimate(sim.base_in_map + [0.0, 1.5, 0.0])
+        sim.step()
+    assert not sim.goal_reached and sim.time == pytest.approx(20.0)
+    assert sim.collision_ticks > 0
+    assert sim.base_in_map[1] == pytest.approx(-1.25 + 0.25, abs=0.02) and 6.8 < sim.base_in_map[0] < 9.7
+    assert sim.min_clearance >= 0.0
+
+
 def test_kidnapped_robot_is_moved_but_odometry_does_not_see_it(cedri):
     sim = Simulation(cedri, cedri.waypoints.route("0:9"), lidar=None, config=COARSE)
     for _ in range(100):

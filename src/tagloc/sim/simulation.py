@@ -8,6 +8,10 @@ the robot feeds its estimate back with :meth:`Simulation.set_estimate` and, with
 ``steer_from="estimate"``, the path follower steers from that estimate carried forward by
 odometry (as move_base steers from tf map→odom→base_link).
 
+The robot is a circle of ``footprint_radius``: a physics step that would push it further into a
+wall, door or obstacle is undone and the robot stops (a bump; the wheels stall, so odometry does
+not move either). Such steps are counted in ``collision_ticks``. People do not block it.
+
 Random streams: the seed is split (``numpy.random.SeedSequence.spawn``) into independent
 streams for odometry, LiDAR, camera and people, so turning the camera or people on does
 not change the LiDAR noise.
@@ -196,7 +200,8 @@ class Simulation:
         self._started = False
         self.done = False
         self.goal_reached = False
-        self.min_clearance = math.inf
+        self._clearance = float(world.clearance(self.robot.base_in_world[:2])) - robot.footprint_radius
+        self.min_clearance = self._clearance
         self.min_people_clearance = math.inf
         self.collision_ticks = 0
 
@@ -236,6 +241,7 @@ class Simulation:
         """Move the robot to ``base_in_map`` (3,) at once, at rest: a kidnapping. Odometry does not see it."""
         self.robot.x, self.robot.y, self.robot.yaw = (float(v) for v in base_in_map)
         self.robot.v = self.robot.w = 0.0
+        self._clearance = float(self.world.clearance(self.robot.base_in_world[:2])) - self.robot.config.footprint_radius
 
     def steering_pose(self) -> np.ndarray:
         """The pose (3,) the follower steers from: ground truth, or the estimate carried by odometry."""
@@ -243,15 +249,27 @@ class Simulation:
             return self.robot.base_in_world
         return compose(self._odom_in_map, self.robot.base_in_odom)
 
-    def _check_clearance(self, xy: np.ndarray) -> None:
-        clear = float(self.world.clearance(xy)) - self.robot.config.footprint_radius
+    def _people_clearance(self, xy: np.ndarray) -> None:
         circles = self.people.circles()
         if len(circles):
             gaps = np.hypot(*(circles[:, :2] - xy).T) - circles[:, 2] - self.robot.config.footprint_radius
             self.min_people_clearance = min(self.min_people_clearance, float(gaps.min()))
-        self.min_clearance = min(self.min_clearance, clear)
-        if clear < 0:
+
+    def _move(self) -> None:
+        """One physics step; a step that would push the robot's circle into a wall is undone (bump)."""
+        robot = self.robot
+        before = (robot.x, robot.y, robot.yaw, list(robot.odom), robot.odom_twist)
+        radius = robot.config.footprint_radius
+        old = self._clearance
+        robot.step(self._cmd[0], self._cmd[1], self.dt, self._rng_odom)
+        new = float(self.world.clearance(np.array([robot.x, robot.y]))) - radius
+        if new < 0.0 and new < old:
+            robot.x, robot.y, robot.yaw, robot.odom, robot.odom_twist = before
+            robot.v = robot.w = robot.accel = 0.0
             self.collision_ticks += 1
+        else:
+            self._clearance = new
+            self.min_clearance = min(self.min_clearance, new)
 
     def step(self) -> list:
         """Emit the events due at :attr:`time`, then advance the physics by one tick."""
@@ -266,7 +284,7 @@ class Simulation:
         if self._clocks["odom"].due(t):
             events.append(GroundTruth(t, robot.base_in_world, (robot.v, robot.w)))
             events.append(Odometry(t, robot.base_in_odom, robot.odom_twist))
-            self._check_clearance(robot.base_in_world[:2])
+            self._people_clearance(robot.base_in_world[:2])
         if self.lidar is not None and self._clocks["lidar"].due(t):
             events.append(Scan(t, self.lidar.scan(robot.base_in_world, self._rng_lidar, self.people.circles())))
         if self.camera is not None and self._clocks["camera"].due(t):
@@ -287,7 +305,7 @@ class Simulation:
         if t >= self.config.max_duration:
             self.done = True
             return events
-        robot.step(self._cmd[0], self._cmd[1], self.dt, self._rng_odom)
+        self._move()
         self.people.advance(self.dt)
         self.tick += 1
         return events
