@@ -113,3 +113,10 @@ def test_other_bad_worlds(tmp_path):
     good = tmp_path / "room.yaml"
     good.write_text(yaml.safe_dump(ROOM))
     assert load_world(good).name == "room"
+
+
+def test_compiled_clearance_equals_the_vectorised_one():
+    world = load_world("cedri")
+    pts = np.random.default_rng(9).uniform([-2, -18], [26, 4], (200, 2))
+    fast = np.array([world.clearance_at(x, y) for x, y in pts])
+    np.testing.assert_allclose(fast, world.clearance(pts), atol=1e-12)

@@ -200,7 +200,7 @@ class Simulation:
         self._started = False
         self.done = False
         self.goal_reached = False
-        self._clearance = float(world.clearance(self.robot.base_in_world[:2])) - robot.footprint_radius
+        self._clearance = world.clearance_at(self.robot.x, self.robot.y) - robot.footprint_radius
         self.min_clearance = self._clearance
         self.min_people_clearance = math.inf
         self.collision_ticks = 0
@@ -241,7 +241,7 @@ class Simulation:
         """Move the robot to ``base_in_map`` (3,) at once, at rest: a kidnapping. Odometry does not see it."""
         self.robot.x, self.robot.y, self.robot.yaw = (float(v) for v in base_in_map)
         self.robot.v = self.robot.w = 0.0
-        self._clearance = float(self.world.clearance(self.robot.base_in_world[:2])) - self.robot.config.footprint_radius
+        self._clearance = self.world.clearance_at(self.robot.x, self.robot.y) - self.robot.config.footprint_radius
 
     def steering_pose(self) -> np.ndarray:
         """The pose (3,) the follower steers from: ground truth, or the estimate carried by odometry."""
@@ -262,7 +262,7 @@ class Simulation:
         radius = robot.config.footprint_radius
         old = self._clearance
         robot.step(self._cmd[0], self._cmd[1], self.dt, self._rng_odom)
-        new = float(self.world.clearance(np.array([robot.x, robot.y]))) - radius
+        new = self.world.clearance_at(robot.x, robot.y) - radius
         if new < 0.0 and new < old:
             robot.x, robot.y, robot.yaw, robot.odom, robot.odom_twist = before
             robot.v = robot.w = robot.accel = 0.0

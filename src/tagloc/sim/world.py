@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+import numba
 import numpy as np
 import yaml
 
@@ -116,6 +117,10 @@ class World:
         """Distance [m] from points ``(..., 2)`` to the nearest blocking segment (doors included)."""
         return point_segment_distance(np.asarray(xy, float), self.segments).min(axis=-1)
 
+    def clearance_at(self, x: float, y: float) -> float:
+        """:meth:`clearance` of one point (x, y) [m], compiled (for the physics loop)."""
+        return _min_segment_distance(float(x), float(y), self.segments)
+
     def marker_database(self):
         """The markers as a :class:`tagloc.markers.database.MarkerDatabase` (frame convention: docs/markers.md)."""
         from tagloc.markers.database import Marker, MarkerDatabase
@@ -166,6 +171,20 @@ def point_segment_distance(xy: np.ndarray, segments: np.ndarray) -> np.ndarray:
     t = np.clip(np.sum((p - a) * d, axis=-1) / len2, 0.0, 1.0)
     closest = a + t[..., None] * d
     return np.linalg.norm(p - closest, axis=-1)
+
+
+@numba.njit(cache=True, nogil=True)
+def _min_segment_distance(px, py, segs):
+    best = math.inf
+    for j in range(segs.shape[0]):
+        ax, ay = segs[j, 0], segs[j, 1]
+        dx, dy = segs[j, 2] - ax, segs[j, 3] - ay
+        len2 = dx * dx + dy * dy
+        t = ((px - ax) * dx + (py - ay) * dy) / len2 if len2 > 0.0 else 0.0
+        t = min(max(t, 0.0), 1.0)
+        ex, ey = ax + t * dx - px, ay + t * dy - py
+        best = min(best, math.sqrt(ex * ex + ey * ey))
+    return best
 
 
 def polyline_segments(points: np.ndarray, closed: bool) -> np.ndarray:
