@@ -385,7 +385,8 @@ def _waypoints(spec, source: str, base_dir: Path | None) -> WaypointGraph:
 
 
 def builtin_worlds() -> list[str]:
-    """Names of the worlds shipped in ``tagloc/data/worlds``."""
+    """Names of the worlds shipped in ``tagloc/data/worlds``: ``<name>.yaml`` files without an underscore
+    (``<name>_waypoints.yaml`` holds a world's waypoint graph)."""
     folder = resources.files("tagloc") / "data" / "worlds"
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".yaml") and "_" not in p.name)
 
