@@ -117,6 +117,11 @@ def test_runs_are_byte_identical_for_a_seed(tmp_path):
     stamps = run.scans["stamp"]
     np.testing.assert_allclose(np.diff(stamps), 1 / 40, atol=1 / 50 + 1e-9)
     assert run.ground_truth["base_in_map"].shape == (a.counts["ground_truth"], 3)
+    # Poses at the scans equal the 50 Hz streams where the stamps coincide (every 50 ms).
+    common, i, j = np.intersect1d(np.round(stamps, 9), np.round(run.odom["stamp"], 9), return_indices=True)
+    assert len(common) > 20
+    np.testing.assert_array_equal(run.scans["base_in_odom"][i], run.odom["base_in_odom"][j])
+    np.testing.assert_array_equal(run.scans["base_in_map"][i], run.ground_truth["base_in_map"][j])
 
 
 def test_failed_run_leaves_nothing_and_existing_run_needs_force(tmp_path, cedri):
@@ -185,8 +190,8 @@ def test_camera_frames_show_the_markers_overhead(tmp_path, cedri):
     summary = simulate(tmp_path / "cam", route="0:1", camera=cfg, lidar=None, sim_config=COARSE)
     run = load_run(tmp_path / "cam")
     assert summary.camera_rendered and run.meta["camera_rendered"] is True
-    assert len(run.camera_stamps) == summary.counts["camera"] >= 10 * int(summary.duration)
-    np.testing.assert_allclose(np.diff(run.camera_stamps), 0.1, atol=1 / 50 + 1e-9)
+    assert len(run.camera["stamp"]) == summary.counts["camera"] >= 10 * int(summary.duration)
+    np.testing.assert_allclose(np.diff(run.camera["stamp"]), 0.1, atol=1 / 50 + 1e-9)
     frame = run.camera_frame(0)
     assert frame.shape == (480, 640) and frame.dtype == np.uint8
     detector = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11))

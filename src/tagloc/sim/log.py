@@ -5,11 +5,12 @@ Layout (documented in ``docs/sim.md``)::
     meta.json          world, route, seed, every config, outcome (sorted keys, no dates or paths)
     ground_truth.npz   stamp (N,), base_in_map (N, 3), twist (N, 2)
     odom.npz           stamp (N,), base_in_odom (N, 3), twist (N, 2)
-    scans.npz          stamp (K,), ranges (K, B) float32 (inf: no return), angle_min, angle_increment,
-                       range_min, range_max, laser_in_base (3,)
+    scans.npz          stamp (K,), ranges (K, B) float32 (inf: no return), base_in_odom (K, 3),
+                       base_in_map (K, 3), angle_min, angle_increment, range_min, range_max,
+                       laser_in_base (3,)
     waypoints.npz      stamp (W,), index (W,), node_id (W,), base_in_map (W, 3)
     people.npz         stamp (N,), circles (N, C, 3): x, y, radius
-    camera.npz         stamp (F,) — only when camera frames were rendered
+    camera.npz         stamp (F,), base_in_odom (F, 3), base_in_map (F, 3) — only with a camera
     camera/000000.png  one 8-bit grayscale PNG per frame, numbered as in camera.npz
 
 The run is written into a hidden temporary directory beside ``out`` and renamed at the end,
@@ -125,9 +126,9 @@ def _record(sim: Simulation, tmp: Path, meta: dict, progress: bool) -> RunSummar
 
     gt_t, gt_pose, gt_twist = [], [], []
     od_t, od_pose, od_twist = [], [], []
-    sc_t, sc_r = [], []
+    sc_t, sc_r, sc_odom, sc_gt = [], [], [], []
     wp_t, wp_i, wp_n, wp_pose = [], [], [], []
-    cam_t = []
+    cam_t, cam_odom, cam_gt = [], [], []
     people = []
     graph = sim.world.waypoints
     estimate = graph.path_length(sim.route) / (0.7 * sim.follower.config.max_vel_x) + 2.0 * len(sim.route)
@@ -150,6 +151,8 @@ def _record(sim: Simulation, tmp: Path, meta: dict, progress: bool) -> RunSummar
         elif isinstance(ev, Scan):
             sc_t.append(ev.stamp)
             sc_r.append(ev.ranges)
+            sc_odom.append(ev.base_in_odom)
+            sc_gt.append(ev.base_in_map)
         elif isinstance(ev, CameraFrame):
             cam_dir.mkdir(exist_ok=True)
             ok, png = cv2.imencode(".png", ev.image, [cv2.IMWRITE_PNG_COMPRESSION, 3])
@@ -157,6 +160,8 @@ def _record(sim: Simulation, tmp: Path, meta: dict, progress: bool) -> RunSummar
                 raise FormatError(f"camera frame {len(cam_t)} could not be encoded as PNG")
             (cam_dir / f"{len(cam_t):06d}.png").write_bytes(png.tobytes())
             cam_t.append(ev.stamp)
+            cam_odom.append(ev.base_in_odom)
+            cam_gt.append(ev.base_in_map)
         elif isinstance(ev, (WaypointReached, GoalReached)):
             if isinstance(ev, WaypointReached):
                 wp_t.append(ev.stamp)
@@ -195,6 +200,8 @@ def _record(sim: Simulation, tmp: Path, meta: dict, progress: bool) -> RunSummar
             tmp / "scans.npz",
             stamp=np.array(sc_t),
             ranges=np.array(sc_r, np.float32).reshape(len(sc_t), lidar.num_beams),
+            base_in_odom=np.array(sc_odom).reshape(-1, 3),
+            base_in_map=np.array(sc_gt).reshape(-1, 3),
             angle_min=np.float64(lidar.angle_min),
             angle_increment=np.float64(lidar.angle_increment),
             range_min=np.float64(lidar.range_min),
@@ -202,7 +209,12 @@ def _record(sim: Simulation, tmp: Path, meta: dict, progress: bool) -> RunSummar
             laser_in_base=lidar.laser_in_base,
         )
     if cam_t:
-        save_npz(tmp / "camera.npz", stamp=np.array(cam_t))
+        save_npz(
+            tmp / "camera.npz",
+            stamp=np.array(cam_t),
+            base_in_odom=np.array(cam_odom).reshape(-1, 3),
+            base_in_map=np.array(cam_gt).reshape(-1, 3),
+        )
     counts = {
         "ground_truth": len(gt_t),
         "odom": len(od_t),
@@ -316,7 +328,10 @@ def simulate(
 
 @dataclass(frozen=True)
 class RunLog:
-    """A run directory read back: ``meta`` and one dict of arrays per ``.npz`` (see module doc)."""
+    """A run directory read back: ``meta`` and one dict of arrays per ``.npz`` (see module doc).
+
+    ``scans`` and ``camera`` are None when the run had no LiDAR or no camera.
+    """
 
     path: Path
     meta: dict
@@ -325,7 +340,7 @@ class RunLog:
     waypoints: dict
     people: dict
     scans: dict | None
-    camera_stamps: np.ndarray | None
+    camera: dict | None
 
     def camera_frame(self, k: int) -> np.ndarray:
         """Camera frame ``k`` (H, W) uint8."""
@@ -372,5 +387,5 @@ def load_run(path: str | Path) -> RunLog:
         waypoints=arrays("waypoints.npz"),
         people=arrays("people.npz"),
         scans=arrays("scans.npz", required=False),
-        camera_stamps=None if camera is None else camera["stamp"],
+        camera=camera,
     )

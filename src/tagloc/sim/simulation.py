@@ -72,18 +72,26 @@ class Odometry:
 
 @dataclass(frozen=True)
 class Scan:
-    """LiDAR ranges (num_beams,) float32 [m] (inf: no return) at ``stamp`` [s]."""
+    """LiDAR ranges (num_beams,) float32 [m] (inf: no return) at ``stamp`` [s].
+
+    ``base_in_odom`` (3,) is the odometry at that instant (what tf would give a filter) and
+    ``base_in_map`` (3,) the ground truth (for evaluation only).
+    """
 
     stamp: float
     ranges: np.ndarray
+    base_in_odom: np.ndarray
+    base_in_map: np.ndarray
 
 
 @dataclass(frozen=True)
 class CameraFrame:
-    """Ceiling camera image (H, W) uint8 at ``stamp`` [s]."""
+    """Ceiling camera image (H, W) uint8 at ``stamp`` [s], with odometry and ground truth as in :class:`Scan`."""
 
     stamp: float
     image: np.ndarray
+    base_in_odom: np.ndarray
+    base_in_map: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -286,12 +294,13 @@ class Simulation:
             events.append(Odometry(t, robot.base_in_odom, robot.odom_twist))
             self._people_clearance(robot.base_in_world[:2])
         if self.lidar is not None and self._clocks["lidar"].due(t):
-            events.append(Scan(t, self.lidar.scan(robot.base_in_world, self._rng_lidar, self.people.circles())))
+            ranges = self.lidar.scan(robot.base_in_world, self._rng_lidar, self.people.circles())
+            events.append(Scan(t, ranges, robot.base_in_odom, robot.base_in_world))
         if self.camera is not None and self._clocks["camera"].due(t):
             image = self.camera.render(
                 robot.base_in_world, self._rng_camera, turn_rate=robot.w, accel=(robot.accel, robot.v * robot.w)
             )
-            events.append(CameraFrame(t, image))
+            events.append(CameraFrame(t, image, robot.base_in_odom, robot.base_in_world))
         if self._clocks["control"].due(t):
             v, w, reached = self.follower.command(self.steering_pose())
             self._cmd = (v, w)
