@@ -40,7 +40,6 @@ from tagloc.sim.people import PeopleConfig
 from tagloc.sim.robot import ROBOT_PRESETS, RobotConfig, robot_preset
 from tagloc.sim.simulation import (
     CameraFrame,
-    GoalReached,
     GroundTruth,
     Odometry,
     Scan,
@@ -120,108 +119,83 @@ def record_run(sim: Simulation, out: str | Path, meta: dict, force: bool = False
     return dataclasses.replace(summary, out=out)
 
 
+# Columns of each log file: name -> (dtype, shape of one row).
+_COLUMNS = {
+    "ground_truth": {"stamp": (np.float64, ()), "base_in_map": (np.float64, (3,)), "twist": (np.float64, (2,))},
+    "odom": {"stamp": (np.float64, ()), "base_in_odom": (np.float64, (3,)), "twist": (np.float64, (2,))},
+    "waypoints": {
+        "stamp": (np.float64, ()),
+        "index": (np.int64, ()),
+        "node_id": (np.int64, ()),
+        "base_in_map": (np.float64, (3,)),
+    },
+    "scans": {"stamp": (np.float64, ()), "base_in_odom": (np.float64, (3,)), "base_in_map": (np.float64, (3,))},
+    "camera": {"stamp": (np.float64, ()), "base_in_odom": (np.float64, (3,)), "base_in_map": (np.float64, (3,))},
+}
+
+
 def _record(sim: Simulation, tmp: Path, meta: dict, progress: bool) -> RunSummary:
     import cv2
     from tqdm import tqdm
 
-    gt_t, gt_pose, gt_twist = [], [], []
-    od_t, od_pose, od_twist = [], [], []
-    sc_t, sc_r, sc_odom, sc_gt = [], [], [], []
-    wp_t, wp_i, wp_n, wp_pose = [], [], [], []
-    cam_t, cam_odom, cam_gt = [], [], []
-    people = []
+    rows = {name: {key: [] for key in cols} for name, cols in _COLUMNS.items()}
+    ranges, people = [], []
     graph = sim.world.waypoints
     estimate = graph.path_length(sim.route) / (0.7 * sim.follower.config.max_vel_x) + 2.0 * len(sim.route)
     bar = tqdm(total=round(estimate), unit="sim s", disable=not progress, file=sys.stderr, leave=False)
     shown = 0
     cam_dir = tmp / "camera"
+
+    def add(name: str, ev) -> None:
+        for key, column in rows[name].items():
+            column.append(getattr(ev, key))
+
     for ev in sim.run():
         if isinstance(ev, GroundTruth):
-            gt_t.append(ev.stamp)
-            gt_pose.append(ev.base_in_map)
-            gt_twist.append(ev.twist)
+            add("ground_truth", ev)
             people.append(sim.people.circles())
             if int(ev.stamp) > shown:
                 bar.update(int(ev.stamp) - shown)
                 shown = int(ev.stamp)
         elif isinstance(ev, Odometry):
-            od_t.append(ev.stamp)
-            od_pose.append(ev.base_in_odom)
-            od_twist.append(ev.twist)
+            add("odom", ev)
         elif isinstance(ev, Scan):
-            sc_t.append(ev.stamp)
-            sc_r.append(ev.ranges)
-            sc_odom.append(ev.base_in_odom)
-            sc_gt.append(ev.base_in_map)
+            add("scans", ev)
+            ranges.append(ev.ranges)
         elif isinstance(ev, CameraFrame):
             cam_dir.mkdir(exist_ok=True)
             ok, png = cv2.imencode(".png", ev.image, [cv2.IMWRITE_PNG_COMPRESSION, 3])
             if not ok:
-                raise FormatError(f"camera frame {len(cam_t)} could not be encoded as PNG")
-            (cam_dir / f"{len(cam_t):06d}.png").write_bytes(png.tobytes())
-            cam_t.append(ev.stamp)
-            cam_odom.append(ev.base_in_odom)
-            cam_gt.append(ev.base_in_map)
-        elif isinstance(ev, (WaypointReached, GoalReached)):
-            if isinstance(ev, WaypointReached):
-                wp_t.append(ev.stamp)
-                wp_i.append(ev.index)
-                wp_n.append(ev.node_id)
-                wp_pose.append(ev.base_in_map)
+                raise FormatError(f"camera frame {len(rows['camera']['stamp'])} could not be encoded as PNG")
+            (cam_dir / f"{len(rows['camera']['stamp']):06d}.png").write_bytes(png.tobytes())
+            add("camera", ev)
+        elif isinstance(ev, WaypointReached):
+            add("waypoints", ev)
     bar.close()
 
-    save_npz(
-        tmp / "ground_truth.npz",
-        stamp=np.array(gt_t),
-        base_in_map=np.array(gt_pose).reshape(-1, 3),
-        twist=np.array(gt_twist).reshape(-1, 2),
-    )
-    save_npz(
-        tmp / "odom.npz",
-        stamp=np.array(od_t),
-        base_in_odom=np.array(od_pose).reshape(-1, 3),
-        twist=np.array(od_twist).reshape(-1, 2),
-    )
-    save_npz(
-        tmp / "waypoints.npz",
-        stamp=np.array(wp_t),
-        index=np.array(wp_i, np.int64),
-        node_id=np.array(wp_n, np.int64),
-        base_in_map=np.array(wp_pose).reshape(-1, 3),
-    )
-    save_npz(
-        tmp / "people.npz",
-        stamp=np.array(gt_t),
-        circles=np.array(people).reshape(len(gt_t), -1, 3),
-    )
-    lidar = sim.lidar.config if sim.lidar is not None else None
-    if lidar is not None:
+    arrays = {
+        name: {key: np.array(rows[name][key], dtype).reshape(-1, *shape) for key, (dtype, shape) in cols.items()}
+        for name, cols in _COLUMNS.items()
+    }
+    counts = {name: len(rows[name]["stamp"]) for name in _COLUMNS}
+    for name in ("ground_truth", "odom", "waypoints"):
+        save_npz(tmp / f"{name}.npz", **arrays[name])
+    stamps = arrays["ground_truth"]["stamp"]
+    save_npz(tmp / "people.npz", stamp=stamps, circles=np.array(people).reshape(len(stamps), -1, 3))
+    if sim.lidar is not None:
+        lidar = sim.lidar.config
         save_npz(
             tmp / "scans.npz",
-            stamp=np.array(sc_t),
-            ranges=np.array(sc_r, np.float32).reshape(len(sc_t), lidar.num_beams),
-            base_in_odom=np.array(sc_odom).reshape(-1, 3),
-            base_in_map=np.array(sc_gt).reshape(-1, 3),
+            **arrays["scans"],
+            ranges=np.array(ranges, np.float32).reshape(counts["scans"], lidar.num_beams),
             angle_min=np.float64(lidar.angle_min),
             angle_increment=np.float64(lidar.angle_increment),
             range_min=np.float64(lidar.range_min),
             range_max=np.float64(lidar.range_max),
             laser_in_base=lidar.laser_in_base,
         )
-    if cam_t:
-        save_npz(
-            tmp / "camera.npz",
-            stamp=np.array(cam_t),
-            base_in_odom=np.array(cam_odom).reshape(-1, 3),
-            base_in_map=np.array(cam_gt).reshape(-1, 3),
-        )
-    counts = {
-        "ground_truth": len(gt_t),
-        "odom": len(od_t),
-        "scans": len(sc_t),
-        "camera": len(cam_t),
-        "waypoints": len(wp_t),
-    }
+    if counts["camera"]:
+        save_npz(tmp / "camera.npz", **arrays["camera"])
     outcome = {
         "duration": sim.time,
         "goal_reached": sim.goal_reached,
@@ -239,7 +213,7 @@ def _record(sim: Simulation, tmp: Path, meta: dict, progress: bool) -> RunSummar
         min_clearance=sim.min_clearance,
         collision_ticks=sim.collision_ticks,
         counts=counts,
-        camera_rendered=bool(cam_t),
+        camera_rendered=bool(counts["camera"]),
     )
 
 
