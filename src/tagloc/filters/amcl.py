@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tagloc.errors import ConfigError, InputError
-from tagloc.filters.clusters import cluster_stats
+from tagloc.filters.clusters import all_near_mean, cluster_stats
 from tagloc.filters.kld import BinTable, count_bins, kld_limits
 from tagloc.filters.resampling import fill_random, kld_resample
 from tagloc.maps import OccupancyGrid
@@ -204,7 +204,7 @@ class Amcl:
         self._pool = np.zeros(n, dtype=np.int64)
         self._bins = BinTable(n)
         self._scratch = (np.zeros(n, np.int64), np.zeros((n, 3), np.int64), np.zeros(n, np.int64),
-                         np.zeros(n, np.int64))
+                         np.zeros(n, np.int64), np.zeros((n, 5)))
         self._limits = kld_limits(cfg.min_particles, n, cfg.kld_err, cfg.kld_z)
         self._alphas = np.array([cfg.odom_alpha1, cfg.odom_alpha2, cfg.odom_alpha3, cfg.odom_alpha4, cfg.odom_alpha5])
         self._odom_model = ODOM_MODELS.index(cfg.odom_model_type)
@@ -387,9 +387,7 @@ class Amcl:
 
     def _update_converged(self):
         """ROS ``pf_update_converged``: every particle within 0.5 m (x and y) of the mean."""
-        p, w = self.particles, self.weights
-        mean = w @ p[:, :2]
-        self.converged = bool((np.abs(p[:, :2] - mean) <= 0.5).all())
+        self.converged = bool(all_near_mean(self._parts, self._w, self._n, 0.5))
 
     def estimate(self) -> Estimate:
         """The heaviest cluster's mean and covariance (:mod:`tagloc.filters.clusters`)."""

@@ -18,31 +18,58 @@ import math
 import numba
 import numpy as np
 
-from tagloc.filters.kld import N_YAW_BINS, bin_key, bin_of, find_or_insert, lookup
+from tagloc.filters.kld import BIN_YAW, N_YAW_BINS, bin_key, bin_of, find_or_insert, lookup
+
+
+@numba.njit(cache=True, inline="always")
+def _cos_sin_small(d):
+    """cos and sin of |d| <= 5° by their Taylor series (errors below 2e-13)."""
+    d2 = d * d
+    c = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0))
+    s = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)))
+    return c, s
 
 
 @numba.njit(cache=True, nogil=True)
-def cluster_stats(particles, weights, n, keys, stamps, values, gen, pbin, bins, label, stack, out_pose, out_cov):
+def cluster_stats(particles, weights, n, keys, stamps, values, gen, pbin, bins, label, stack, bsum, out_pose,
+                  out_cov):
     """Mean and covariance of the heaviest cluster of ``particles[:n]``.
 
     Scratch arrays (length ≥ n): ``pbin`` (int64), ``bins`` (n, 3) int64, ``label``
-    (int64), ``stack`` (int64). Writes ``out_pose`` (3,) and ``out_cov`` (3, 3).
+    (int64), ``stack`` (int64), ``bsum`` (n, 5) float64. Writes ``out_pose`` (3,) and
+    ``out_cov`` (3, 3).
+
+    Per bin it sums w, w·x, w·y and w·(cos, sin) of the yaw offset from the bin's centre
+    (a short series: no trigonometry per particle), then rotates the bin sums by the centre.
 
     Returns
     -------
     (weight of the heaviest cluster, number of clusters)
     """
     k = 0
+    last_key = -1
+    b = -1
     for i in range(n):
         kx, ky, kt = bin_of(particles[i, 0], particles[i, 1], particles[i, 2])
-        b, new = find_or_insert(keys, stamps, values, gen, bin_key(kx, ky, kt), k)
-        if new:
-            bins[k, 0] = kx
-            bins[k, 1] = ky
-            bins[k, 2] = kt
-            label[k] = -1
-            k += 1
+        key = bin_key(kx, ky, kt)
+        if key != last_key:
+            b, new = find_or_insert(keys, stamps, values, gen, key, k)
+            if new:
+                bins[k, 0] = kx
+                bins[k, 1] = ky
+                bins[k, 2] = kt
+                label[k] = -1
+                bsum[k, :] = 0.0
+                k += 1
+            last_key = key
         pbin[i] = b
+        w = weights[i]
+        c, s = _cos_sin_small(particles[i, 2] + math.pi - (kt + 0.5) * BIN_YAW)
+        bsum[b, 0] += w
+        bsum[b, 1] += w * particles[i, 0]
+        bsum[b, 2] += w * particles[i, 1]
+        bsum[b, 3] += w * c
+        bsum[b, 4] += w * s
     n_clusters = 0
     for b0 in range(k):
         if label[b0] >= 0:
@@ -65,21 +92,22 @@ def cluster_stats(particles, weights, n, keys, stamps, values, gen, pbin, bins, 
                             top += 1
         n_clusters += 1
     cw = np.zeros(n_clusters)
-    for i in range(n):
-        cw[label[pbin[i]]] += weights[i]
+    for q in range(k):
+        cw[label[q]] += bsum[q, 0]
     best = 0
     for c in range(n_clusters):
         if cw[c] > cw[best]:
             best = c
     sw = sx = sy = sc = ss = 0.0
-    for i in range(n):
-        if label[pbin[i]] == best:
-            w = weights[i]
-            sw += w
-            sx += w * particles[i, 0]
-            sy += w * particles[i, 1]
-            sc += w * math.cos(particles[i, 2])
-            ss += w * math.sin(particles[i, 2])
+    for q in range(k):
+        if label[q] == best:
+            centre = (bins[q, 2] + 0.5) * BIN_YAW - math.pi
+            cc, cs = math.cos(centre), math.sin(centre)
+            sw += bsum[q, 0]
+            sx += bsum[q, 1]
+            sy += bsum[q, 2]
+            sc += cc * bsum[q, 3] - cs * bsum[q, 4]
+            ss += cs * bsum[q, 3] + cc * bsum[q, 4]
     mx, my, mt = sx / sw, sy / sw, math.atan2(ss, sc)
     out_pose[0], out_pose[1], out_pose[2] = mx, my, mt
     out_cov[:, :] = 0.0
@@ -89,7 +117,10 @@ def cluster_stats(particles, weights, n, keys, stamps, values, gen, pbin, bins, 
             e0 = particles[i, 0] - mx
             e1 = particles[i, 1] - my
             e2 = particles[i, 2] - mt
-            e2 -= 2.0 * math.pi * math.floor((e2 + math.pi) / (2.0 * math.pi))
+            if e2 >= math.pi:
+                e2 -= 2.0 * math.pi
+            elif e2 < -math.pi:
+                e2 += 2.0 * math.pi
             out_cov[0, 0] += w * e0 * e0
             out_cov[0, 1] += w * e0 * e1
             out_cov[0, 2] += w * e0 * e2
@@ -100,3 +131,19 @@ def cluster_stats(particles, weights, n, keys, stamps, values, gen, pbin, bins, 
     out_cov[2, 0] = out_cov[0, 2]
     out_cov[2, 1] = out_cov[1, 2]
     return cw[best], n_clusters
+
+
+@numba.njit(cache=True, nogil=True)
+def all_near_mean(particles, weights, n, dist):
+    """True when every particle's x and y are within ``dist`` of the weighted mean."""
+    mx = my = sw = 0.0
+    for i in range(n):
+        mx += weights[i] * particles[i, 0]
+        my += weights[i] * particles[i, 1]
+        sw += weights[i]
+    mx /= sw
+    my /= sw
+    for i in range(n):
+        if abs(particles[i, 0] - mx) > dist or abs(particles[i, 1] - my) > dist:
+            return False
+    return True

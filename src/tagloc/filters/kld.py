@@ -21,6 +21,8 @@ import numpy as np
 BIN_XY = 0.5  # m
 BIN_YAW = math.radians(10.0)  # rad
 N_YAW_BINS = 36
+_INV_XY = 1.0 / BIN_XY
+_INV_YAW = 1.0 / BIN_YAW
 _EMPTY = -1
 
 
@@ -44,9 +46,9 @@ def kld_limits(min_particles: int, max_particles: int, kld_err: float, kld_z: fl
 @numba.njit(cache=True, inline="always")
 def bin_of(x, y, yaw):
     """Bin indices (kx, ky, kt) of a pose; yaw in [−π, π)."""
-    kx = int(math.floor(x / BIN_XY))
-    ky = int(math.floor(y / BIN_XY))
-    kt = int(math.floor((yaw + math.pi) / BIN_YAW))
+    kx = int(math.floor(x * _INV_XY))
+    ky = int(math.floor(y * _INV_XY))
+    kt = int(math.floor((yaw + math.pi) * _INV_YAW))
     if kt >= N_YAW_BINS:
         kt = N_YAW_BINS - 1
     elif kt < 0:
@@ -59,10 +61,12 @@ def bin_key(kx, ky, kt):
     return ((kx & 0x1FFFFF) << 27) | ((ky & 0x1FFFFF) << 6) | kt
 
 
+_GOLDEN = 0x9E3779B97F4A7C15 - (1 << 64)  # Fibonacci hashing constant as a signed int64
+
+
 @numba.njit(cache=True, inline="always")
 def _slot(key, mask):
-    h = np.uint64(key) * np.uint64(0x9E3779B97F4A7C15)
-    return np.int64(h >> np.uint64(40)) & mask
+    return ((key * _GOLDEN) >> 40) & mask
 
 
 @numba.njit(cache=True, inline="always")
