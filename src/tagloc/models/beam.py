@@ -19,7 +19,8 @@ which removes amcl's half-cell range bias.
 Speed: a ray first jumps through open space by the distance to the nearest blocking cell
 (sphere tracing on a precomputed cell-to-cell clearance, so a jump can never skip a
 blocking cell) and finishes with exact DDA near walls, so the result equals a pure DDA
-cast. Ray directions are rotated, not recomputed with trigonometry, per beam.
+cast. Ray directions are rotated, not recomputed with trigonometry, per beam. ``fastmath`` is
+on except for its no-inf/no-NaN assumptions: ``inf`` means "no hit".
 """
 
 from __future__ import annotations
@@ -34,11 +35,12 @@ from tagloc.maps import cast_ray
 from tagloc.maps.raycast import blocking_mask
 from tagloc.models.lidar import LaserSetup, grid_frame
 
+_FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}  # fastmath without "ninf"/"nnan": inf means "no hit"
 _JUMP_MIN = 1.0  # cells of clearance below which the cast switches to DDA
 _DDA_CELLS = 2.0  # cells walked by DDA before clearance is checked again
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, fastmath=_FAST)
 def trace_rays(blocked, clearance, gx, gy, dxs, dys, max_cells, out, t, idx):
     """Distances [cells] from grid point (gx, gy) along unit directions (dxs, dys) to the first
     blocking cell, or inf beyond ``max_cells``, into ``out``.
@@ -66,7 +68,7 @@ def trace_rays(blocked, clearance, gx, gy, dxs, dys, max_cells, out, t, idx):
             tb = t[b]
             px = gx + tb * dxs[b]
             py = gy + tb * dys[b]
-            d = clearance[int(math.floor(py)) + 1, int(math.floor(px)) + 1]
+            d = clearance[int(py) + 1, int(px) + 1]  # px, py >= 0: inside a free cell of the grid
             if d >= _JUMP_MIN:
                 tb += d
             else:
@@ -85,7 +87,7 @@ def trace_rays(blocked, clearance, gx, gy, dxs, dys, max_cells, out, t, idx):
         active = na
 
 
-@numba.njit(cache=True, nogil=True, fastmath=True)
+@numba.njit(cache=True, nogil=True, fastmath=_FAST)
 def _weigh_beam(particles, n, weights, laser, cb, sb, obs, const, short, z_hit, inv_denom,
                 blocked, clearance, frame, max_cells, res, dxs, dys, out, t, idx):
     ox, oy, c0, s0, oyaw, inv_res = frame
