@@ -42,6 +42,8 @@ MISPLACED_OFFSET = (0.3, 0.0)
 MISPLACED_YAW = math.radians(10.0)
 #: A run gives up after this many times the route's nominal driving time.
 TIME_LIMIT_FACTOR = 4.0
+#: A correction that moves the estimate farther than this [m] re-plans the route from it.
+REPLAN_JUMP = 1.0
 #: The goal counts as reached when ground truth ends within this of the goal node [m].
 GOAL_TOLERANCE = 0.5
 
@@ -84,6 +86,8 @@ def amcl_config(scenario: Scenario):
         laser_z_hit=0.9,
         laser_z_rand=0.1,
         laser_likelihood_max_dist=2.0,
+        laser_likelihood_surface=True,
+        odom_model_type="diff-corrected",
         update_min_d=0.1,
         update_min_a=0.1,
         resample_interval=1,
@@ -144,9 +148,8 @@ def _localizer_database(world, scenario: Scenario):
     moved = []
     for m in db:
         if m.id == scenario.misplaced_marker:
-            m = dataclasses.replace(
-                m, x=m.x + MISPLACED_OFFSET[0], y=m.y + MISPLACED_OFFSET[1], yaw=float(wrap_angle(m.yaw + MISPLACED_YAW))
-            )
+            dx, dy = MISPLACED_OFFSET
+            m = dataclasses.replace(m, x=m.x + dx, y=m.y + dy, yaw=float(wrap_angle(m.yaw + MISPLACED_YAW)))
         moved.append(m)
     return MarkerDatabase(moved, source=f"{db.source} with marker {scenario.misplaced_marker} misplaced")
 
@@ -301,7 +304,11 @@ def run_one(spec: RunSpec) -> tuple[dict, dict]:
             first_fix_after_kidnap = t
         fixes.append(np.asarray(fix.base_in_map, float))
         fixed_since_sample = True
+        jumped = float(np.hypot(*(est.pose[:2] - fix.base_in_map[:2])))
         publish()
+        if jumped > REPLAN_JUMP:
+            # The estimate moved far (a kidnap recovered): re-plan from it, as /robot_cedri would.
+            sim.set_route(world.waypoints.plan(est.pose[:2], nodes[-1]))
 
     for ev in sim.run():
         if isinstance(ev, GroundTruth):
@@ -310,7 +317,7 @@ def run_one(spec: RunSpec) -> tuple[dict, dict]:
             if not kidnapped and travelled >= KIDNAP_AT_ROUTE_FRACTION * route_length:
                 target = gt_now[:2] - KIDNAP_DISTANCE * np.array([math.cos(gt_now[2]), math.sin(gt_now[2])])
                 if float(world.clearance(target)) > robot_cfg.footprint_radius + 0.15:
-                    sim.robot.x, sim.robot.y = float(target[0]), float(target[1])
+                    sim.teleport([target[0], target[1], gt_now[2]])
                     gt_now = sim.base_in_map
                     kidnapped, kidnap_t = True, ev.stamp
             if ev.stamp + 1e-9 >= next_sample:
@@ -328,6 +335,7 @@ def run_one(spec: RunSpec) -> tuple[dict, dict]:
         elif isinstance(ev, Odometry):
             odom_now = ev.base_in_odom
         elif isinstance(ev, Scan):
+            odom_now = ev.base_in_odom
             if amcl.update(odom_now, ev.ranges):
                 publish()
         elif isinstance(ev, WaypointReached):

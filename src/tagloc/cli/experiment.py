@@ -1,0 +1,78 @@
+"""``tagloc experiment`` and ``tagloc demo``: the dissertation's experiments (chapter 6) and ours."""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "experiment",
+        help="run scenarios x routes x seeds in the simulated CeDRI hallways",
+        description="Run localization scenarios (S1-S4, S2+, S4+, E1-E5 and their -amcl twins) on the "
+        "simulated CeDRI routes and write results.json, report.md, figures and TUM trajectories.",
+    )
+    p.add_argument("--scenarios", default="S1,S2,S3,S4,S2+,S4+", help="comma-separated scenario names")
+    p.add_argument("--routes", default="1,2,3", help="comma-separated routes (1, 2, 3)")
+    p.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 per scenario and route")
+    p.add_argument("--drive", choices=("estimate", "truth"), default="estimate",
+                   help="steer from the robot's own estimate (closed loop) or from ground truth")
+    p.add_argument("--map", default="gt", help="'gt' (the world's ground-truth map) or a map_server YAML")
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel processes")
+    p.add_argument("--waypoints", type=int, default=None, help="drive only the first K waypoints of each route")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--force", action="store_true", help="overwrite a non-empty output directory")
+    p.set_defaults(func=_experiment)
+
+    d = subparsers.add_parser(
+        "demo",
+        help="the main job: S1-S4, S2+ and S4+ on the three routes with 3 seeds, then the tables",
+        description="The dissertation's experiment in the simulated CeDRI hallways (S1-S4) beside our policy "
+        "(S2+, S4+), 3 seeds, on all cores. Writes to a new directory under runs/ unless --out is given.",
+    )
+    d.add_argument("--seeds", type=int, default=3)
+    d.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    d.add_argument("--out", default=None, help="output directory (default: a new runs/demo-N)")
+    d.add_argument("--force", action="store_true")
+    d.set_defaults(func=_demo)
+
+
+def _run(args, scenarios: str, routes: str, drive: str, map_arg: str, waypoints) -> int:
+    from tagloc.experiments.experiment import run_experiment
+    from tagloc.experiments.report import write_report
+    from tagloc.experiments.scenarios import parse_routes, parse_scenarios
+
+    scns = parse_scenarios(scenarios)
+    rts = parse_routes(routes)
+    map_path = None if map_arg == "gt" else map_arg
+    results = run_experiment(scns, rts, args.seeds, args.out, drive=drive, map_path=map_path, jobs=args.jobs,
+                             force=args.force, waypoints=waypoints)
+    report = write_report(results, args.out)
+    print(report.read_text())
+    print(f"results: {Path(args.out) / 'results.json'}\nreport:  {report}\nfigures: {Path(args.out) / 'figures'}/")
+    return 130 if results["interrupted"] else 0
+
+
+def _experiment(args: argparse.Namespace) -> int:
+    return _run(args, args.scenarios, args.routes, args.drive, args.map, args.waypoints)
+
+
+def _fresh_dir(base: Path) -> Path:
+    if not base.exists():
+        return base
+    k = 2
+    while (base.parent / f"{base.name}-{k}").exists():
+        k += 1
+    return base.parent / f"{base.name}-{k}"
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from tagloc.experiments.scenarios import DEMO_SCENARIOS
+
+    if args.out is None:
+        args.out = str(_fresh_dir(Path("runs") / "demo"))
+    print(f"tagloc demo: {', '.join(DEMO_SCENARIOS)} on routes 1-3, {args.seeds} seed(s), {args.jobs} job(s) "
+          f"-> {args.out}", flush=True)
+    return _run(args, ",".join(DEMO_SCENARIOS), "1,2,3", "estimate", "gt", None)

@@ -1,0 +1,221 @@
+"""Figures: floor plans, trajectories and error curves (matplotlib lives only here and in the CLI)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def draw_floor_plan(ax, world) -> None:
+    """Draw ``world``'s rooms, walls, doors, obstacles and ceiling markers (with ids) on ``ax``."""
+    from matplotlib.patches import Polygon
+
+    from tagloc.sim.world import DOOR, ROOM, WALL
+
+    ax.add_patch(Polygon(world.outline, closed=True, facecolor="#f4f1ea", edgecolor="none", zorder=0))
+    for kind, style in (
+        (ROOM, dict(color="#b9b9b9", lw=1.0, ls=(0, (4, 3)))),
+        (WALL, dict(color="#3b3b3b", lw=2.4, solid_capstyle="butt")),
+    ):
+        for x0, y0, x1, y1 in world.segments[world.segment_kind == kind]:
+            ax.plot([x0, x1], [y0, y1], zorder=2, **style)
+    doors = world.segment_kind == DOOR
+    for (x0, y0, x1, y1), glass in zip(world.segments[doors], world.segment_glass[doors], strict=True):
+        colour = "#4fa3d9" if glass else "#8b5a2b"
+        ax.plot([x0, x1], [y0, y1], color=colour, lw=3.2, solid_capstyle="butt", zorder=3)
+    for ob in world.obstacles:
+        colour = "#d62728" if ob.kind == "cabinet" else "#2ca02c" if ob.kind == "vehicle" else "#7f7f7f"
+        ax.add_patch(
+            Polygon(ob.polygon, closed=True, facecolor=colour, edgecolor="black", lw=0.8, alpha=0.85, zorder=3)
+        )
+        cx, cy = ob.polygon.mean(axis=0)
+        label = "cabinets" if ob.kind == "cabinet" else "Eco Buggy" if ob.kind == "vehicle" else ob.name
+        span = ob.polygon.max(axis=0) - ob.polygon.min(axis=0)
+        ax.text(
+            cx,
+            cy,
+            label,
+            ha="center",
+            va="center",
+            fontsize=6.5,
+            color="white",
+            weight="bold",
+            zorder=4,
+            rotation=90 if span[1] > span[0] else 0,
+        )
+
+    half = world.marker_sizes / 2
+    for mid, (x, y, _, _), h in zip(world.marker_ids, world.marker_poses, half, strict=True):
+        ax.add_patch(
+            Polygon(
+                [[x - h, y - h], [x + h, y - h], [x + h, y + h], [x - h, y + h]],
+                closed=True,
+                facecolor="black",
+                edgecolor="black",
+                zorder=8,
+            )
+        )
+        ax.text(
+            x + 0.18,
+            y + 0.18,
+            str(mid),
+            fontsize=8,
+            color="black",
+            weight="bold",
+            zorder=9,
+            bbox=dict(boxstyle="round,pad=0.12", facecolor="#fff3b0", edgecolor="none", alpha=0.9),
+        )
+
+
+ROUTE_COLOURS = ("tab:blue", "tab:orange", "tab:purple", "tab:cyan", "tab:olive")
+
+
+def draw_world(world, out: Path, routes: list[str] = (), dpi: int = 150) -> None:
+    """Draw ``world``'s floor plan (as the dissertation's Figure 4.8) with ``routes`` to ``out``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    xmin, ymin = world.segments.reshape(-1, 2).min(axis=0)
+    xmax, ymax = world.segments.reshape(-1, 2).max(axis=0)
+    width = 13.0
+    fig, ax = plt.subplots(figsize=(width, width * (ymax - ymin + 2) / (xmax - xmin + 2) + 0.6))
+    draw_floor_plan(ax, world)
+    graph = world.waypoints
+    if graph is not None:
+        for a, b in graph.edges:
+            pa, pb = graph.poses[a], graph.poses[b]
+            ax.plot([pa[0], pb[0]], [pa[1], pb[1]], color="#9a9a9a", lw=0.8, ls=":", zorder=4)
+        ax.scatter(
+            graph.poses[:, 0],
+            graph.poses[:, 1],
+            s=14,
+            marker="o",
+            facecolor="white",
+            edgecolor="#555555",
+            lw=0.8,
+            zorder=6,
+            label="waypoints",
+        )
+        if "narrow_door" in graph.names:
+            x, y = graph.poses[graph.names.index("narrow_door"), :2]
+            ax.annotate(
+                "narrow door",
+                xy=(x + 0.15, y + 0.25),
+                xytext=(x + 2.2, y - 1.4),
+                fontsize=8,
+                zorder=9,
+                arrowprops=dict(arrowstyle="->", color="black", lw=0.8),
+            )
+        for k, route in enumerate(routes):
+            nodes = graph.route(route)
+            xy = graph.poses[[graph.index(i) for i in nodes], :2]
+            off = 0.12 * (k - (len(routes) - 1) / 2)
+            colour = ROUTE_COLOURS[k % len(ROUTE_COLOURS)]
+            ax.plot(
+                xy[:, 0] + off,
+                xy[:, 1] + off,
+                color=colour,
+                lw=2.0,
+                alpha=0.9,
+                zorder=5,
+                label=f"route {route}: {graph.names[graph.index(nodes[0])]} → {graph.names[graph.index(nodes[-1])]}",
+            )
+            ax.annotate(
+                "",
+                xy=xy[-1] + off,
+                xytext=xy[-2] + off,
+                zorder=5,
+                arrowprops=dict(arrowstyle="-|>", color=colour, lw=2.0, mutation_scale=14),
+            )
+            ax.scatter([xy[0, 0] + off], [xy[0, 1] + off], s=40, color=colour, marker="s", zorder=7)
+
+    ax.plot([], [], color="#3b3b3b", lw=2.4, label="walls")
+    ax.plot([], [], color="#4fa3d9", lw=3.2, label="glass doors")
+    ax.plot([], [], color="#8b5a2b", lw=3.2, label="doors")
+    ax.plot([], [], color="#b9b9b9", lw=1.0, ls=(0, (4, 3)), label="rooms (behind glass, not mapped)")
+    ax.scatter([], [], marker="s", color="black", s=16, label="ceiling markers (id)")
+    ax.set_xlim(xmin - 1.0, xmax + 1.0)
+    ax.set_ylim(ymin - 1.0, ymax + 1.0)
+    ax.set_aspect("equal")
+    ax.set_xticks(range(int(np.floor(xmin)), int(xmax) + 2, 2))
+    ax.set_yticks(range(int(np.floor(ymin)), int(ymax) + 2, 2))
+    ax.grid(True, lw=0.3, alpha=0.5)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(
+        f"World '{world.name}': floor plan, {len(world.marker_ids)} ceiling markers at "
+        f"{world.ceiling_height:g} m (map frame: marker 0 at the origin)"
+    )
+    ax.legend(loc="lower left", fontsize=7.5, framealpha=0.95)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=dpi)
+    plt.close(fig)
+
+
+def _figure_for_world(world, width: float = 11.0):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pts = world.segments.reshape(-1, 2)
+    (xmin, ymin), (xmax, ymax) = pts.min(axis=0), pts.max(axis=0)
+    fig, ax = plt.subplots(figsize=(width, width * (ymax - ymin + 2) / (xmax - xmin + 2) + 0.5))
+    ax.set_xlim(xmin - 1.0, xmax + 1.0)
+    ax.set_ylim(ymin - 1.0, ymax + 1.0)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    return fig, ax
+
+
+def draw_run(world, traces: dict, title: str, out: Path, arrow_every_s: float = 1.0, dpi: int = 110) -> None:
+    """A run as the dissertation's Figures 6.3–6.14: ground truth as green arrows, the estimate as
+    red arrows, marker fixes as black dots, on the floor plan."""
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, ax = _figure_for_world(world)
+    draw_floor_plan(ax, world)
+    t, gt, est = traces["t"], traces["gt"], traces["est"]
+    if len(t):
+        step = max(1, int(round(arrow_every_s / max(np.median(np.diff(t)), 1e-3)))) if len(t) > 1 else 1
+        k = np.arange(0, len(t), step)
+        for poses, colour, label, width in ((gt, "#2ca02c", "ground truth", 0.0036),
+                                            (est, "#d62728", "estimate", 0.0018)):
+            ax.quiver(poses[k, 0], poses[k, 1], np.cos(poses[k, 2]), np.sin(poses[k, 2]), color=colour,
+                      scale=45, width=width, zorder=10, label=label)
+    fixes = traces.get("fixes")
+    if fixes is not None and len(fixes):
+        ax.scatter(fixes[:, 0], fixes[:, 1], s=3, color="black", zorder=11, label="marker fixes")
+    ax.set_title(title)
+    ax.legend(loc="lower left", fontsize=8)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=dpi)
+    plt.close(fig)
+
+
+def draw_error_curves(curves: list[tuple[str, object, object]], title: str, out: Path, dpi: int = 110) -> None:
+    """Position error [m] over distance travelled [m], one line per (label, distance, error)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(9, 4.2))
+    for label, dist, err in curves:
+        ax.plot(dist, err, lw=1.2, label=label)
+    ax.set_yscale("log")
+    ax.set_xlabel("distance travelled [m]")
+    ax.set_ylabel("position error [m]")
+    ax.grid(True, which="both", lw=0.3, alpha=0.6)
+    ax.set_title(title)
+    ax.legend(fontsize=8, ncol=3)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=dpi)
+    plt.close(fig)

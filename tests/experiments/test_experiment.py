@@ -1,0 +1,74 @@
+"""A short experiment in CI: one route segment, one seed, AMCL-only against markers."""
+
+import json
+
+import numpy as np
+import pytest
+
+from tagloc.errors import ConfigError
+from tagloc.experiments.experiment import run_experiment
+from tagloc.experiments.scenarios import SCENARIOS, parse_routes, parse_scenarios
+
+SUMMARY_KEYS = {
+    "scenario", "route", "err_min_m", "err_max_m", "err_mean_m", "err_mean_std_m", "err_rmse_m", "err_p95_m",
+    "heading_err_mean_deg", "goal_reached", "seeds", "first_fix_s", "corrections_accepted", "corrections_rejected",
+}
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("exp") / "out"
+    scns = [SCENARIOS[n] for n in ("S1", "S2", "S2+")]
+    results = run_experiment(scns, [1], 1, out, jobs=1, waypoints=4, progress=False)
+    return out, results
+
+
+def test_schema_and_files(short_run):
+    out, results = short_run
+    on_disk = json.loads((out / "results.json").read_text())
+    assert on_disk == json.loads(json.dumps(results))
+    assert [s["scenario"] for s in results["summary"]] == ["S1", "S2", "S2+"]
+    for s in results["summary"]:
+        assert SUMMARY_KEYS <= set(s)
+        assert s["seeds"] == 1 and s["route"] == 1
+    assert len(results["runs"]) == 3
+    for name in ("S1_r1_s0", "S2+_r1_s0"):
+        est = np.loadtxt(out / "traj" / f"{name}_est.tum")
+        assert est.shape[1] == 8 and len(est) > 20
+        assert (out / "runs" / f"{name}.json").exists()
+
+
+def test_markers_beat_amcl_only(short_run):
+    _, results = short_run
+    by = {s["scenario"]: s for s in results["summary"]}
+    assert all(s["goal_reached"] == 1.0 for s in by.values())
+    assert by["S2+"]["err_mean_m"] < by["S1"]["err_mean_m"]
+    assert by["S2"]["err_mean_m"] < by["S1"]["err_mean_m"]
+    assert by["S2+"]["corrections_accepted"] > by["S2"]["corrections_accepted"] > 0
+    assert by["S2+"]["err_max_m"] < 0.10
+
+
+def test_same_seed_same_results(short_run, tmp_path):
+    _, first = short_run
+    again = run_experiment([SCENARIOS["S2+"]], [1], 1, tmp_path / "again", jobs=1, waypoints=4, progress=False)
+    ours = next(r for r in first["runs"] if r["scenario"] == "S2+")
+    assert again["runs"][0] == ours
+
+
+def test_output_directory_is_not_overwritten(short_run):
+    out, _ = short_run
+    with pytest.raises(ConfigError, match="--force"):
+        run_experiment([SCENARIOS["S1"]], [1], 1, out, jobs=1, waypoints=3, progress=False)
+
+
+def test_bad_scenario_route_and_map(tmp_path):
+    with pytest.raises(ConfigError, match="unknown scenario S9"):
+        parse_scenarios("S1,S9")
+    with pytest.raises(ConfigError, match="unknown route '7'"):
+        parse_routes("1,7")
+    from tagloc.maps import OccupancyGrid, save_map
+
+    small = save_map(OccupancyGrid(np.zeros((20, 20), np.int8), 0.05, (0.0, 0.0, 0.0)), tmp_path / "m.yaml")
+    with pytest.raises(ConfigError, match="does not cover the route"):
+        run_experiment([SCENARIOS["S1"]], [2], 1, tmp_path / "o", map_path=str(small), progress=False)
+    assert not (tmp_path / "o").exists()
