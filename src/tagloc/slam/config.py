@@ -27,16 +27,16 @@ class SlamConfig:
     motion_filter_max_time: float = 5.0
     # Submaps: probability grids built from num_range_data consecutive nodes (two overlap).
     submaps_num_range_data: int = 60
-    hit_probability: float = 0.55
-    miss_probability: float = 0.49
+    hit_probability: float = 0.65
+    miss_probability: float = 0.45
     min_probability: float = 0.1
     max_probability: float = 0.9
     # Local scan matching: correlative search around the odometry prediction, then Gauss-Newton.
     csm_linear_search_window: float = 0.15
     csm_angular_search_window: float = math.radians(8.0)
     csm_angular_step: float = math.radians(0.5)
-    csm_translation_delta_cost_weight: float = 0.1
-    csm_rotation_delta_cost_weight: float = 0.1
+    csm_translation_delta_cost_weight: float = 3.0
+    csm_rotation_delta_cost_weight: float = 3.0
     ceres_occupied_space_weight: float = 1.0
     ceres_translation_weight: float = 10.0
     ceres_rotation_weight: float = 40.0

@@ -37,6 +37,7 @@ SUBMAP_MARGIN = 10.0
 GRID_CACHE_SIZE = 8
 MAP_HIT_PROBABILITY = 0.7
 MAP_MISS_PROBABILITY = 0.4
+INTERMEDIATE_ITERATIONS = 5
 
 
 @dataclass
@@ -125,7 +126,7 @@ class _Graph:
             self.cache.popitem(last=False)
         return g
 
-    def optimize(self) -> None:
+    def optimize(self, max_iterations: int) -> None:
         n = len(self.node_global)
         if not self.edges or n < 2:
             return
@@ -137,7 +138,7 @@ class _Graph:
         z = np.array([e[3] for e in self.edges])
         info = np.array([e[4] for e in self.edges])
         robust = np.array([e[5] for e in self.edges])
-        x, _ = optimize_pose_graph(x0, a, j, z, info, robust, self.cfg.huber_scale, self.cfg.optimizer_max_iterations)
+        x, _ = optimize_pose_graph(x0, a, j, z, info, robust, self.cfg.huber_scale, max_iterations)
         self.node_global = list(x[:n])
         self.submap_global = list(x[n:])
 
@@ -204,6 +205,7 @@ def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 
     active: list[int] = []
     last_node_time = -math.inf
     nodes_since_opt = 0
+    loops_at_opt = 0
     iterator = range(n_scans)
     if progress:
         from tqdm import tqdm
@@ -232,10 +234,11 @@ def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 
         node = len(graph.node_local) - 1
         if node % cfg.constraint_sampling == 0 and len(hits) >= 3:
             graph.search_loops(node, hits)
-        if nodes_since_opt >= cfg.optimize_every_n_nodes:
-            graph.optimize()
+        if nodes_since_opt >= cfg.optimize_every_n_nodes and graph.loop_closures > loops_at_opt:
+            graph.optimize(INTERMEDIATE_ITERATIONS)
             nodes_since_opt = 0
-    graph.optimize()
+            loops_at_opt = graph.loop_closures
+    graph.optimize(cfg.optimizer_max_iterations)
     t_graph = time.perf_counter() - t_start
     laser_map = _all_scan_poses(graph, local, times)
     poses = compose(laser_map, inverse(laser_in_base))
@@ -301,8 +304,8 @@ def _finish(graph: _Graph, s: int) -> None:
     sm.grid.crop()
     shift = sm.pose_local - old
     sm.finished = True
-    sm.center_in_submap = np.array([0.5 * sm.grid.prob.shape[1] * sm.grid.resolution,
-                                    0.5 * sm.grid.prob.shape[0] * sm.grid.resolution, 0.0])
+    centre = np.mean([graph.node_local[i][:2] for i in sm.nodes], axis=0)
+    sm.center_in_submap = np.array([centre[0] - sm.grid.origin[0], centre[1] - sm.grid.origin[1], 0.0])
     graph.submap_global[s] = compose(graph.submap_global[s], shift)
     for idx, e in enumerate(graph.edges):
         if e[0] == 0 and e[1] == s:

@@ -104,7 +104,7 @@ def precompute_grids(prob: np.ndarray, depth: int) -> np.ndarray:
 
 @numba.njit(cache=True, nogil=True)
 def branch_and_bound(grids, points, pose, res, linear_window, angular_window, angular_step, min_score):
-    """Best pose (3,) and score of ``points`` within the window around ``pose``, or score −1 if none beats ``min_score``.
+    """Best pose (3,) and score of ``points`` in the window around ``pose``; score −1 if none beats ``min_score``.
 
     ``grids`` comes from :func:`precompute_grids`. The search is exact: it finds
     the maximum of the discretised score over the window (cell steps, ``angular_step`` steps).

@@ -1,0 +1,33 @@
+"""``tagloc map``: build an occupancy grid and a trajectory from a laser log (graph SLAM)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser("map", help="build a map from a CARMEN laser log (graph SLAM)")
+    parser.add_argument("log", type=Path, help="CARMEN log (.clf, .clf.bz2, .clf.gz)")
+    parser.add_argument("--out", type=Path, required=True,
+                        help="output folder: map.yaml/.pgm, trajectory.tum, stats.json")
+    parser.add_argument("--resolution", type=float, default=None, help="grid cell size [m] (overrides the preset)")
+    parser.add_argument("--preset", default="default", help="parameter preset from tagloc/data/slam (default: default)")
+    parser.add_argument("--config", type=Path, default=None, help="YAML of SLAM parameters overriding the preset")
+    parser.add_argument("--force", action="store_true", help="overwrite existing outputs in --out")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(func=_map)
+
+
+def _map(args: argparse.Namespace) -> int:
+    from tagloc.slam.pipeline import map_log, slam_config
+
+    overrides = {} if args.resolution is None else {"resolution": args.resolution}
+    cfg = slam_config(args.preset, args.config, overrides)
+    _, stats = map_log(args.log, args.out, cfg, force=args.force, progress=not args.quiet)
+    print(f"{stats['scans']} scans, {stats['nodes']} nodes, {stats['submaps']} submaps, "
+          f"{stats['loop_closures']} loop closures", file=sys.stderr)
+    print(f"wall {stats['wall_s']:.1f} s for {stats['duration_s']:.1f} s of data: "
+          f"real-time factor {stats['realtime_factor']:.1f}x; wrote {args.out}/", file=sys.stderr)
+    return 0

@@ -1,0 +1,52 @@
+# tagloc graph SLAM parameters (tagloc.slam.SlamConfig). SI units: metres, radians, seconds.
+# Any key left out takes the SlamConfig default; an unknown key is an error. See docs/slam.md.
+
+# Scan preprocessing
+resolution: 0.05               # grid cell size [m] (submaps and the final map)
+min_range: 0.1                 # readings shorter than this are ignored [m]
+max_range: 20.0                # longer readings are treated as no return [m]
+missing_data_ray_length: 5.0   # a no-return beam clears space up to this length [m]; 0 = not at all
+
+# Motion filter: a scan becomes a pose-graph node after this much motion since the last node
+motion_filter_max_distance: 0.2      # [m]
+motion_filter_max_angle: 0.0872665   # [rad] (5 deg)
+motion_filter_max_time: 5.0          # [s]
+
+# Submaps (probability grids); a submap receives 2 x num_range_data nodes, two overlap
+submaps_num_range_data: 60
+hit_probability: 0.65
+miss_probability: 0.45
+min_probability: 0.1
+max_probability: 0.9
+
+# Local scan matching: correlative search around the odometry prediction, then Gauss-Newton
+csm_linear_search_window: 0.15        # [m]
+csm_angular_search_window: 0.1396263  # [rad] (8 deg)
+csm_angular_step: 0.0087266           # [rad] (0.5 deg)
+csm_translation_delta_cost_weight: 3.0  # score *= exp(-(w_t |dt| + w_r |dyaw|)^2)
+csm_rotation_delta_cost_weight: 3.0
+ceres_occupied_space_weight: 1.0
+ceres_translation_weight: 10.0
+ceres_rotation_weight: 40.0
+refine_max_iterations: 20
+
+# Loop closure: branch-and-bound search of every n-th node against nearby finished submaps
+constraint_sampling: 5
+max_constraint_distance: 6.0          # node to submap centre [m]
+max_submaps_per_node: 6
+loop_linear_search_window: 3.0        # [m]
+loop_angular_search_window: 0.3490659 # [rad] (20 deg)
+loop_angular_step: 0.0052360          # [rad] (0.3 deg)
+branch_and_bound_depth: 7
+min_score: 0.55                       # mean cell probability a match needs
+
+# Pose graph (sparse Levenberg-Marquardt; Huber loss on loop closures)
+optimize_every_n_nodes: 90
+intra_translation_sigma: 0.02         # node-submap constraints from local SLAM [m]
+intra_rotation_sigma: 0.0087266       # [rad]
+odometry_translation_sigma: 0.01      # consecutive-node constraints from local SLAM [m]
+odometry_rotation_sigma: 0.0052360    # [rad]
+loop_translation_sigma: 0.02          # [m]
+loop_rotation_sigma: 0.0087266        # [rad]
+huber_scale: 3.0                      # in sigmas of the whitened residual
+optimizer_max_iterations: 20

@@ -1,0 +1,45 @@
+import numpy as np
+
+from tagloc.geometry import relative, wrap_angle
+from tagloc.slam.pose_graph import optimize_pose_graph
+
+
+def _ring(n=12, radius=3.0):
+    a = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    return np.column_stack([radius * np.cos(a), radius * np.sin(a), wrap_angle(a + np.pi / 2)])
+
+
+def _edges(truth, extra=()):
+    n = len(truth)
+    a = np.array(list(range(n - 1)) + [n - 1] + [e[0] for e in extra])
+    b = np.array(list(range(1, n)) + [0] + [e[1] for e in extra])
+    z = relative(truth[a], truth[b])
+    return a, b, z
+
+
+def test_consistent_loop_is_recovered_exactly():
+    rng = np.random.default_rng(11)
+    truth = _ring()
+    a, b, z = _edges(truth, extra=[(0, 6), (3, 9)])
+    init = truth.copy()
+    init[1:] += rng.normal(scale=[0.3, 0.3, 0.1], size=(len(truth) - 1, 3))
+    info = np.tile([50.0, 50.0, 100.0], (len(a), 1))
+    x, cost = optimize_pose_graph(init, a, b, z, info, np.zeros(len(a), bool), huber=1.0, max_iterations=50)
+    np.testing.assert_allclose(x[:, :2], truth[:, :2], atol=1e-6)
+    np.testing.assert_allclose(wrap_angle(x[:, 2] - truth[:, 2]), 0, atol=1e-7)
+    assert cost < 1e-9
+
+
+def test_huber_limits_a_wrong_loop_closure():
+    truth = _ring()
+    a, b, z = _edges(truth, extra=[(0, 6)])
+    z[-1, :2] += [1.5, -1.0]  # the (0, 6) closure is wrong by 1.8 m
+    info = np.tile([50.0, 50.0, 100.0], (len(a), 1))
+    robust = np.zeros(len(a), bool)
+    robust[-1] = True
+    errs = []
+    for huber in (1e6, 1.0):
+        x, _ = optimize_pose_graph(truth, a, b, z, info, robust, huber=huber, max_iterations=100)
+        errs.append(np.abs(x[:, :2] - truth[:, :2]).max())
+    assert errs[0] > 0.1
+    assert errs[1] < 0.2 * errs[0]
