@@ -19,7 +19,7 @@ class SlamConfig:
     # Scan preprocessing.
     resolution: float = 0.05
     min_range: float = 0.1
-    max_range: float = 20.0
+    max_range: float = 50.0
     missing_data_ray_length: float = 5.0
     # Motion filter: a scan becomes a graph node when the robot moved this much since the last node.
     motion_filter_max_distance: float = 0.2
@@ -38,8 +38,8 @@ class SlamConfig:
     csm_translation_delta_cost_weight: float = 3.0
     csm_rotation_delta_cost_weight: float = 3.0
     ceres_occupied_space_weight: float = 1.0
-    ceres_translation_weight: float = 10.0
-    ceres_rotation_weight: float = 40.0
+    ceres_translation_weight: float = 1.0
+    ceres_rotation_weight: float = 4.0
     refine_max_iterations: int = 20
     # Loop closure: branch-and-bound search of a node against older finished submaps.
     constraint_sampling: int = 5
@@ -48,6 +48,12 @@ class SlamConfig:
     loop_linear_search_window: float = 3.0
     loop_angular_search_window: float = math.radians(20.0)
     loop_angular_step: float = math.radians(0.3)
+    # Windows for old submaps grow with the distance travelled since the last closure to an old
+    # submap (one whose newest node is more than 2 × submaps_num_range_data nodes back).
+    loop_window_growth: float = 0.03
+    loop_angular_window_growth: float = math.radians(0.1)
+    max_loop_linear_search_window: float = 8.0
+    max_loop_angular_search_window: float = math.radians(30.0)
     branch_and_bound_depth: int = 7
     min_score: float = 0.55
     # Pose graph (sparse Levenberg-Marquardt, Huber loss on loop closures).
@@ -75,7 +81,8 @@ class SlamConfig:
         check_range("hit_probability", self.hit_probability, 0.5 + 1e-6, self.max_probability)
         check_range("miss_probability", self.miss_probability, self.min_probability, 0.5 - 1e-6)
         for name in ("csm_linear_search_window", "csm_angular_search_window", "loop_linear_search_window",
-                     "loop_angular_search_window", "csm_translation_delta_cost_weight",
+                     "loop_angular_search_window", "csm_translation_delta_cost_weight", "loop_window_growth",
+                     "loop_angular_window_growth", "max_loop_linear_search_window", "max_loop_angular_search_window",
                      "csm_rotation_delta_cost_weight", "ceres_translation_weight", "ceres_rotation_weight"):
             check_range(name, getattr(self, name), 0.0)
         check_range("csm_angular_step", self.csm_angular_step, 1e-4, 0.5)

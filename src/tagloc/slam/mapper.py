@@ -66,8 +66,8 @@ class SlamResult:
 
 
 class _Submap:
-    def __init__(self, center, cfg: SlamConfig):
-        half = cfg.max_range + SUBMAP_MARGIN
+    def __init__(self, center, cfg: SlamConfig, reach: float):
+        half = reach + SUBMAP_MARGIN
         n = int(math.ceil(2 * half / cfg.resolution))
         corner = np.floor((np.asarray(center[:2]) - half) / cfg.resolution) * cfg.resolution
         self.grid = ProbabilityGrid(corner, (n, n), cfg.resolution, cfg.hit_probability, cfg.miss_probability,
@@ -105,6 +105,9 @@ class _Graph:
         self.submap_global: list[np.ndarray] = []
         self.edges: list[tuple] = []
         self.loop_closures = 0
+        self.travel: list[float] = []
+        self.travel_at_closure = 0.0
+        self.reach = cfg.max_range
         self.cache: OrderedDict = OrderedDict()
         self.t_ns = np.array([1 / cfg.intra_translation_sigma] * 2 + [1 / cfg.intra_rotation_sigma])
         self.t_odom = np.array([1 / cfg.odometry_translation_sigma] * 2 + [1 / cfg.odometry_rotation_sigma])
@@ -145,20 +148,28 @@ class _Graph:
     def search_loops(self, node: int, points: np.ndarray) -> None:
         cfg = self.cfg
         g = self.node_global[node]
+        since = self.travel[node] - self.travel_at_closure
+        wide_lin = min(cfg.max_loop_linear_search_window,
+                       max(cfg.loop_linear_search_window, cfg.loop_window_growth * since))
+        wide_ang = min(cfg.max_loop_angular_search_window,
+                       max(cfg.loop_angular_search_window, cfg.loop_angular_window_growth * since))
+        recent_limit = node - 2 * cfg.submaps_num_range_data
         candidates = []
         for s, sm in enumerate(self.submaps):
             if not sm.finished or node in sm.nodes:
                 continue
+            old = sm.nodes[-1] < recent_limit
+            lin = wide_lin if old else cfg.loop_linear_search_window
             center = compose(self.submap_global[s], sm.center_in_submap)
             d = math.hypot(center[0] - g[0], center[1] - g[1])
-            if d <= cfg.max_constraint_distance:
-                candidates.append((d, s))
+            if d <= cfg.max_constraint_distance + lin - cfg.loop_linear_search_window:
+                candidates.append((d, s, old, lin))
         candidates.sort()
-        for _, s in candidates[: cfg.max_submaps_per_node]:
+        for _, s, old, lin in candidates[: cfg.max_submaps_per_node]:
             sm = self.submaps[s]
             guess = relative(self.submap_global[s], g)
-            best, score = branch_and_bound(self.grids(s), points, guess, cfg.resolution,
-                                           cfg.loop_linear_search_window, cfg.loop_angular_search_window,
+            ang = wide_ang if old else cfg.loop_angular_search_window
+            best, score = branch_and_bound(self.grids(s), points, guess, cfg.resolution, lin, ang,
                                            cfg.loop_angular_step, cfg.min_score)
             if score < cfg.min_score:
                 continue
@@ -167,6 +178,8 @@ class _Graph:
                              cfg.min_probability)
             self.edges.append((0, s, node, pose, self.t_loop, True))
             self.loop_closures += 1
+            if old:
+                self.travel_at_closure = self.travel[node]
 
 
 def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 0.0),
@@ -201,6 +214,8 @@ def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 
     laser_odom = compose(np.asarray(odom_poses, float), laser_in_base)
     n_scans = len(times)
     graph = _Graph(cfg)
+    use = valid & (ranges <= cfg.max_range)
+    graph.reach = max(float(ranges[use].max()) if use.any() else 0.0, cfg.missing_data_ray_length)
     local = np.zeros((n_scans, 3))
     active: list[int] = []
     last_node_time = -math.inf
@@ -261,7 +276,8 @@ def _match_local(grid: ProbabilityGrid, hits, prediction, cfg: SlamConfig):
     best, _ = correlative_search(grid.prob, hits, guess, cfg.resolution, cfg.csm_linear_search_window,
                                  cfg.csm_angular_search_window, cfg.csm_angular_step,
                                  cfg.csm_translation_delta_cost_weight, cfg.csm_rotation_delta_cost_weight)
-    pose, _ = refine(grid.prob, hits, best, best, cfg.resolution, cfg.ceres_occupied_space_weight,
+    prior = np.array([guess[0], guess[1], best[2]])
+    pose, _ = refine(grid.prob, hits, best, prior, cfg.resolution, cfg.ceres_occupied_space_weight,
                      cfg.ceres_translation_weight, cfg.ceres_rotation_weight, cfg.refine_max_iterations,
                      cfg.min_probability)
     pose = pose + o
@@ -275,11 +291,13 @@ def _add_node(graph: _Graph, active: list[int], k: int, pose, hits, misses, cfg:
     graph.node_local.append(pose.copy())
     graph.node_global.append(compose(corr, pose))
     graph.node_scan.append(k)
+    step = 0.0 if node == 0 else float(np.hypot(*(pose[:2] - graph.node_local[node - 1][:2])))
+    graph.travel.append(step + (graph.travel[-1] if graph.travel else 0.0))
     if node > 0:
         z = relative(graph.node_local[node - 1], pose)
         graph.edges.append((1, node - 1, node, z, graph.t_odom, False))
     if not active or graph.submaps[active[-1]].grid.inserted >= cfg.submaps_num_range_data:
-        graph.submaps.append(_Submap(pose, cfg))
+        graph.submaps.append(_Submap(pose, cfg, graph.reach))
         graph.submap_global.append(compose(corr, graph.submaps[-1].pose_local))
         active = active + [len(graph.submaps) - 1]
     c, s = math.cos(pose[2]), math.sin(pose[2])

@@ -4,7 +4,7 @@
 # Scan preprocessing
 resolution: 0.05               # grid cell size [m] (submaps and the final map)
 min_range: 0.1                 # readings shorter than this are ignored [m]
-max_range: 20.0                # longer readings are treated as no return [m]
+max_range: 50.0                # longer readings are treated as no return [m]
 missing_data_ray_length: 5.0   # a no-return beam clears space up to this length [m]; 0 = not at all
 
 # Motion filter: a scan becomes a pose-graph node after this much motion since the last node
@@ -25,9 +25,9 @@ csm_angular_search_window: 0.1396263  # [rad] (8 deg)
 csm_angular_step: 0.0087266           # [rad] (0.5 deg)
 csm_translation_delta_cost_weight: 3.0  # score *= exp(-(w_t |dt| + w_r |dyaw|)^2)
 csm_rotation_delta_cost_weight: 3.0
-ceres_occupied_space_weight: 1.0
-ceres_translation_weight: 10.0
-ceres_rotation_weight: 40.0
+ceres_occupied_space_weight: 1.0     # Gauss-Newton refinement: weight of the grid term
+ceres_translation_weight: 1.0        # pull towards the odometry-predicted position
+ceres_rotation_weight: 4.0           # pull towards the correlative-search heading
 refine_max_iterations: 20
 
 # Loop closure: branch-and-bound search of every n-th node against nearby finished submaps
@@ -37,6 +37,11 @@ max_submaps_per_node: 6
 loop_linear_search_window: 3.0        # [m]
 loop_angular_search_window: 0.3490659 # [rad] (20 deg)
 loop_angular_step: 0.0052360          # [rad] (0.3 deg)
+# windows against old submaps grow with the distance travelled since the last closure to one
+loop_window_growth: 0.03              # [m per m travelled]
+loop_angular_window_growth: 0.0017453 # [rad per m travelled] (0.1 deg)
+max_loop_linear_search_window: 8.0    # [m]
+max_loop_angular_search_window: 0.5235988  # [rad] (30 deg)
 branch_and_bound_depth: 7
 min_score: 0.55                       # mean cell probability a match needs
 

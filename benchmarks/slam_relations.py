@@ -1,0 +1,94 @@
+"""Benchmark: graph SLAM on the real Intel and ACES logs, scored with the Kümmerle et al. (2009) relations.
+
+Runs the same library call as ``tagloc map`` (``tagloc.slam.pipeline.map_log``) on each log, scores
+``trajectory.tum`` with ``tagloc.eval.relation_errors``, prints a table and writes
+``OUT/summary.json`` plus each run's folder. ``--png`` draws the Intel map with the trajectory.
+
+    python benchmarks/slam_relations.py --out /tmp/slam_bench --png docs/img/intel_map.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from tagloc.eval import relation_errors
+from tagloc.io import read_relations
+from tagloc.maps import load_map
+from tagloc.slam.pipeline import map_log, slam_config
+
+DATASETS = {"intel": ("intel-lab", "intel"), "aces": ("aces", "aces")}
+PUBLISHED = {"intel": "GM 0.031 / 1.3 deg, Cartographer 0.0229 / 0.453 deg",
+             "aces": "GM 0.044 / 0.4 deg, Cartographer 0.0375 / 0.373 deg"}
+
+
+def shared_root() -> Path:
+    here = Path(__file__).resolve().parents[1]
+    for candidate in (os.environ.get("TAGLOC_SHARED"), here.parent / "shared", "/work/shared"):
+        if candidate and (Path(candidate) / "datasets").is_dir():
+            return Path(candidate)
+    sys.exit("shared/datasets not found: set TAGLOC_SHARED")
+
+
+def draw(run_dir: Path, png: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from tagloc.io import read_tum
+
+    grid = load_map(run_dir / "map.yaml")
+    _, poses = read_tum(run_dir / "trajectory.tum")
+    img = np.where(grid.data < 0, 0.8, 1.0 - grid.data / 100.0)
+    fig, ax = plt.subplots(figsize=(6, 6), dpi=110)
+    ax.imshow(img, cmap="gray", origin="lower", extent=grid.extent, vmin=0, vmax=1, interpolation="nearest")
+    ax.plot(poses[:, 0], poses[:, 1], "-", color="tab:red", lw=0.3, alpha=0.6)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title("Intel Research Lab: tagloc graph SLAM (5 cm cells)")
+    fig.tight_layout()
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png)
+    plt.close(fig)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--datasets", nargs="+", default=list(DATASETS), choices=list(DATASETS))
+    parser.add_argument("--preset", default="default")
+    parser.add_argument("--png", type=Path, default=None, help="draw the Intel map here")
+    args = parser.parse_args()
+    root = shared_root() / "datasets"
+    cfg = slam_config(args.preset)
+    summary = {"load_average_at_start": os.getloadavg(), "cpu_count": os.cpu_count()}
+    for name in args.datasets:
+        folder, stem = DATASETS[name]
+        run_dir = args.out / name
+        _, stats = map_log(root / folder / f"{stem}.clf.bz2", run_dir, cfg, force=True, progress=True)
+        from tagloc.io import read_tum
+
+        times, poses = read_tum(run_dir / "trajectory.tum")
+        err = relation_errors(times, poses, read_relations(root / folder / f"{stem}.relations"))
+        row = {**err.as_dict(), "wall_s": stats["wall_s"], "realtime_factor": stats["realtime_factor"],
+               "duration_s": stats["duration_s"], "nodes": stats["nodes"], "loop_closures": stats["loop_closures"]}
+        row.pop("unmatched_lines")
+        summary[name] = row
+        print(f"{name}: trans {err.trans_abs_mean_m:.4f} ± {err.trans_abs_std_m:.4f} m, "
+              f"rot {err.rot_abs_mean_deg:.3f} ± {err.rot_abs_std_deg:.3f} deg, used {err.relations_used}, "
+              f"unmatched {err.relations_unmatched}; wall {stats['wall_s']:.1f} s "
+              f"({stats['realtime_factor']:.1f}x real time)   [published: {PUBLISHED[name]}]", flush=True)
+        if name == "intel" and args.png is not None:
+            draw(run_dir, args.png)
+    summary["load_average_at_end"] = os.getloadavg()
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
