@@ -66,14 +66,21 @@ class ConsistencyMonitor:
         """
         if not self.well_localized(estimate_cov):
             return None
+        agrees = self.agrees(fix_pose, fix_cov, estimate_pose, estimate_cov)
+        self.record(marker_id, fix_pose, estimate_pose, agrees)
+        return agrees
+
+    def agrees(self, fix_pose, fix_cov, estimate_pose, estimate_cov) -> bool:
+        """True when the fix and the estimate are within the Mahalanobis threshold of each other."""
+        return mahalanobis2(estimate_pose, estimate_cov, fix_pose, fix_cov) <= self.config.mahalanobis_threshold
+
+    def record(self, marker_id: int, fix_pose, estimate_pose, agrees: bool) -> None:
+        """Count one check of ``marker_id`` and its residual ``fix - estimate``."""
         rec = self.records.setdefault(int(marker_id), MarkerRecord())
-        d2 = mahalanobis2(estimate_pose, estimate_cov, fix_pose, fix_cov)
         rec.checks += 1
         rec.residual_sum += pose_residuals(np.asarray(fix_pose, float)[None, :], estimate_pose)[0]
-        agrees = d2 <= self.config.mahalanobis_threshold
         if not agrees:
             rec.disagreements += 1
-        return agrees
 
     def is_flagged(self, marker_id: int) -> bool:
         rec = self.records.get(int(marker_id))

@@ -11,25 +11,32 @@ Every trigger works with every policy (:mod:`tagloc.correction.policies`).
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from tagloc.correction.consistency import ConsistencyConfig, ConsistencyMonitor
-from tagloc.correction.policies import PolicyConfig, PolicyResult, apply_policy
+from tagloc.correction.policies import PolicyConfig, PolicyResult, apply_policy, floored_cov
 
 TRIGGERS = ("start+waypoint", "always", "request")
 
 
 @dataclass(frozen=True)
 class CorrectorConfig:
-    """Trigger, policy and consistency-check parameters of :class:`MarkerCorrector`."""
+    """Trigger, policy and consistency-check parameters of :class:`MarkerCorrector`.
+
+    ``lidar_support``: see :meth:`MarkerCorrector.screen`.
+    """
 
     trigger: str = "always"
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     consistency: ConsistencyConfig = field(default_factory=ConsistencyConfig)
+    lidar_support: float = 0.8
 
     def __post_init__(self):
+        if not 0.0 < self.lidar_support:
+            raise ValueError(f"lidar_support={self.lidar_support} must be > 0")
         if self.trigger not in TRIGGERS:
             raise ValueError(f"trigger={self.trigger!r} is not one of {', '.join(TRIGGERS)}")
 
@@ -63,6 +70,8 @@ class MarkerCorrector:
         self._waypoint_pending = False
         self._request_pending = False
         self.applied = 0
+        #: Observations :meth:`screen` held back, by reason (``flagged``, ``inconsistent``).
+        self.held: Counter[str] = Counter()
 
     def on_navigation_start(self) -> None:
         """Navigation began (``start+waypoint``: correct with the first fix that arrives)."""
@@ -91,14 +100,51 @@ class MarkerCorrector:
             self._start_pending = False
         return fire
 
+    def screen(self, filt, observations, scan_likelihood=None) -> list:
+        """The accepted observations of one frame that may correct ``filt``; runs the consistency check.
+
+        Each accepted :class:`~tagloc.markers.localize.MarkerObservation` is checked on its own
+        against the filter while the filter is well localized. A flagged marker is dropped. A
+        marker that disagrees with the filter is weighed against it with the LiDAR when
+        ``scan_likelihood`` (callable: poses (K, 3) → likelihoods (K,) of the latest scan) is
+        given: if the scan fits the marker's pose at least ``lidar_support`` times as well as
+        the filter's estimate, the filter is the one that is wrong (a kidnapped robot) and the
+        marker is kept without counting against it; otherwise the disagreement is counted and
+        the marker is held back. Without ``scan_likelihood`` a disagreeing marker is counted
+        and kept.
+        """
+        est = filt.estimate()
+        kept = []
+        for obs in observations:
+            if not obs.accepted:
+                continue
+            marker_id = obs.marker.id
+            if self.monitor.is_flagged(marker_id):
+                self.held["flagged"] += 1
+                continue
+            if not self.monitor.well_localized(est.cov):
+                kept.append(obs)
+                continue
+            policy = self.config.policy
+            cov = floored_cov(obs.cov, policy.min_std_xy, policy.min_std_yaw)
+            agrees = self.monitor.agrees(obs.base_in_map, cov, est.pose, est.cov)
+            if not agrees and scan_likelihood is not None:
+                at_estimate, at_marker = scan_likelihood(np.stack([est.pose, obs.base_in_map]))
+                if at_marker >= self.config.lidar_support * at_estimate:
+                    kept.append(obs)
+                    continue
+                self.monitor.record(marker_id, obs.base_in_map, est.pose, agrees)
+                self.held["inconsistent"] += 1
+                continue
+            self.monitor.record(marker_id, obs.base_in_map, est.pose, agrees)
+            kept.append(obs)
+        return kept
+
     def on_frame(self, filt, fix) -> CorrectionEvent:
         """Process one camera frame; ``fix`` is a :class:`~tagloc.markers.localize.MarkerFix` or None."""
         if fix is not None:
             ids = tuple(fix.marker_ids)
-            est = filt.estimate()
             suspect = [i for i in ids if self.monitor.is_flagged(i)]
-            if len(ids) == 1:
-                self.monitor.check(ids[0], fix.base_in_map, fix.cov, est.pose, est.cov)
             if suspect:
                 self._triggered(False)
                 return CorrectionEvent("suspect", ids)

@@ -268,6 +268,7 @@ def run_one(spec: RunSpec) -> tuple[dict, dict]:
     first_fix_after_kidnap = None
     applied = 0
     misplaced_applied = 0
+    last_scan = None
 
     def publish():
         nonlocal est, odom_in_map
@@ -280,7 +281,12 @@ def run_one(spec: RunSpec) -> tuple[dict, dict]:
         image = camera.render(
             sim.base_in_map, rng_camera, turn_rate=sim.robot.w, accel=(sim.robot.accel, sim.robot.v * sim.robot.w)
         )
-        _, fix = localizer.locate(image, "camera frame")
+        observations, fix = localizer.locate(image, "camera frame")
+        if scn.uses_markers and scn.gated and fix is not None:
+            amcl.advance(odom_now)
+            scan_fit = None if last_scan is None else (lambda poses: amcl.scan_likelihood(poses, last_scan))
+            kept = corrector.screen(amcl, observations, scan_fit)
+            fix = localizer.combine(kept)
         if fix is None:
             if scn.uses_markers:
                 corrector.on_frame(amcl, None)
@@ -336,6 +342,7 @@ def run_one(spec: RunSpec) -> tuple[dict, dict]:
             odom_now = ev.base_in_odom
         elif isinstance(ev, Scan):
             odom_now = ev.base_in_odom
+            last_scan = ev.ranges
             if amcl.update(odom_now, ev.ranges):
                 publish()
         elif isinstance(ev, WaypointReached):
@@ -365,6 +372,8 @@ def run_one(spec: RunSpec) -> tuple[dict, dict]:
     }
     goal = world.waypoints.poses[world.waypoints.index(nodes[-1]), :2]
     summary = localizer.rejection_summary()
+    rejections = {k: int(v) for k, v in summary.items() if k != "accepted"}
+    rejections.update({k: int(corrector.held[k]) for k in ("flagged", "inconsistent")})
     err = np.hypot(*(est_arr[:, :2] - gt_arr[:, :2]).T) if len(t) else np.zeros(0)
     record.update(
         {
@@ -375,9 +384,9 @@ def run_one(spec: RunSpec) -> tuple[dict, dict]:
             "collision": bool(sim.collision_ticks > 0),
             "min_clearance_m": float(sim.min_clearance),
             "corrections_accepted": int(applied),
-            "corrections_rejected": int(sum(v for k, v in summary.items() if k != "accepted")),
+            "corrections_rejected": int(sum(rejections.values())),
             "markers_accepted": int(summary["accepted"]),
-            "rejections": {k: int(v) for k, v in summary.items() if k != "accepted"},
+            "rejections": rejections,
             "marker_vs_amcl_err_mean_m": float(np.mean(marker_vs_amcl)) if marker_vs_amcl else None,
             "marker_vs_amcl_err_max_m": float(np.max(marker_vs_amcl)) if marker_vs_amcl else None,
         }

@@ -1,0 +1,79 @@
+"""MarkerCorrector.screen on a real Amcl: a misplaced marker is held and flagged, a kidnap is not."""
+
+import math
+
+import numpy as np
+
+from tagloc.correction.triggers import CorrectorConfig, MarkerCorrector
+from tagloc.filters import Amcl, AmclConfig
+from tagloc.maps import OccupancyGrid, raycast
+from tagloc.markers.database import Marker
+from tagloc.markers.detection import Detection
+from tagloc.markers.localize import MarkerObservation
+
+TRUTH = np.array([2.0, 1.5, 0.3])
+BEAMS = np.radians(np.arange(-135.0, 135.1, 1.0))
+
+
+def l_shaped_room():
+    """6 m x 4 m room with a 2 m x 1.5 m block in one corner, so that no pose looks like another."""
+    res = 0.05
+    data = np.zeros((4 * 20 + 2, 6 * 20 + 2), np.int8)
+    data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
+    data[-31:, -41:] = 100
+    return OccupancyGrid(data, res, (-res, -res, 0.0))
+
+
+def scan_at(grid, pose):
+    return raycast(grid, pose[0], pose[1], pose[2] + BEAMS, 10.0)
+
+
+def observation(marker_id, pose, std=0.01):
+    det = Detection(marker_id, np.zeros((4, 2)), 50.0, 100.0, 0.1)
+    marker = Marker(marker_id, 1.0, 1.0, 2.5)
+    cov = np.diag([std**2, std**2, (std / 2) ** 2])
+    return MarkerObservation(det, marker, True, "", base_in_map=np.asarray(pose, float), cov=cov)
+
+
+def localized_filter(grid, pose, seed):
+    cfg = AmclConfig(min_particles=500, max_particles=500, laser_max_beams=60, laser_likelihood_surface=True)
+    f = Amcl(cfg, grid, BEAMS, rng=np.random.default_rng(seed), range_max=10.0)
+    f.reset(pose, np.diag([0.02**2, 0.02**2, 0.01**2]))
+    return f
+
+
+def test_misplaced_marker_is_held_and_flagged_when_the_lidar_backs_the_filter():
+    grid = l_shaped_room()
+    f = localized_filter(grid, TRUTH, 1)
+    scan = scan_at(grid, TRUTH)
+    corr = MarkerCorrector(CorrectorConfig(), np.random.default_rng(2))
+    wrong = TRUTH + [0.3, 0.0, math.radians(10.0)]
+    good = TRUTH + [0.005, -0.005, 0.002]
+    for _ in range(3):
+        kept = corr.screen(f, [observation(7, wrong), observation(3, good)], lambda p: f.scan_likelihood(p, scan))
+        assert [o.marker.id for o in kept] == [3]
+    assert corr.monitor.is_flagged(7) and not corr.monitor.is_flagged(3)
+    assert corr.held["inconsistent"] == 3
+    assert corr.screen(f, [observation(7, wrong)], lambda p: f.scan_likelihood(p, scan)) == []
+    assert corr.held["flagged"] == 1
+
+
+def test_kidnapped_filter_keeps_the_marker_because_the_lidar_backs_it():
+    grid = l_shaped_room()
+    believed = TRUTH + [1.5, 0.8, 0.0]
+    f = localized_filter(grid, believed, 3)
+    scan = scan_at(grid, TRUTH)
+    likes = f.scan_likelihood(np.stack([believed, TRUTH]), scan)
+    assert likes[1] > likes[0]
+    corr = MarkerCorrector(CorrectorConfig(), np.random.default_rng(4))
+    kept = corr.screen(f, [observation(5, TRUTH)], lambda p: f.scan_likelihood(p, scan))
+    assert [o.marker.id for o in kept] == [5]
+    assert not corr.monitor.records  # nothing counted against the marker
+
+
+def test_without_lidar_a_disagreeing_marker_is_counted_and_kept():
+    grid = l_shaped_room()
+    f = localized_filter(grid, TRUTH, 5)
+    corr = MarkerCorrector(CorrectorConfig(), np.random.default_rng(6))
+    kept = corr.screen(f, [observation(7, TRUTH + [0.5, 0.0, 0.0])])
+    assert len(kept) == 1 and corr.monitor.records[7].disagreements == 1
