@@ -78,7 +78,7 @@ def _extensions(summary: list[dict], runs: list[dict]) -> list[str]:
             continue
         rs = [r for r in runs if r["scenario"] == s["scenario"] and r["route"] == s["route"]]
         notes = []
-        rec = [r["recovered_after_fix_s"] for r in rs if "recovered_after_fix_s" in r]
+        rec = [r["recovered_after_fix_s"] for r in rs if "recovered_after_fix_s" in r and r["scenario"] == "E2"]
         if rec:
             notes.append("back < 0.1 m after first fix: " + _times(rec))
         rec_all = [r["recovered_after_s"] for r in rs if "recovered_after_s" in r and "E2-amcl" == r["scenario"]]
