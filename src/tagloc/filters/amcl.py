@@ -308,6 +308,7 @@ class Amcl:
         self._parts[:n, 2] = (p[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
         self._w[:n] = w / w.sum()
         self._n = n
+        self._update_converged()
         self._changed()
 
     def force_update(self) -> None:

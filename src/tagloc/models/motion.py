@@ -25,18 +25,20 @@ ODOM_MODELS = ("diff", "omni", "diff-corrected", "omni-corrected")
 
 
 @numba.njit(cache=True, inline="always")
-def _angle_diff(a, b):
-    """``a - b`` wrapped to [-pi, pi) (ROS ``angle_diff``, up to the sign convention at ±pi)."""
-    d = a - b
-    return d - 2.0 * math.pi * math.floor((d + math.pi) / (2.0 * math.pi))
-
-
-@numba.njit(cache=True, inline="always")
 def _wrap(a):
+    """``a`` wrapped to [-pi, pi); the common in-range case costs one comparison."""
+    if -math.pi <= a < math.pi:
+        return a
     return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, inline="always")
+def _angle_diff(a, b):
+    """``a - b`` wrapped to [-pi, pi) (ROS ``angle_diff``, up to the sign convention at ±pi)."""
+    return _wrap(a - b)
+
+
+@numba.njit(cache=True, nogil=True, fastmath={"nsz", "arcp", "contract", "afn", "reassoc"})
 def sample_motion(particles, n, delta, old_yaw, model, alphas, rng):
     """Move ``particles[:n]`` in place by one sampled odometry step.
 
