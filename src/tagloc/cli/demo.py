@@ -15,12 +15,15 @@ NOTE = ("tagloc demo: the dissertation experiment (AMCL + ceiling-marker correct
         "Running the AMCL benchmark on the shared hallway log instead (tagloc bench amcl).")
 
 
-def hallway_log_path() -> Path:
-    """``<repo>/../shared/bench/data/hallway_log.npz`` or ``$TAGLOC_SHARED/bench/data/hallway_log.npz``."""
-    repo = Path(__file__).resolve().parents[3]
-    candidates = [repo.parent / "shared"]
-    if os.environ.get("TAGLOC_SHARED"):
-        candidates.append(Path(os.environ["TAGLOC_SHARED"]))
+def hallway_log_path(candidates: list[Path] | None = None) -> Path:
+    """``bench/data/hallway_log.npz`` in the first of ``candidates`` that has it.
+
+    By default the candidates are ``<repo>/../shared`` and ``$TAGLOC_SHARED``.
+    """
+    if candidates is None:
+        candidates = [Path(__file__).resolve().parents[3].parent / "shared"]
+        if os.environ.get("TAGLOC_SHARED"):
+            candidates.append(Path(os.environ["TAGLOC_SHARED"]))
     for base in candidates:
         path = base / "bench" / "data" / "hallway_log.npz"
         if path.is_file():

@@ -20,7 +20,7 @@ readings. ``max_beams`` is ``laser_max_beams`` (60 → 61 beams of 1081, as the 
 Tuned away from the ROS 1 defaults (:data:`BENCH_PARAMS`, for every model and mode):
 ``laser_likelihood_surface = True`` (the hallway map is drawn with solid walls, see
 :mod:`tagloc.models.likelihood`), ``odom_model_type = "diff-corrected"`` with
-``odom_alpha1..4 = 0.05`` (real, moderate motion noise: about 4.5 cm and 2.6° per 0.2 m
+``odom_alpha1..4 = 0.08`` (real, moderate motion noise: about 5.7 cm and 3.2° per 0.2 m
 step; ROS's ``diff`` with 0.2 gives under 1 cm, too little for global localisation to climb
 to the true pose). Everything else is ROS's default unless ``params`` overrides it; the JSON
 records the full parameter set of every configuration.
@@ -51,8 +51,8 @@ TRACKING_SIGMA = (0.1, 0.1, 0.1)
 CONVERGE_TOL_M = 0.3
 WINDOW = 40
 GLOBAL_MIN_PARTICLES = 500
-BENCH_PARAMS = dict(laser_likelihood_surface=True, odom_model_type="diff-corrected", odom_alpha1=0.05,
-                    odom_alpha2=0.05, odom_alpha3=0.05, odom_alpha4=0.05)
+BENCH_PARAMS = dict(laser_likelihood_surface=True, odom_model_type="diff-corrected", odom_alpha1=0.08,
+                    odom_alpha2=0.08, odom_alpha3=0.08, odom_alpha4=0.08)
 _LOG_KEYS = ("map", "resolution", "origin", "gt_poses", "odom_poses", "scans", "beam_angles", "range_max",
              "range_min", "laser_pose")
 

@@ -124,13 +124,16 @@ def _weigh_beam(particles, n, weights, laser, cb, sb, obs, const, short, z_hit, 
 def box_clearance(blocked):
     """Per cell, the smallest distance [cells] from any point of it to any blocking cell.
 
-    Returns an (H + 2, W + 2) float64 array for the grid padded by one blocking cell on every
-    side. Between cells offset by (i, j) the squares are ``√(max(0,|i|−1)² + max(0,|j|−1)²)``
+    Returns an (H + 2, W + 2) float32 array (rounded down) for the grid padded by one blocking
+    cell on every side. Between cells offset by (i, j) the squares are ``√(max(0,|i|−1)² + max(0,|j|−1)²)``
     apart, which is the centre distance to the blocking set dilated by 3 × 3 cells.
     """
     padded = np.pad(blocked, 1, constant_values=True)
     dilated = ndimage.binary_dilation(padded, structure=np.ones((3, 3), bool))
-    return np.ascontiguousarray(ndimage.distance_transform_edt(~dilated))
+    exact = ndimage.distance_transform_edt(~dilated)
+    clearance = exact.astype(np.float32)
+    clearance = np.where(clearance > exact, np.nextafter(clearance, np.float32(0)), clearance)  # never overestimate
+    return np.ascontiguousarray(clearance, dtype=np.float32)
 
 
 class BeamModel:
