@@ -50,6 +50,8 @@ def test_converges_and_kld_shrinks_the_particle_set(room):
         counts.append(f.particles.shape[0])
     assert counts[0] > 2000  # broad after the first scan
     assert counts[-1] < 0.2 * counts[0]
+    # KLD: the final count is ROS's limit for the bins the resampled set occupies (+1: it stops at count > limit)
+    assert counts[-1] == f._limits[f.bin_count()] + 1
     est = f.estimate()
     # no motion, so no motion noise: the particles stay on the initial draws near the truth
     assert np.hypot(*(est.pose[:2] - TRUTH[:2])) < 0.1

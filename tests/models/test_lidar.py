@@ -126,3 +126,29 @@ def test_beam_model_in_a_rectangular_room():
     pz = (z["z_hit"] * np.exp(-zz**2 / (2 * z["sigma_hit"] ** 2)) + z["z_rand"] / rmax
           + np.where(zz < 0, z["z_short"] * z["lambda_short"] * np.exp(-z["lambda_short"] * obs), 0.0))
     assert w[0] == pytest.approx(1 + np.sum(pz**3), rel=1e-9)
+
+
+def _prob_model(**kw):
+    args = dict(z_hit=Z_HIT, z_rand=Z_RAND, sigma_hit=SIGMA, likelihood_max_dist=MAX_DIST, do_beamskip=True,
+                beam_skip_distance=0.5, beam_skip_threshold=0.3, beam_skip_error_threshold=0.9, max_particles=4)
+    args.update(kw)
+    return LikelihoodFieldProbModel(_grid5(), _laser(), **args)
+
+
+def test_beam_skipping_drops_beams_no_particle_explains_once_converged():
+    poses = np.array([[0.5, 2.5, 0.0], [0.5, 2.4, 0.0]])
+    ranges = np.array([2.0, 1.0])  # beam 0 hits the obstacle, beam 1 ends sqrt(5) m from it for both
+    model = _prob_model()
+    w = np.ones(2)
+    m = model.weigh(poses, 2, w, ranges, converged=True)
+    assert model.last_skipped == 1
+    assert w[0] * math.exp(m) == pytest.approx(_pz(0.0), rel=REL)  # only beam 0
+    w = np.ones(2)
+    m = model.weigh(poses, 2, w, ranges, converged=False)  # ROS: no skipping before convergence
+    assert model.last_skipped == 0
+    assert w[0] * math.exp(m) == pytest.approx(_pz(0.0) * _pz(math.sqrt(5.0)), rel=REL)
+    w = np.ones(2)
+    model = _prob_model(beam_skip_error_threshold=0.4)  # 1 of 2 skipped >= 0.4 · 2: use every beam
+    m = model.weigh(poses, 2, w, ranges, converged=True)
+    assert model.last_skipped == 0
+    assert w[0] * math.exp(m) == pytest.approx(_pz(0.0) * _pz(math.sqrt(5.0)), rel=REL)
