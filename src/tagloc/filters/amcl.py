@@ -343,8 +343,8 @@ class Amcl:
         As ``pf_update_sensor``, the averages start at the first ``w_avg`` and a zero total
         resets the weights to uniform. ``w_avg`` is the prior-weighted mean scan likelihood
         ``Σ w·p`` (Probabilistic Robotics, Table 8.3, where the prior weights are uniform);
-        ROS uses ``Σ w·p / N``, which makes the ``w_fast/w_slow`` test depend on the particle
-        count, so that recovery never fires once KLD has shrunk the set.
+        ROS uses ``Σ w·p / N``, which jumps whenever KLD changes N (a shrinking set suppresses
+        recovery, a growing one triggers it).
         """
         n = self._n
         w = self._w[:n]
