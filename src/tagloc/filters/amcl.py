@@ -308,6 +308,7 @@ class Amcl:
         self._parts[:n, 2] = (p[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
         self._w[:n] = w / w.sum()
         self._n = n
+        self._update_converged()
         self._changed()
 
     def force_update(self) -> None:
@@ -353,8 +354,8 @@ class Amcl:
         As ``pf_update_sensor``, the averages start at the first ``w_avg`` and a zero total
         resets the weights to uniform. ``w_avg`` is the prior-weighted mean scan likelihood
         ``Σ w·p`` (Probabilistic Robotics, Table 8.3, where the prior weights are uniform);
-        ROS uses ``Σ w·p / N``, which makes the ``w_fast/w_slow`` test depend on the particle
-        count, so that recovery never fires once KLD has shrunk the set.
+        ROS uses ``Σ w·p / N``, which jumps whenever KLD changes N (a shrinking set suppresses
+        recovery, a growing one triggers it).
         """
         n = self._n
         w = self._w[:n]
