@@ -32,6 +32,8 @@ _OPENCV_REFINE = {
     "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG,
     "none": cv2.aruco.CORNER_REFINE_NONE,
 }
+# A corner moving less than this [px] in an edge-fit iteration needs no further iteration.
+_SETTLED_PX = 0.15
 # Our field name -> OpenCV DetectorParameters attribute.
 _OPENCV_FIELDS = {
     "adaptive_thresh_win_size_min": "adaptiveThreshWinSizeMin",
@@ -294,36 +296,41 @@ def fit_edges(gray, corners, cells, camera=None, samples=12, min_contrast=15.0):
     edge = base.reshape(-1, 2) + s[:, None] * np.repeat(normal, len(t), axis=0)
     if camera is not None and camera.has_distortion:
         edge = camera.undistort_pixels(edge)
-    ok = ok.reshape(4, -1)
+    w = ok.reshape(4, -1).astype(float)
     edge = edge.reshape(4, -1, 2)
-    lines = np.zeros((4, 3))
-    residuals = []
-    for i in range(4):
-        e = edge[i][ok[i]]
-        if len(e) < 3:
-            return None, contrast, float("nan")
-        mean = e.mean(axis=0)
-        _, _, vt = np.linalg.svd(e - mean, full_matrices=False)
-        n = vt[1]
-        lines[i] = [n[0], n[1], n @ mean]
-        residuals.append((e - mean) @ n)
-    r = np.concatenate(residuals)
-    return lines, contrast, float(np.sqrt(np.mean(r * r)))
+    count = w.sum(axis=1)
+    if np.any(count < 3):
+        return None, contrast, float("nan")
+    # Total least squares per side: the line normal is the minor axis of the points' scatter.
+    mean = np.einsum("ks,ksd->kd", w, edge) / count[:, None]
+    d = edge - mean[:, None, :]
+    sxx = np.einsum("ks,ks->k", w, d[..., 0] ** 2)
+    syy = np.einsum("ks,ks->k", w, d[..., 1] ** 2)
+    sxy = np.einsum("ks,ks->k", w, d[..., 0] * d[..., 1])
+    theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # direction of the major axis
+    n = np.c_[-np.sin(theta), np.cos(theta)]
+    lines = np.c_[n, np.einsum("kd,kd->k", n, mean)]
+    r = np.einsum("ksd,kd->ks", d, n)
+    rms = float(np.sqrt(np.sum(w * r * r) / count.sum()))
+    return lines, contrast, rms
 
 
 def _intersect(lines: np.ndarray) -> np.ndarray | None:
     """Corner i = intersection of side i-1 and side i; None when two adjacent sides are parallel."""
-    out = np.zeros((4, 2))
-    for i in range(4):
-        a = np.array([lines[i - 1, :2], lines[i, :2]])
-        if abs(np.linalg.det(a)) < 1e-6:
-            return None
-        out[i] = np.linalg.solve(a, [lines[i - 1, 2], lines[i, 2]])
-    return out
+    prev = np.roll(lines, 1, axis=0)
+    det = prev[:, 0] * lines[:, 1] - prev[:, 1] * lines[:, 0]
+    if np.any(np.abs(det) < 1e-6):
+        return None
+    x = (prev[:, 2] * lines[:, 1] - prev[:, 1] * lines[:, 2]) / det
+    y = (prev[:, 0] * lines[:, 2] - prev[:, 2] * lines[:, 0]) / det
+    return np.c_[x, y]
 
 
 def refine_corners_edges(gray, corners, cells, camera=None, samples=12, min_contrast=15.0, iterations=2):
     """Refine quad corners by intersecting edge-fitted lines (see module docstring).
+
+    The edge profiles are centred on the current sides, so a fit is repeated (up to
+    ``iterations`` times) while it moves a corner by ``_SETTLED_PX`` or more.
 
     Returns ``(corners (4, 2) [px, distorted image], contrast, edge_rms)``. Falls back to the input
     corners when the fit fails or moves a corner by more than half a cell.
@@ -345,5 +352,8 @@ def refine_corners_edges(gray, corners, cells, camera=None, samples=12, min_cont
             ideal = camera.project(np.c_[xy, np.ones(4)])
         if np.max(np.linalg.norm(ideal - initial, axis=1)) > 0.5 * cell:
             return initial, contrast, rms
+        moved = np.max(np.abs(ideal - current))
         current = ideal
+        if moved < _SETTLED_PX:
+            break
     return current, contrast, rms

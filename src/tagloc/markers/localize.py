@@ -40,6 +40,8 @@ from tagloc.markers.detection import Detection, MarkerDetector
 from tagloc.markers.pose import MarkerPose, base_from_marker, solve_ippe, solve_planar
 from tagloc.markers.se3 import invert, se2_from_transform, transform_from_se2, transform_from_xyzrpy
 
+#: Camera looking straight up, 0.30 m above base_link: x, y, z [m], roll, pitch, yaw [rad].
+DEFAULT_CAMERA_IN_BASE = (0.0, 0.0, 0.30, 0.0, 0.0, 0.0)
 SOLVERS = ("planar", "ippe")
 COMBINE = ("fused", "closest")
 #: Rejection reasons, in the order they are checked.
@@ -104,7 +106,7 @@ class MarkerObservation:
     """One detected marker after solving and gating.
 
     ``base_in_map`` (3,) and ``cov`` (3, 3) are set for an accepted marker; ``marker_in_camera``
-    (4, 4) whenever a pose could be solved. ``reason`` is "" for an accepted marker, else one of
+    (4, 4) whenever a pose could be solved; ``ippe`` (both IPPE solutions) with the ``ippe`` solver. ``reason`` is "" for an accepted marker, else one of
     :data:`REASONS`. ``distance`` [m], ``viewing_angle`` [rad] and ``reprojection_error`` [px] are
     NaN when not computed.
     """
@@ -228,19 +230,20 @@ class MarkerLocalizer:
             or np.any(c[:, 1] > cam.height - 0.5 - m)
         ):
             return MarkerObservation(det, marker, False, "image_edge")
-        try:
-            ippe = solve_ippe(cam, c, marker.size)
-        except ValueError:
-            return MarkerObservation(det, marker, False, "solver_failed")
         marker_in_map = marker.marker_in_map()
+        ippe = None
         if cfg.solver == "ippe":
+            try:
+                ippe = solve_ippe(cam, c, marker.size)
+            except ValueError:
+                return MarkerObservation(det, marker, False, "solver_failed")
             marker_in_camera = self._choose_ippe(ippe, marker)
             base_in_map = se2_from_transform(base_from_marker(marker_in_map, marker_in_camera, self.camera_in_base))
             error = ippe.error if marker_in_camera is ippe.marker_in_camera else ippe.alternative_error
         else:
             sol = solve_planar(cam, self.camera_in_base, marker.corners_in_map(), c)
             if sol is None:
-                return MarkerObservation(det, marker, False, "solver_failed", ippe=ippe)
+                return MarkerObservation(det, marker, False, "solver_failed")
             base_in_map, error = sol.base_in_map, sol.error
             marker_in_camera = invert(transform_from_se2(base_in_map) @ self.camera_in_base) @ marker_in_map
         distance, angle = viewing_geometry(marker_in_camera)

@@ -123,12 +123,25 @@ class PlanarSolution:
     jtj: np.ndarray
 
 
-def _residuals(camera, camera_in_base, corners_in_map, pixels, pose):
-    world_in_cam = invert(transform_from_se2(pose) @ camera_in_base)
-    p = corners_in_map @ world_in_cam[:3, :3].T + world_in_cam[:3, 3]
-    if np.any(p[:, 2] <= 0):
+def _residuals_and_jacobian(camera, camera_in_base, corners_in_map, pixels, pose):
+    """Pixel residuals (2N,) and their Jacobian (2N, 3) with respect to ``[x, y, yaw]``, or None."""
+    x, y, yaw = pose
+    c, s = np.cos(yaw), np.sin(yaw)
+    rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    r_cb, t_cb = camera_in_base[:3, :3], camera_in_base[:3, 3]
+    rel = corners_in_map - [x, y, 0.0]
+    p = (rel @ rz - t_cb) @ r_cb  # points in the optical frame
+    if np.any(p[:, 2] <= 1e-9):
         return None
-    return (camera.project(p) - pixels).ravel()
+    uv, jac = cv2.projectPoints(p, np.zeros(3), np.zeros(3), camera.K, camera.dist)
+    d_uv_d_p = jac[:, 3:6].reshape(-1, 2, 3)  # d(pixel)/d(translation) = d(pixel)/d(point)
+    d_rzt = np.array([[-s, c, 0.0], [-c, -s, 0.0], [0.0, 0.0, 0.0]])  # d(Rz^T)/d(yaw)
+    dp = np.empty((len(p), 3, 3))
+    dp[:, :, 0] = -(rz[0] @ r_cb)
+    dp[:, :, 1] = -(rz[1] @ r_cb)
+    dp[:, :, 2] = (rel @ d_rzt.T) @ r_cb
+    j = np.einsum("nij,njk->nik", d_uv_d_p, dp).reshape(-1, 3)
+    return (uv.reshape(-1, 2) - pixels).ravel(), j
 
 
 def solve_planar(camera: CameraModel, camera_in_base, corners_in_map, pixels, initial=None, iterations=10):
@@ -169,19 +182,12 @@ def solve_planar(camera: CameraModel, camera_in_base, corners_in_map, pixels, in
         pose = _align_2d(in_base, first[:, :2])
     else:
         pose = np.asarray(initial, float).copy()
-    eps = 1e-6
-    r = _residuals(camera, camera_in_base, corners_in_map, pixels, pose)
-    if r is None:
-        return None
-    jac = np.zeros((len(r), 3))
+    jtj = np.eye(3)
     for _ in range(iterations):
-        for k in range(3):
-            dp = np.zeros(3)
-            dp[k] = eps
-            rk = _residuals(camera, camera_in_base, corners_in_map, pixels, pose + dp)
-            if rk is None:
-                return None
-            jac[:, k] = (rk - r) / eps
+        out = _residuals_and_jacobian(camera, camera_in_base, corners_in_map, pixels, pose)
+        if out is None:
+            return None
+        r, jac = out
         jtj = jac.T @ jac
         try:
             delta = -np.linalg.solve(jtj, jac.T @ r)
@@ -189,11 +195,12 @@ def solve_planar(camera: CameraModel, camera_in_base, corners_in_map, pixels, in
             return None
         pose = pose + delta
         pose[2] = wrap_angle(pose[2])
-        r = _residuals(camera, camera_in_base, corners_in_map, pixels, pose)
-        if r is None:
-            return None
         if np.abs(delta[:2]).max() < 1e-7 and abs(delta[2]) < 1e-8:
             break
+    out = _residuals_and_jacobian(camera, camera_in_base, corners_in_map, pixels, pose)
+    if out is None:
+        return None
+    r, jac = out
     return PlanarSolution(pose, float(np.sqrt(np.mean(r.reshape(-1, 2) ** 2) * 2.0)), jac.T @ jac)
 
 

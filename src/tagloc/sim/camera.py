@@ -34,6 +34,7 @@ from tagloc.errors import ConfigError
 from tagloc.markers.camera import CameraModel, load_camera
 from tagloc.markers.database import MarkerDatabase, square_corners
 from tagloc.markers.dictionaries import DEFAULT_DICTIONARY, check_dictionary, get_dictionary, marker_cells
+from tagloc.markers.localize import DEFAULT_CAMERA_IN_BASE
 from tagloc.markers.se3 import invert, matrix_from_rpy, transform, transform_from_se2, transform_from_xyzrpy
 
 _MIN_DEPTH = 0.05
@@ -78,7 +79,7 @@ class CeilingCameraConfig:
     """
 
     camera: str = "d435i_480"
-    camera_in_base: tuple = (0.0, 0.0, 0.30, 0.0, 0.0, 0.0)
+    camera_in_base: tuple = DEFAULT_CAMERA_IN_BASE
     rate_hz: float = 10.0
     dictionary: str = DEFAULT_DICTIONARY
     quiet_zone_cells: float = 1.0

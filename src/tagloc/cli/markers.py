@@ -1,0 +1,170 @@
+"""``tagloc markers generate|detect``: printable marker sheets and detection on image files."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+from tagloc.errors import ConfigError, InputError
+
+PAPER_MM = {"a4": (210.0, 297.0), "a3": (297.0, 420.0), "letter": (215.9, 279.4)}
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser("markers", help="print marker sheets; detect markers in images")
+    sub = parser.add_subparsers(dest="markers_command", metavar="ACTION", required=True)
+
+    gen = sub.add_parser("generate", help="write every marker of a database at true size (PDF or PNG)")
+    gen.add_argument("--db", default="cedri", help="marker database YAML or builtin name (default: cedri)")
+    gen.add_argument("--out", required=True, help="output .pdf (one page per marker) or .png (one file per marker)")
+    gen.add_argument(
+        "--paper", choices=[*PAPER_MM, "fit"], default="a3", help="page size (default a3; fit = marker + margin)"
+    )
+    gen.add_argument("--dpi", type=int, default=300, help="PNG resolution [dots per inch] (default 300)")
+    gen.add_argument("--force", action="store_true", help="overwrite existing output files")
+    gen.set_defaults(func=_generate)
+
+    det = sub.add_parser("detect", help="detect markers, their poses and the robot pose in images")
+    det.add_argument("images", nargs="+", metavar="IMAGE")
+    det.add_argument("--camera", required=True, help="ROS camera_info YAML, OpenCV calibration, or preset name")
+    det.add_argument("--db", help="marker database YAML or builtin name (enables gating and the robot pose)")
+    det.add_argument("--dictionary", help="marker dictionary (default: the database's, else DICT_APRILTAG_36h11)")
+    det.add_argument("--size", type=float, default=0.20, help="marker side [m] for markers not in the database")
+    det.add_argument(
+        "--camera-in-base",
+        type=float,
+        nargs=6,
+        metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"),
+        help="optical frame in base_link: metres and degrees (default 0 0 0.3 0 0 0: straight up)",
+    )
+    det.add_argument(
+        "--solver", choices=["planar", "ippe"], default="planar", help="robot-pose solver (default planar)"
+    )
+    det.add_argument("--json", action="store_true", help="print one JSON list (one object per image)")
+    det.set_defaults(func=_detect)
+
+
+def _generate(args) -> int:
+    from tagloc.markers.database import load_marker_db
+
+    db = load_marker_db(args.db)
+    out = Path(args.out)
+    if out.suffix.lower() not in (".pdf", ".png"):
+        raise ConfigError(f"--out {out}: expected a .pdf or .png file name")
+    written = write_marker_sheets(db, out, args.paper, args.dpi, args.force)
+    print(f"wrote {len(written)} file(s): {', '.join(map(str, written[:3]))}{' ...' if len(written) > 3 else ''}")
+    return 0
+
+
+def marker_image(marker, pixels_per_cell: int = 20):
+    """Marker texture (uint8) with a one-cell white quiet zone, as rendered by the simulator."""
+    import cv2
+
+    from tagloc.markers.dictionaries import get_dictionary, marker_cells
+
+    cells = marker_cells(marker.dictionary)
+    img = cv2.aruco.generateImageMarker(get_dictionary(marker.dictionary), marker.id, cells * pixels_per_cell, 1)
+    return cv2.copyMakeBorder(img, *(4 * [pixels_per_cell]), cv2.BORDER_CONSTANT, value=255), cells
+
+
+def write_marker_sheets(db, out: Path, paper: str, dpi: int, force: bool) -> list[Path]:
+    """One page (PDF) or file (PNG) per marker at true size with its id and a 100 mm scale bar."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+    from matplotlib.backends.backend_pdf import PdfPages
+
+    pdf = out.suffix.lower() == ".pdf"
+    targets = [out] if pdf else [out.with_name(f"{out.stem}_{m.id:03d}{out.suffix}") for m in db]
+    existing = [p for p in targets if p.exists()]
+    if existing and not force:
+        raise InputError(f"{existing[0]} exists (use --force to overwrite)")
+    pages = PdfPages(out) if pdf else None
+    try:
+        for marker, target in zip(db, targets if not pdf else [out] * len(db), strict=True):
+            img, cells = marker_image(marker)
+            outer_mm = marker.size * 1000.0 * (cells + 2) / cells
+            width_mm, height_mm = PAPER_MM.get(paper, (outer_mm + 40.0, outer_mm + 70.0))
+            if outer_mm + 20.0 > width_mm or outer_mm + 50.0 > height_mm:
+                raise ConfigError(
+                    f"marker {marker.id}: {outer_mm:.0f} mm with its quiet zone does not fit on {paper} "
+                    f"({width_mm:.0f} x {height_mm:.0f} mm); use --paper a3 or fit"
+                )
+            fig = plt.figure(figsize=(width_mm / 25.4, height_mm / 25.4))
+            left = (width_mm - outer_mm) / 2.0
+            bottom = height_mm - 15.0 - outer_mm
+            ax = fig.add_axes([left / width_mm, bottom / height_mm, outer_mm / width_mm, outer_mm / height_mm])
+            ax.imshow(img, cmap="gray", vmin=0, vmax=255, interpolation="nearest")
+            ax.set_axis_off()
+            fig.text(
+                0.5,
+                (bottom - 8.0) / height_mm,
+                f"id {marker.id}   {marker.dictionary}   black square {marker.size * 1000:.0f} mm",
+                ha="center",
+                fontsize=12,
+            )
+            bar = fig.add_axes([left / width_mm, (bottom - 30.0) / height_mm, 100.0 / width_mm, 6.0 / height_mm])
+            bar.set_xlim(0, 100)
+            bar.set_ylim(0, 1)
+            for k in range(10):
+                bar.fill_between([10 * k, 10 * k + 10], 0, 1, color="black" if k % 2 == 0 else "white", lw=0)
+            bar.set_yticks([])
+            bar.set_xticks([0, 50, 100])
+            bar.set_xticklabels(["0", "50", "100 mm (check with a ruler)"], fontsize=8)
+            if pdf:
+                pages.savefig(fig)
+            else:
+                fig.savefig(target, dpi=dpi)
+            plt.close(fig)
+    finally:
+        if pages is not None:
+            pages.close()
+    return targets
+
+
+def _detect(args) -> int:
+    from tagloc.markers.camera import load_camera
+    from tagloc.markers.database import load_marker_db
+    from tagloc.markers.dictionaries import check_dictionary
+    from tagloc.markers.files import detect_files
+    from tagloc.markers.localize import DEFAULT_CAMERA_IN_BASE, MarkerLocalizerConfig
+
+    camera = load_camera(args.camera)
+    db = load_marker_db(args.db) if args.db else None
+    if args.dictionary:
+        check_dictionary(args.dictionary)
+    if not (args.size > 0 and math.isfinite(args.size)):
+        raise ConfigError(f"--size {args.size}: must be > 0")
+    if args.camera_in_base is None:
+        camera_in_base = DEFAULT_CAMERA_IN_BASE
+    else:
+        x, y, z, r, p, w = args.camera_in_base
+        camera_in_base = (x, y, z, math.radians(r), math.radians(p), math.radians(w))
+    results = detect_files(
+        args.images, camera, db, args.dictionary, args.size, camera_in_base, MarkerLocalizerConfig(solver=args.solver)
+    )
+    if args.json:
+        json.dump(results, sys.stdout, indent=1)
+        print()
+    else:
+        for entry in results:
+            print(_describe(entry))
+    failed = [e for e in results if "error" in e]
+    for e in failed:
+        print(f"tagloc: error: {e['error']}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def _describe(entry) -> str:
+    lines = [f"{entry['image']}: {len(entry['markers'])} marker(s)"]
+    for m in entry["markers"]:
+        x, y, z = m["marker_in_camera"]["xyz"]
+        status = "accepted" if m["accepted"] else f"rejected ({m['reason']})"
+        lines.append(f"  id {m['id']:4d}  in camera x {x:+.3f} y {y:+.3f} z {z:+.3f} m  {status}")
+    if entry["base_in_map"] is not None:
+        bx, by, byaw = entry["base_in_map"]
+        lines.append(f"  base_in_map x {bx:.3f} m  y {by:.3f} m  yaw {math.degrees(byaw):.2f} deg")
+    return "\n".join(lines)
