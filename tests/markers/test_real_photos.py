@@ -5,7 +5,10 @@ opposite winding, start at another corner, and use the pixel-corner origin (the 
 top-left pixel is (0.5, 0.5)); we map them to OpenCV's order and convention before comparing.
 """
 
+import json
 import math
+import subprocess
+import sys
 
 import cv2
 import numpy as np
@@ -17,7 +20,30 @@ from tagloc.markers.detection import DetectorConfig, MarkerDetector
 from tagloc.markers.pose import solve_ippe
 from tests.conftest import shared_path
 
-apriltags = pytest.importorskip("pupil_apriltags", reason="pupil-apriltags (test reference) is not installed")
+pytest.importorskip("pupil_apriltags", reason="pupil-apriltags (test reference) is not installed")
+
+# The reference runs in a child process: in the same process as the rest of the suite it
+# intermittently corrupted the heap (an abort in a later, unrelated test).
+_REFERENCE = """
+import json, sys
+import cv2
+import pupil_apriltags
+det = pupil_apriltags.Detector(families="tag36h11", quad_decimate=1.0)
+out = {}
+for path in sys.argv[1:]:
+    img = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
+    out[path] = {int(d.tag_id): d.corners.tolist() for d in det.detect(img)}
+print(json.dumps(out))
+"""
+
+
+def _reference(paths) -> dict:
+    """Reference corners by image path and tag id, in OpenCV's order and pixel convention."""
+    run = subprocess.run(
+        [sys.executable, "-c", _REFERENCE, *map(str, paths)], capture_output=True, text=True, check=True
+    )
+    raw = json.loads(run.stdout)
+    return {p: {int(i): _reference_corners(c) for i, c in tags.items()} for p, tags in raw.items()}
 
 
 def _dataset():
@@ -25,43 +51,40 @@ def _dataset():
     return root, yaml.safe_load((root / "test_info.yaml").read_text())
 
 
-def _reference_corners(det) -> np.ndarray:
-    return np.roll(np.asarray(det.corners, float)[::-1], 2, axis=0) - 0.5
+def _reference_corners(corners) -> np.ndarray:
+    return np.roll(np.asarray(corners, float)[::-1], 2, axis=0) - 0.5
 
 
 @pytest.fixture(scope="module")
 def comparison():
     root, info = _dataset()
-    ref = apriltags.Detector(families="tag36h11", quad_decimate=1.0)
+    names = [
+        n
+        for g in ("sample_test", "rotation_test", "multiple_tags_test")
+        for n in info[g].get("files") or [info[g]["file"]]
+    ]
+    reference = _reference([root / n for n in names])
     ours = MarkerDetector(DetectorConfig())
     rows = []
-    for group in ("sample_test", "rotation_test", "multiple_tags_test"):
-        files = info[group].get("files") or [info[group]["file"]]
-        for name in files:
-            img = cv2.imread(str(root / name), cv2.IMREAD_GRAYSCALE)
-            theirs = {d.tag_id: _reference_corners(d) for d in ref.detect(img)}
-            mine = {d.id: d.corners for d in ours.detect(img)}
-            rows.append((group, name, theirs, mine))
+    for name in names:
+        img = cv2.imread(str(root / name), cv2.IMREAD_GRAYSCALE)
+        rows.append((name, reference[str(root / name)], {d.id: d.corners for d in ours.detect(img)}))
     return rows
 
 
 def test_same_ids_as_reference(comparison):
-    for _, name, theirs, mine in comparison:
+    for name, theirs, mine in comparison:
         assert set(mine) <= set(theirs), f"{name}: ids {set(mine) - set(theirs)} not found by the reference"
         missed = set(theirs) - set(mine)
         assert len(missed) <= 1, f"{name}: missed {sorted(missed)}"
-    total_ref = sum(len(t) for _, _, t, _ in comparison)
-    total_ours = sum(len(m) for _, _, _, m in comparison)
+    total_ref = sum(len(t) for _, t, _ in comparison)
+    total_ours = sum(len(m) for _, _, m in comparison)
     assert total_ours >= total_ref - 3  # measured: 3 misses in 26 images (rotation +70°, two small tags)
 
 
 def test_corners_agree_with_reference(comparison):
     dist = np.concatenate(
-        [
-            np.linalg.norm(mine[i] - theirs[i], axis=1)
-            for _, _, theirs, mine in comparison
-            for i in set(mine) & set(theirs)
-        ]
+        [np.linalg.norm(mine[i] - theirs[i], axis=1) for _, theirs, mine in comparison for i in set(mine) & set(theirs)]
     )
     assert len(dist) >= 4 * 60  # 68 tags in 26 images
     assert np.median(dist) < 0.35  # measured 0.21 px
@@ -82,15 +105,15 @@ def test_rotation_series_tracks_the_file_angle():
     k = np.array(group["K"], float).reshape(3, 3)
     cam = CameraModel(group["width"], group["height"], k)
     ours = MarkerDetector(DetectorConfig(), cam)
-    ref = apriltags.Detector(families="tag36h11", quad_decimate=1.0)
+    reference = _reference([root / n for n in group["files"]])
     poses, ref_poses = {}, {}
     for name in group["files"]:
         angle = int(name.rsplit("_", 1)[1][:-4])
         img = cv2.imread(str(root / name), cv2.IMREAD_GRAYSCALE)
         found = ours.detect(img)
-        theirs = ref.detect(img)
+        theirs = reference[str(root / name)]
         if theirs:
-            ref_poses[angle] = solve_ippe(cam, _reference_corners(theirs[0]), group["tag_size"]).marker_in_camera
+            ref_poses[angle] = solve_ippe(cam, theirs[76], group["tag_size"]).marker_in_camera
         if found:
             assert found[0].id == 76
             poses[angle] = solve_ippe(cam, found[0].corners, group["tag_size"]).marker_in_camera

@@ -35,7 +35,7 @@ def detect_files(
     dictionary: str | None = None,
     size: float = 0.20,
     camera_in_base=DEFAULT_CAMERA_IN_BASE,
-    localizer_config: MarkerLocalizerConfig = MarkerLocalizerConfig(),
+    localizer_config: MarkerLocalizerConfig | None = None,
 ) -> list[dict]:
     """Detect markers in image files.
 
@@ -52,6 +52,8 @@ def detect_files(
         Marker side [m] for markers not in the database.
     camera_in_base : (6,) or (4, 4)
         Optical frame in base_link.
+    localizer_config : MarkerLocalizerConfig, optional
+        Gating and solver (default: ``MarkerLocalizerConfig()``).
 
     Returns
     -------
@@ -65,7 +67,8 @@ def detect_files(
     detector = MarkerDetector(DetectorConfig(dictionary=dictionary), camera)
     localizer = None
     if markers is not None:
-        localizer = MarkerLocalizer(localizer_config, camera, camera_in_base, markers, detector)
+        config = localizer_config if localizer_config is not None else MarkerLocalizerConfig()
+        localizer = MarkerLocalizer(config, camera, camera_in_base, markers, detector)
     results = []
     for path in paths:
         entry = {"image": str(path), "markers": [], "base_in_map": None}

@@ -106,7 +106,8 @@ class MarkerObservation:
     """One detected marker after solving and gating.
 
     ``base_in_map`` (3,) and ``cov`` (3, 3) are set for an accepted marker; ``marker_in_camera``
-    (4, 4) whenever a pose could be solved; ``ippe`` (both IPPE solutions) with the ``ippe`` solver. ``reason`` is "" for an accepted marker, else one of
+    (4, 4) whenever a pose could be solved; ``ippe`` (both IPPE solutions) with the ``ippe``
+    solver. ``reason`` is "" for an accepted marker, else one of
     :data:`REASONS`. ``distance`` [m], ``viewing_angle`` [rad] and ``reprojection_error`` [px] are
     NaN when not computed.
     """

@@ -15,7 +15,7 @@ from tagloc.errors import InputError
 from tagloc.geometry import wrap_angle
 from tagloc.markers.camera import CameraModel
 from tagloc.markers.database import square_corners
-from tagloc.markers.se3 import invert, rotation_angle, transform_from_rvec, transform_from_se2
+from tagloc.markers.se3 import invert, rotation_angle, transform_from_rvec
 
 
 @dataclass(frozen=True)
