@@ -51,7 +51,7 @@ def bench_database() -> MarkerDatabase:
 _SCENE_CENTRE = {0: (-20.0, 0.0), 1: (0.0, 0.0), 3: (10.0, 0.0)}
 
 
-def predicted_rois(camera_sim, prior_pose, pad_fraction: float = 0.5, pad_px: float = 12.0):
+def predicted_rois(camera_sim, prior_pose, pad_fraction: float = 0.3, pad_px: float = 8.0):
     """Boxes (x0, y0, x1, y1) around the markers expected in view from ``prior_pose`` (3,)."""
     rois = []
     for uv in camera_sim.expected_corners(prior_pose).values():

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 from importlib import resources
 from pathlib import Path
 from typing import Any, Iterator, Mapping
@@ -76,9 +76,8 @@ class Marker:
             )
 
     def marker_in_map(self) -> np.ndarray:
-        """4×4 pose of the marker frame (OpenCV convention: z out of the face) in map."""
-        r = matrix_from_rpy(self.roll, self.pitch, self.yaw) @ _FACE_DOWN
-        return transform(r, (self.x, self.y, self.z))
+        """4×4 pose of the marker frame (OpenCV convention: z out of the face) in map (read-only)."""
+        return _geometry(self)[0]
 
     def corners_in_marker(self) -> np.ndarray:
         """The 4 black-square corners (4, 3) [m] in the marker frame, in OpenCV's detection order.
@@ -88,9 +87,19 @@ class Marker:
         return square_corners(self.size)
 
     def corners_in_map(self) -> np.ndarray:
-        """The 4 corners (4, 3) [m] in map, same order as :meth:`corners_in_marker`."""
-        t = self.marker_in_map()
-        return self.corners_in_marker() @ t[:3, :3].T + t[:3, 3]
+        """The 4 corners (4, 3) [m] in map, same order as :meth:`corners_in_marker` (read-only)."""
+        return _geometry(self)[1]
+
+
+@lru_cache(maxsize=4096)
+def _geometry(marker: Marker) -> tuple[np.ndarray, np.ndarray]:
+    """``marker_in_map`` (4, 4) and ``corners_in_map`` (4, 3) of a marker, computed once."""
+    r = matrix_from_rpy(marker.roll, marker.pitch, marker.yaw) @ _FACE_DOWN
+    t = transform(r, (marker.x, marker.y, marker.z))
+    corners = square_corners(marker.size) @ t[:3, :3].T + t[:3, 3]
+    t.setflags(write=False)
+    corners.setflags(write=False)
+    return t, corners
 
 
 def square_corners(size: float) -> np.ndarray:

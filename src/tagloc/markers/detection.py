@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import cv2
+import numba
 import numpy as np
 
 from tagloc.config import check_range
@@ -263,56 +264,117 @@ def fit_edges(gray, corners, cells, camera=None, samples=12, min_contrast=15.0):
     rms : float
         RMS residual [px] of the edge points from their lines (NaN without lines).
     """
-    start = corners
-    end = np.roll(corners, -1, axis=0)
-    side = np.linalg.norm(end - start, axis=1)
-    cell = float(np.mean(side)) / cells
-    half = float(np.clip(0.45 * cell, 1.0, 6.0))
-    step = 0.25
-    offsets = np.arange(-half, half + 1e-9, step)
-    t = np.linspace(0.2, 0.8, int(samples))
-    direction = (end - start) / side[:, None]
-    normal = np.c_[direction[:, 1], -direction[:, 0]]  # outward for a clockwise quad (y down)
-    base = start[:, None, :] + t[None, :, None] * (end - start)[:, None, :]  # (4, S, 2)
-    pts = base[:, :, None, :] + offsets[None, None, :, None] * normal[:, None, None, :]  # (4, S, L, 2)
-    flat = pts.reshape(-1, len(offsets), 2).astype(np.float32)
-    prof = cv2.remap(gray, flat[..., 0], flat[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    prof = prof.astype(float)
-    if np.mean(prof[:, -3:]) < np.mean(prof[:, :3]):
-        prof = prof[:, ::-1]  # counter-clockwise quad: profiles run bright to dark
-        offsets_used = offsets[::-1]
-    else:
-        offsets_used = offsets
-    lo, hi = prof[:, :3].mean(axis=1), prof[:, -3:].mean(axis=1)
-    step_size = hi - lo
-    contrast = float(np.median(step_size))
-    ok = step_size >= max(min_contrast, 1e-6)
-    # Area under the normalised profile: for a step at e it is (end - e), whatever the blur
-    # (if symmetric) and the pixel phase, unlike a threshold crossing on interpolated pixels.
-    norm = np.clip((prof - lo[:, None]) / np.where(ok, step_size, 1.0)[:, None], -0.5, 1.5)
-    area = step * (norm.sum(axis=1) - 0.5 * (norm[:, 0] + norm[:, -1]))
-    s = offsets_used[-1] - np.sign(offsets_used[-1] - offsets_used[0]) * area
-    ok &= np.abs(s) < half
-    edge = base.reshape(-1, 2) + s[:, None] * np.repeat(normal, len(t), axis=0)
+    corners = np.ascontiguousarray(corners, dtype=np.float64)
+    side = np.sqrt(np.sum((np.roll(corners, -1, axis=0) - corners) ** 2, axis=1))
+    half = float(np.clip(0.45 * float(np.mean(side)) / cells, 1.0, 6.0))
+    edge, ok, steps = _edge_points(np.ascontiguousarray(gray), corners, half, 0.25, int(samples), float(min_contrast))
+    contrast = float(np.median(steps))
     if camera is not None and camera.has_distortion:
         edge = camera.undistort_pixels(edge)
-    w = ok.reshape(4, -1).astype(float)
-    edge = edge.reshape(4, -1, 2)
-    count = w.sum(axis=1)
-    if np.any(count < 3):
+    lines, rms = _fit_lines(edge.reshape(4, -1, 2), ok.reshape(4, -1))
+    if lines is None:
         return None, contrast, float("nan")
-    # Total least squares per side: the line normal is the minor axis of the points' scatter.
-    mean = np.einsum("ks,ksd->kd", w, edge) / count[:, None]
-    d = edge - mean[:, None, :]
-    sxx = np.einsum("ks,ks->k", w, d[..., 0] ** 2)
-    syy = np.einsum("ks,ks->k", w, d[..., 1] ** 2)
-    sxy = np.einsum("ks,ks->k", w, d[..., 0] * d[..., 1])
-    theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # direction of the major axis
-    n = np.c_[-np.sin(theta), np.cos(theta)]
-    lines = np.c_[n, np.einsum("kd,kd->k", n, mean)]
-    r = np.einsum("ksd,kd->ks", d, n)
-    rms = float(np.sqrt(np.sum(w * r * r) / count.sum()))
     return lines, contrast, rms
+
+
+@numba.njit(cache=True)
+def _bilinear(gray, x, y):
+    h, w = gray.shape
+    x = min(max(x, 0.0), w - 1.0)
+    y = min(max(y, 0.0), h - 1.0)
+    x0, y0 = min(int(x), w - 2), min(int(y), h - 2)
+    fx, fy = x - x0, y - y0
+    top = (1.0 - fx) * gray[y0, x0] + fx * gray[y0, x0 + 1]
+    bottom = (1.0 - fx) * gray[y0 + 1, x0] + fx * gray[y0 + 1, x0 + 1]
+    return (1.0 - fy) * top + fy * bottom
+
+
+@numba.njit(cache=True)
+def _edge_points(gray, corners, half, step, samples, min_contrast):
+    """Edge points (4·S, 2) along the 4 sides, their validity (4·S,) and grey steps (4·S,).
+
+    For each of ``samples`` points along a side (20 % to 80 % of its length), a profile across the
+    edge from inside (dark) to outside (bright) is sampled bilinearly every ``step`` px over
+    ``±half`` px. The area under the normalised profile, ``∫ (I - lo) / (hi - lo)``, equals
+    ``end - e`` for a step at ``e``, whatever the blur (if symmetric) and the pixel phase — unlike a
+    threshold crossing on interpolated pixels, which is biased by up to 0.1 px on a sharp edge.
+    """
+    n_prof = int(np.floor(2.0 * half / step + 1e-9)) + 1
+    last = -half + (n_prof - 1) * step
+    area2 = 0.0
+    for k in range(4):
+        j = (k + 1) % 4
+        area2 += corners[k, 0] * corners[j, 1] - corners[j, 0] * corners[k, 1]
+    sign = 1.0 if area2 > 0 else -1.0  # clockwise in the image (y down): (dy, -dx) points outwards
+    edge = np.empty((4 * samples, 2))
+    ok = np.zeros(4 * samples, np.bool_)
+    steps = np.empty(4 * samples)
+    prof = np.empty(n_prof)
+    for k in range(4):
+        x0, y0 = corners[k, 0], corners[k, 1]
+        dx, dy = corners[(k + 1) % 4, 0] - x0, corners[(k + 1) % 4, 1] - y0
+        length = np.sqrt(dx * dx + dy * dy)
+        nx, ny = sign * dy / length, -sign * dx / length
+        for m in range(samples):
+            t = 0.2 + 0.6 * m / (samples - 1)
+            bx, by = x0 + t * dx, y0 + t * dy
+            for i in range(n_prof):
+                o = -half + i * step
+                prof[i] = _bilinear(gray, bx + o * nx, by + o * ny)
+            lo = (prof[0] + prof[1] + prof[2]) / 3.0
+            hi = (prof[n_prof - 3] + prof[n_prof - 2] + prof[n_prof - 1]) / 3.0
+            idx = k * samples + m
+            steps[idx] = hi - lo
+            edge[idx, 0], edge[idx, 1] = bx, by
+            if hi - lo < max(min_contrast, 1e-6):
+                continue
+            area = 0.0
+            for i in range(n_prof):
+                v = min(max((prof[i] - lo) / (hi - lo), -0.5), 1.5)
+                area += v if 0 < i < n_prof - 1 else 0.5 * v
+            s = last - step * area
+            if abs(s) < half:
+                ok[idx] = True
+                edge[idx, 0], edge[idx, 1] = bx + s * nx, by + s * ny
+    return edge, ok, steps
+
+
+@numba.njit(cache=True)
+def _fit_lines_kernel(edge, ok):
+    lines = np.zeros((4, 3))
+    total, count_all = 0.0, 0
+    for k in range(4):
+        n, mx, my = 0, 0.0, 0.0
+        for m in range(edge.shape[1]):
+            if ok[k, m]:
+                n += 1
+                mx += edge[k, m, 0]
+                my += edge[k, m, 1]
+        if n < 3:
+            return lines, -1.0
+        mx, my = mx / n, my / n
+        sxx, syy, sxy = 0.0, 0.0, 0.0
+        for m in range(edge.shape[1]):
+            if ok[k, m]:
+                ex, ey = edge[k, m, 0] - mx, edge[k, m, 1] - my
+                sxx += ex * ex
+                syy += ey * ey
+                sxy += ex * ey
+        theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # direction of the major axis
+        a, b = -np.sin(theta), np.cos(theta)
+        lines[k, 0], lines[k, 1], lines[k, 2] = a, b, a * mx + b * my
+        for m in range(edge.shape[1]):
+            if ok[k, m]:
+                r = a * (edge[k, m, 0] - mx) + b * (edge[k, m, 1] - my)
+                total += r * r
+                count_all += 1
+    return lines, np.sqrt(total / count_all)
+
+
+def _fit_lines(edge, ok):
+    """Total-least-squares line per side: ``(lines (4, 3), rms)`` or ``(None, nan)`` if a side has < 3 points."""
+    lines, rms = _fit_lines_kernel(np.ascontiguousarray(edge, dtype=np.float64), np.ascontiguousarray(ok))
+    return (None, float("nan")) if rms < 0 else (lines, float(rms))
 
 
 def _intersect(lines: np.ndarray) -> np.ndarray | None:
