@@ -7,6 +7,7 @@ import pytest
 from tagloc.errors import InputError
 from tagloc.markers.database import Marker, MarkerDatabase, load_marker_db
 from tagloc.markers.detection import DetectorConfig, MarkerDetector
+from tagloc.markers.localize import MarkerLocalizer, MarkerLocalizerConfig
 from tagloc.sim.camera import CeilingCamera, CeilingCameraConfig
 
 
@@ -52,11 +53,9 @@ def test_rois_find_the_same_corners():
     det = MarkerDetector(DetectorConfig(), cam.camera)
     full = {d.id: d.corners for d in det.detect(img)}
     assert len(full) >= 2
-    rois = []
-    for uv in cam.expected_corners(np.array([6.13, 0.68, 1.52])).values():  # a slightly wrong prediction
-        (x0, y0), (x1, y1) = uv.min(axis=0), uv.max(axis=0)
-        pad = 0.5 * (x1 - x0) + 10
-        rois.append((x0 - pad, y0 - pad, x1 + pad, y1 + pad))
+    loc = MarkerLocalizer(MarkerLocalizerConfig(), cam.camera, cam.config.camera_in_base, db)
+    rois = loc.predict_rois([6.13, 0.68, 1.52])  # a slightly wrong prediction
+    assert len(rois) == len(full)
     roi = {d.id: d.corners for d in det.detect_in_rois(img, rois)}
     assert set(roi) == set(full)
     for i in full:

@@ -5,8 +5,9 @@ too far apart to share one view), at 640×480 and 1920×1080. Modes:
 
 - ``full``: the whole image goes to the detector;
 - ``predicted``: the detector only sees boxes around the marker positions predicted from a pose
-  prior (the filter's estimate; here the true pose disturbed by 5 cm and 2°), and the corners are
-  refined at full resolution.
+  prior (the filter's estimate; here the true pose disturbed by 5 cm and 2°) with
+  :meth:`~tagloc.markers.localize.MarkerLocalizer.predict_rois`, and the corners are refined at
+  full resolution. The prediction is part of the timed work.
 
 Each is timed with ``cv2.setNumThreads(1)`` and with OpenCV's default thread count. Times are
 wall-clock (``perf_counter``); single-thread runs also record the thread's CPU time, which is
@@ -51,16 +52,6 @@ def bench_database() -> MarkerDatabase:
 _SCENE_CENTRE = {0: (-20.0, 0.0), 1: (0.0, 0.0), 3: (10.0, 0.0)}
 
 
-def predicted_rois(camera_sim, prior_pose, pad_fraction: float = 0.3, pad_px: float = 8.0):
-    """Boxes (x0, y0, x1, y1) around the markers expected in view from ``prior_pose`` (3,)."""
-    rois = []
-    for uv in camera_sim.expected_corners(prior_pose).values():
-        (x0, y0), (x1, y1) = uv.min(axis=0), uv.max(axis=0)
-        pad = pad_fraction * max(x1 - x0, y1 - y0) + pad_px
-        rois.append((x0 - pad, y0 - pad, x1 + pad, y1 + pad))
-    return rois
-
-
 def _stats(values) -> tuple[float, float]:
     a = np.asarray(values, float) * 1e3
     return float(np.median(a)), float(np.percentile(a, 95))
@@ -69,8 +60,8 @@ def _stats(values) -> tuple[float, float]:
 def run_benchmark(config: BenchConfig, rng: np.random.Generator, progress=None) -> dict:
     """Run the benchmark; returns ``{"summary": [...], "accuracy": [...], "config": {...}}``.
 
-    ``summary`` rows: ``width, height, markers, mode, threads, time_med_ms, time_p95_ms`` (+ CPU
-    time for one thread). ``accuracy`` rows: position/yaw errors per solver and combination.
+    ``summary`` rows: ``width, height, markers, mode, threads, time_med_ms, time_p95_ms``, the mean
+    number of markers detected per frame, and the CPU time with one thread. ``accuracy`` rows: position/yaw errors per solver and combination.
     """
     from tagloc.sim.camera import CeilingCamera, CeilingCameraConfig
 
@@ -99,16 +90,20 @@ def run_benchmark(config: BenchConfig, rng: np.random.Generator, progress=None) 
                 if len(sim.expected_corners(base)) != n_markers:
                     continue
                 prior = base + np.r_[rng.normal(0, config.prior_error_xy, 2), rng.normal(0, config.prior_error_yaw)]
-                frames.append((base, sim.render(base, rng), predicted_rois(sim, prior)))
+                frames.append((base, sim.render(base, rng), prior))
             for threads in (1, default_threads):
                 cv2.setNumThreads(threads)
                 for mode in ("full", "predicted"):
-                    wall, cpu = [], []
-                    for _, img, rois in frames:
+                    wall, cpu, found = [], [], []
+                    for _, img, prior in frames:
                         t0, c0 = time.perf_counter(), time.thread_time()
-                        dets = detector.detect(img) if mode == "full" else detector.detect_in_rois(img, rois)
+                        if mode == "full":
+                            dets = detector.detect(img)
+                        else:
+                            dets = detector.detect_in_rois(img, timing_loc.predict_rois(prior))
                         timing_loc.observe(dets)
                         wall.append(time.perf_counter() - t0)
+                        found.append(len(dets))
                         cpu.append(time.thread_time() - c0)
                     med, p95 = _stats(wall)
                     row = dict(
@@ -119,6 +114,7 @@ def run_benchmark(config: BenchConfig, rng: np.random.Generator, progress=None) 
                         threads=threads,
                         time_med_ms=round(med, 3),
                         time_p95_ms=round(p95, 3),
+                        detections_mean=round(float(np.mean(found)), 3),
                     )
                     if threads == 1:
                         cmed, cp95 = _stats(cpu)

@@ -191,6 +191,7 @@ class MarkerLocalizer:
         self.detector = detector
         self.rejections: Counter[str] = Counter()
         self.accepted = 0
+        self._corners_in_map: np.ndarray | None = None
 
     # ------------------------------------------------------------ covariance
     def covariance(self, distance, height, viewing_angle, reprojection_error, side_px) -> np.ndarray:
@@ -307,6 +308,33 @@ class MarkerLocalizer:
         yaws = np.array([o.base_in_map[2] for o in accepted])
         yaw = math.atan2(np.sum(wy * np.sin(yaws)), np.sum(wy * np.cos(yaws)))
         return MarkerFix(np.array([xy[0], xy[1], wrap_angle(yaw)]), cov, ids)
+
+    def predict_rois(self, base_in_map, pad_fraction: float = 0.5, pad_px: float = 10.0) -> list[tuple]:
+        """Pixel boxes ``(x0, y0, x1, y1)`` around the database markers expected in view.
+
+        Parameters
+        ----------
+        base_in_map : array_like (3,)
+            Predicted robot pose (e.g. the filter estimate) [m, m, rad].
+        pad_fraction, pad_px : float
+            Each box grows by ``pad_fraction`` × the marker's larger side [px] plus ``pad_px`` on
+            every side, to cover the prediction error. The quiet zone takes 1/8 of the side (a
+            36h11 tag), so the defaults tolerate a shift of about 3/8 of the marker side + 10 px
+            (about 10 cm at 2.2 m with the 640×480 preset).
+        """
+        if self._corners_in_map is None:
+            self._corners_in_map = np.array([m.corners_in_map() for m in self.markers]).reshape(-1, 4, 3)
+        world_in_cam = invert(transform_from_se2(base_in_map) @ self.camera_in_base)
+        pts = self._corners_in_map @ world_in_cam[:3, :3].T + world_in_cam[:3, 3]
+        front = np.all(pts[..., 2] > 0.05, axis=1)
+        if not np.any(front):
+            return []
+        uv = self.camera.project(pts[front].reshape(-1, 3)).reshape(-1, 4, 2)
+        lo, hi = uv.min(axis=1), uv.max(axis=1)
+        pad = pad_fraction * np.max(hi - lo, axis=1) + pad_px
+        w, h = self.camera.width, self.camera.height
+        inside = (hi[:, 0] >= 0) & (lo[:, 0] <= w - 1) & (hi[:, 1] >= 0) & (lo[:, 1] <= h - 1)
+        return [(*(lo[i] - pad[i]), *(hi[i] + pad[i])) for i in np.flatnonzero(inside)]
 
     def locate(self, image, source: str = "image") -> tuple[list[MarkerObservation], MarkerFix | None]:
         """Detect, gate and combine in one image (needs ``detector``)."""
