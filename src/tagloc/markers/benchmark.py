@@ -61,7 +61,8 @@ def run_benchmark(config: BenchConfig, rng: np.random.Generator, progress=None) 
     """Run the benchmark; returns ``{"summary": [...], "accuracy": [...], "config": {...}}``.
 
     ``summary`` rows: ``width, height, markers, mode, threads, time_med_ms, time_p95_ms``, the mean
-    number of markers detected per frame, and the CPU time with one thread. ``accuracy`` rows: position/yaw errors per solver and combination.
+    number of markers detected per frame, and the CPU time with one thread. ``accuracy`` rows:
+    position/yaw errors per solver and combination.
     """
     from tagloc.sim.camera import CeilingCamera, CeilingCameraConfig
 
