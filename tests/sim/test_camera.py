@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
+from tagloc.config import config_from_mapping
 from tagloc.errors import ConfigError
 from tagloc.markers.camera import CameraModel, save_camera_info
 from tagloc.markers.database import Marker, MarkerDatabase, load_marker_db
@@ -89,6 +90,10 @@ def test_dictionary_mismatch_is_an_error():
 
 
 def test_config_validation():
+    cfg = config_from_mapping(CeilingCameraConfig, {"camera_in_base": [0, 0, 0.25, 0, 0, 0.1], "noise_std": 2})
+    assert cfg.camera_in_base == (0.0, 0.0, 0.25, 0.0, 0.0, 0.1) and cfg.noise_std == 2.0
+    with pytest.raises(ConfigError, match="unknown parameter"):
+        config_from_mapping(CeilingCameraConfig, {"noise": 2})
     with pytest.raises(ValueError, match="camera_in_base"):
         CeilingCameraConfig(camera_in_base=(0, 0, 1))
     with pytest.raises(ValueError, match="exposure_time"):

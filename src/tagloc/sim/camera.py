@@ -22,7 +22,6 @@ from acceleration.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -139,10 +138,6 @@ class CeilingCameraConfig:
         )
         values.update(overrides)
         return cls(**values)
-
-    def replace(self, **changes) -> "CeilingCameraConfig":
-        """A copy with ``changes`` applied."""
-        return dataclasses.replace(self, **changes)
 
 
 class CeilingCamera:
