@@ -54,7 +54,7 @@ def test_rois_find_the_same_corners():
     full = {d.id: d.corners for d in det.detect(img)}
     assert len(full) >= 2
     loc = MarkerLocalizer(MarkerLocalizerConfig(), cam.camera, cam.config.camera_in_base, db)
-    rois = loc.predict_rois([6.13, 0.68, 1.52])  # a slightly wrong prediction
+    rois = loc.predict_rois([6.13, 0.68, 1.52], position_std=0.02, yaw_std=0.01)  # a slightly wrong prediction
     assert len(rois) == len(full)
     roi = {d.id: d.corners for d in det.detect_in_rois(img, rois)}
     assert set(roi) == set(full)

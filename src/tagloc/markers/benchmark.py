@@ -101,7 +101,8 @@ def run_benchmark(config: BenchConfig, rng: np.random.Generator, progress=None) 
                         if mode == "full":
                             dets = detector.detect(img)
                         else:
-                            dets = detector.detect_in_rois(img, timing_loc.predict_rois(prior))
+                            rois = timing_loc.predict_rois(prior, config.prior_error_xy, config.prior_error_yaw)
+                            dets = detector.detect_in_rois(img, rois)
                         timing_loc.observe(dets)
                         wall.append(time.perf_counter() - t0)
                         found.append(len(dets))

@@ -309,29 +309,43 @@ class MarkerLocalizer:
         yaw = math.atan2(np.sum(wy * np.sin(yaws)), np.sum(wy * np.cos(yaws)))
         return MarkerFix(np.array([xy[0], xy[1], wrap_angle(yaw)]), cov, ids)
 
-    def predict_rois(self, base_in_map, pad_fraction: float = 0.5, pad_px: float = 10.0) -> list[tuple]:
+    def predict_rois(
+        self,
+        base_in_map,
+        position_std: float = 0.0,
+        yaw_std: float = 0.0,
+        pad_fraction: float = 0.25,
+        pad_px: float = 8.0,
+    ) -> list[tuple]:
         """Pixel boxes ``(x0, y0, x1, y1)`` around the database markers expected in view.
 
         Parameters
         ----------
         base_in_map : array_like (3,)
             Predicted robot pose (e.g. the filter estimate) [m, m, rad].
+        position_std, yaw_std : float
+            Standard deviations [m], [rad] of that prediction; each box grows by the 3-sigma image
+            shift of its marker (position error plus yaw error times the marker's horizontal
+            distance from base_link).
         pad_fraction, pad_px : float
-            Each box grows by ``pad_fraction`` × the marker's larger side [px] plus ``pad_px`` on
-            every side, to cover the prediction error. The quiet zone takes 1/8 of the side (a
-            36h11 tag), so the defaults tolerate a shift of about 3/8 of the marker side + 10 px
-            (about 10 cm at 2.2 m with the 640×480 preset).
+            Further growth by ``pad_fraction`` × the marker's larger side [px] plus ``pad_px``, which
+            keeps the white quiet zone (1/8 of the side for a 36h11 tag) inside the box.
         """
         if self._corners_in_map is None:
             self._corners_in_map = np.array([m.corners_in_map() for m in self.markers]).reshape(-1, 4, 3)
-        world_in_cam = invert(transform_from_se2(base_in_map) @ self.camera_in_base)
+        base = np.asarray(base_in_map, float)
+        world_in_cam = invert(transform_from_se2(base) @ self.camera_in_base)
         pts = self._corners_in_map @ world_in_cam[:3, :3].T + world_in_cam[:3, 3]
         front = np.all(pts[..., 2] > 0.05, axis=1)
         if not np.any(front):
             return []
         uv = self.camera.project(pts[front].reshape(-1, 3)).reshape(-1, 4, 2)
         lo, hi = uv.min(axis=1), uv.max(axis=1)
-        pad = pad_fraction * np.max(hi - lo, axis=1) + pad_px
+        centres = self._corners_in_map[front].mean(axis=1)
+        lever = np.hypot(centres[:, 0] - base[0], centres[:, 1] - base[1])
+        shift_m = 3.0 * (position_std + yaw_std * lever)
+        f = max(self.camera.fx, self.camera.fy)
+        pad = pad_fraction * np.max(hi - lo, axis=1) + pad_px + shift_m * f / pts[front][:, :, 2].mean(axis=1)
         w, h = self.camera.width, self.camera.height
         inside = (hi[:, 0] >= 0) & (lo[:, 0] <= w - 1) & (hi[:, 1] >= 0) & (lo[:, 1] <= h - 1)
         return [(*(lo[i] - pad[i]), *(hi[i] + pad[i])) for i in np.flatnonzero(inside)]
