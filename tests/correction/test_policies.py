@@ -134,3 +134,24 @@ def test_each_trigger_with_each_policy(trigger, policy):
         assert corr.on_frame(f, fix).action == "none"  # waypoint request lapsed: no marker at the waypoint
         corr.on_waypoint()
         assert corr.on_frame(f, fix).action != "none"
+
+
+def test_misplaced_marker_is_flagged_across_visits_with_fuse_inject():
+    # Marker 9 is mounted 0.5 m off. Each visit: the filter (well localized at the truth) sees it,
+    # injects (it looks like a kidnapping), agrees with it for the rest of the visit, and is then
+    # put back by the LiDAR and another marker (simulated by a reset at the truth plus a fix of marker 4).
+    corr = MarkerCorrector(CorrectorConfig(trigger="always"), np.random.default_rng(16))
+    wrong = MarkerFix(TRUTH + [0.5, 0.0, 0.0], FIX_COV, (9,))
+    good = MarkerFix(TRUTH, FIX_COV, (4,))
+    for visit in range(4):
+        f = _filter(TRUTH, np.array([0.05, 0.05, 0.02]), 1000, 20 + visit)
+        corr.on_frame(f, good)
+        events = [corr.on_frame(f, wrong).action for _ in range(10)]
+        if visit < 2:
+            assert events[0] == "inject" and set(events[1:]) == {"fuse"}
+        elif visit == 2:
+            assert events[0] == "inject" and set(events[1:]) == {"suspect"}  # third disagreement: flagged
+        else:
+            assert set(events) == {"suspect"}  # no longer used
+    assert set(corr.monitor.flagged) == {9}
+    assert corr.monitor.flagged[9][0] == pytest.approx(0.5, abs=0.05)

@@ -62,6 +62,7 @@ class MarkerCorrector:
         self._start_pending = False
         self._waypoint_pending = False
         self._request_pending = False
+        self._injected_by: set[int] = set()
         self.applied = 0
 
     def on_navigation_start(self) -> None:
@@ -92,12 +93,19 @@ class MarkerCorrector:
         return fire
 
     def on_frame(self, filt, fix) -> CorrectionEvent:
-        """Process one camera frame; ``fix`` is a :class:`~tagloc.markers.localize.MarkerFix` or None."""
+        """Process one camera frame; ``fix`` is a :class:`~tagloc.markers.localize.MarkerFix` or None.
+
+        Single-marker fixes feed the consistency check, except while the filter's pose comes from
+        an injection by that same marker (agreeing with itself is no evidence); a fix from another
+        marker ends that state.
+        """
         if fix is not None:
             ids = tuple(fix.marker_ids)
-            est = filt.estimate()
+            if not set(ids) <= self._injected_by:
+                self._injected_by = set()
             suspect = [i for i in ids if self.monitor.is_flagged(i)]
-            if len(ids) == 1:
+            if len(ids) == 1 and not self._injected_by:
+                est = filt.estimate()
                 self.monitor.check(ids[0], fix.base_in_map, fix.cov, est.pose, est.cov)
             if suspect:
                 self._triggered(False)
@@ -105,5 +113,7 @@ class MarkerCorrector:
         if not self._triggered(fix is not None):
             return CorrectionEvent("none", () if fix is None else tuple(fix.marker_ids))
         result = apply_policy(filt, fix.base_in_map, fix.cov, self.config.policy, self.rng)
+        if result.action in ("inject", "reset"):
+            self._injected_by = set(fix.marker_ids)
         self.applied += 1
         return CorrectionEvent(result.action, tuple(fix.marker_ids), result)
