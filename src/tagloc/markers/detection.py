@@ -377,15 +377,24 @@ def _fit_lines(edge, ok):
     return (None, float("nan")) if rms < 0 else (lines, float(rms))
 
 
+@numba.njit(cache=True)
+def _intersect_kernel(lines):
+    out = np.empty((4, 2))
+    for i in range(4):
+        a0, b0, c0 = lines[i - 1, 0], lines[i - 1, 1], lines[i - 1, 2]
+        a1, b1, c1 = lines[i, 0], lines[i, 1], lines[i, 2]
+        det = a0 * b1 - b0 * a1
+        if abs(det) < 1e-6:
+            return out, False
+        out[i, 0] = (c0 * b1 - b0 * c1) / det
+        out[i, 1] = (a0 * c1 - c0 * a1) / det
+    return out, True
+
+
 def _intersect(lines: np.ndarray) -> np.ndarray | None:
     """Corner i = intersection of side i-1 and side i; None when two adjacent sides are parallel."""
-    prev = np.roll(lines, 1, axis=0)
-    det = prev[:, 0] * lines[:, 1] - prev[:, 1] * lines[:, 0]
-    if np.any(np.abs(det) < 1e-6):
-        return None
-    x = (prev[:, 2] * lines[:, 1] - prev[:, 1] * lines[:, 2]) / det
-    y = (prev[:, 0] * lines[:, 2] - prev[:, 2] * lines[:, 0]) / det
-    return np.c_[x, y]
+    out, ok = _intersect_kernel(lines)
+    return out if ok else None
 
 
 def refine_corners_edges(gray, corners, cells, camera=None, samples=12, min_contrast=15.0, iterations=2):
