@@ -22,6 +22,7 @@ from acceleration.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -138,6 +139,10 @@ class CeilingCameraConfig:
         )
         values.update(overrides)
         return cls(**values)
+
+    def replace(self, **changes) -> "CeilingCameraConfig":
+        """A copy with ``changes`` applied (validated again)."""
+        return dataclasses.replace(self, **changes)
 
 
 class CeilingCamera:
