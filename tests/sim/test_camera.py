@@ -98,6 +98,9 @@ def test_config_validation():
         CeilingCameraConfig(camera_in_base=(0, 0, 1))
     with pytest.raises(ValueError, match="exposure_time"):
         CeilingCameraConfig(exposure_time=0.5, rate_hz=10.0)
+    assert CeilingCameraConfig().replace(camera="d435i_1080").camera == "d435i_1080"
+    with pytest.raises(ValueError, match="noise_std"):
+        CeilingCameraConfig().replace(noise_std=-1.0)
 
 
 def test_realistic_is_seeded_and_fast():
