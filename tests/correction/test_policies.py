@@ -134,3 +134,4 @@ def test_each_trigger_with_each_policy(trigger, policy):
         assert corr.on_frame(f, fix).action == "none"  # waypoint request lapsed: no marker at the waypoint
         corr.on_waypoint()
         assert corr.on_frame(f, fix).action != "none"
+

@@ -40,6 +40,8 @@ from tagloc.markers.detection import Detection, MarkerDetector
 from tagloc.markers.pose import MarkerPose, base_from_marker, solve_ippe, solve_planar
 from tagloc.markers.se3 import invert, se2_from_transform, transform_from_se2, transform_from_xyzrpy
 
+#: Camera looking straight up, 0.30 m above base_link: x, y, z [m], roll, pitch, yaw [rad].
+DEFAULT_CAMERA_IN_BASE = (0.0, 0.0, 0.30, 0.0, 0.0, 0.0)
 SOLVERS = ("planar", "ippe")
 COMBINE = ("fused", "closest")
 #: Rejection reasons, in the order they are checked.
@@ -104,7 +106,8 @@ class MarkerObservation:
     """One detected marker after solving and gating.
 
     ``base_in_map`` (3,) and ``cov`` (3, 3) are set for an accepted marker; ``marker_in_camera``
-    (4, 4) whenever a pose could be solved. ``reason`` is "" for an accepted marker, else one of
+    (4, 4) whenever a pose could be solved; ``ippe`` (both IPPE solutions) with the ``ippe``
+    solver. ``reason`` is "" for an accepted marker, else one of
     :data:`REASONS`. ``distance`` [m], ``viewing_angle`` [rad] and ``reprojection_error`` [px] are
     NaN when not computed.
     """
@@ -188,6 +191,7 @@ class MarkerLocalizer:
         self.detector = detector
         self.rejections: Counter[str] = Counter()
         self.accepted = 0
+        self._corners_in_map: np.ndarray | None = None
 
     # ------------------------------------------------------------ covariance
     def covariance(self, distance, height, viewing_angle, reprojection_error, side_px) -> np.ndarray:
@@ -228,19 +232,20 @@ class MarkerLocalizer:
             or np.any(c[:, 1] > cam.height - 0.5 - m)
         ):
             return MarkerObservation(det, marker, False, "image_edge")
-        try:
-            ippe = solve_ippe(cam, c, marker.size)
-        except ValueError:
-            return MarkerObservation(det, marker, False, "solver_failed")
         marker_in_map = marker.marker_in_map()
+        ippe = None
         if cfg.solver == "ippe":
+            try:
+                ippe = solve_ippe(cam, c, marker.size)
+            except ValueError:
+                return MarkerObservation(det, marker, False, "solver_failed")
             marker_in_camera = self._choose_ippe(ippe, marker)
             base_in_map = se2_from_transform(base_from_marker(marker_in_map, marker_in_camera, self.camera_in_base))
             error = ippe.error if marker_in_camera is ippe.marker_in_camera else ippe.alternative_error
         else:
             sol = solve_planar(cam, self.camera_in_base, marker.corners_in_map(), c)
             if sol is None:
-                return MarkerObservation(det, marker, False, "solver_failed", ippe=ippe)
+                return MarkerObservation(det, marker, False, "solver_failed")
             base_in_map, error = sol.base_in_map, sol.error
             marker_in_camera = invert(transform_from_se2(base_in_map) @ self.camera_in_base) @ marker_in_map
         distance, angle = viewing_geometry(marker_in_camera)
@@ -303,6 +308,47 @@ class MarkerLocalizer:
         yaws = np.array([o.base_in_map[2] for o in accepted])
         yaw = math.atan2(np.sum(wy * np.sin(yaws)), np.sum(wy * np.cos(yaws)))
         return MarkerFix(np.array([xy[0], xy[1], wrap_angle(yaw)]), cov, ids)
+
+    def predict_rois(
+        self,
+        base_in_map,
+        position_std: float = 0.0,
+        yaw_std: float = 0.0,
+        pad_fraction: float = 0.25,
+        pad_px: float = 8.0,
+    ) -> list[tuple]:
+        """Pixel boxes ``(x0, y0, x1, y1)`` around the database markers expected in view.
+
+        Parameters
+        ----------
+        base_in_map : array_like (3,)
+            Predicted robot pose (e.g. the filter estimate) [m, m, rad].
+        position_std, yaw_std : float
+            Standard deviations [m], [rad] of that prediction; each box grows by the 3-sigma image
+            shift of its marker (position error plus yaw error times the marker's horizontal
+            distance from base_link).
+        pad_fraction, pad_px : float
+            Further growth by ``pad_fraction`` × the marker's larger side [px] plus ``pad_px``, which
+            keeps the white quiet zone (1/8 of the side for a 36h11 tag) inside the box.
+        """
+        if self._corners_in_map is None:
+            self._corners_in_map = np.array([m.corners_in_map() for m in self.markers]).reshape(-1, 4, 3)
+        base = np.asarray(base_in_map, float)
+        world_in_cam = invert(transform_from_se2(base) @ self.camera_in_base)
+        pts = self._corners_in_map @ world_in_cam[:3, :3].T + world_in_cam[:3, 3]
+        front = np.all(pts[..., 2] > 0.05, axis=1)
+        if not np.any(front):
+            return []
+        uv = self.camera.project(pts[front].reshape(-1, 3)).reshape(-1, 4, 2)
+        lo, hi = uv.min(axis=1), uv.max(axis=1)
+        centres = self._corners_in_map[front].mean(axis=1)
+        lever = np.hypot(centres[:, 0] - base[0], centres[:, 1] - base[1])
+        shift_m = 3.0 * (position_std + yaw_std * lever)
+        f = max(self.camera.fx, self.camera.fy)
+        pad = pad_fraction * np.max(hi - lo, axis=1) + pad_px + shift_m * f / pts[front][:, :, 2].mean(axis=1)
+        w, h = self.camera.width, self.camera.height
+        inside = (hi[:, 0] >= 0) & (lo[:, 0] <= w - 1) & (hi[:, 1] >= 0) & (lo[:, 1] <= h - 1)
+        return [(*(lo[i] - pad[i]), *(hi[i] + pad[i])) for i in np.flatnonzero(inside)]
 
     def locate(self, image, source: str = "image") -> tuple[list[MarkerObservation], MarkerFix | None]:
         """Detect, gate and combine in one image (needs ``detector``)."""
