@@ -47,7 +47,7 @@ def draw(run_dir: Path, png: Path) -> None:
     img = np.where(grid.data < 0, 0.8, 1.0 - grid.data / 100.0)
     fig, ax = plt.subplots(figsize=(6, 6), dpi=110)
     ax.imshow(img, cmap="gray", origin="lower", extent=grid.extent, vmin=0, vmax=1, interpolation="nearest")
-    ax.plot(poses[:, 0], poses[:, 1], "-", color="tab:red", lw=0.3, alpha=0.6)
+    ax.plot(poses[:, 0], poses[:, 1], ".", color="tab:red", ms=0.6, alpha=0.5)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title("Intel Research Lab: tagloc graph SLAM (5 cm cells)")
