@@ -8,8 +8,8 @@ from pathlib import Path
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser("map", help="build a map from a CARMEN laser log (graph SLAM)")
-    parser.add_argument("log", type=Path, help="CARMEN log (.clf, .clf.bz2, .clf.gz)")
+    parser = subparsers.add_parser("map", help="build a map from a laser log (graph SLAM)")
+    parser.add_argument("log", type=Path, help="CARMEN log (.clf, .clf.bz2, .clf.gz) or simulator run directory")
     parser.add_argument("--out", type=Path, required=True,
                         help="output folder: map.yaml/.pgm, trajectory.tum, stats.json")
     parser.add_argument("--resolution", type=float, default=None, help="grid cell size [m] (overrides the preset)")
