@@ -33,7 +33,7 @@ from tagloc.slam.grid import ProbabilityGrid
 from tagloc.slam.matching import branch_and_bound, correlative_search, precompute_grids, refine
 from tagloc.slam.pose_graph import optimize_pose_graph
 
-SUBMAP_MARGIN = 10.0
+SUBMAP_MARGIN = 1.0
 GRID_CACHE_SIZE = 8
 MAP_HIT_PROBABILITY = 0.7
 MAP_MISS_PROBABILITY = 0.4
@@ -67,7 +67,8 @@ class SlamResult:
 
 class _Submap:
     def __init__(self, center, cfg: SlamConfig, reach: float):
-        half = reach + SUBMAP_MARGIN
+        # A submap receives nodes while the robot travels up to 2·N·max_distance from its first node.
+        half = reach + 2 * cfg.submaps_num_range_data * cfg.motion_filter_max_distance + SUBMAP_MARGIN
         n = int(math.ceil(2 * half / cfg.resolution))
         corner = np.floor((np.asarray(center[:2]) - half) / cfg.resolution) * cfg.resolution
         self.grid = ProbabilityGrid(corner, (n, n), cfg.resolution, cfg.hit_probability, cfg.miss_probability,
