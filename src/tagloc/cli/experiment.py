@@ -19,7 +19,9 @@ def register(subparsers) -> None:
     p.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 per scenario and route")
     p.add_argument("--drive", choices=("estimate", "truth"), default="estimate",
                    help="steer from the robot's own estimate (closed loop) or from ground truth")
-    p.add_argument("--map", default="gt", help="'gt' (the world's ground-truth map) or a map_server YAML")
+    p.add_argument("--map", default="slam",
+                   help="'slam' (build it from a simulated mapping run first, as the dissertation did), "
+                   "'gt' (the world's ground-truth map) or a map_server YAML")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel processes")
     p.add_argument("--waypoints", type=int, default=None, help="drive only the first K waypoints of each route")
     p.add_argument("--out", required=True, help="output directory")
@@ -75,4 +77,4 @@ def _demo(args: argparse.Namespace) -> int:
         args.out = str(_fresh_dir(Path("runs") / "demo"))
     print(f"tagloc demo: {', '.join(DEMO_SCENARIOS)} on routes 1-3, {args.seeds} seed(s), {args.jobs} job(s) "
           f"-> {args.out}", flush=True)
-    return _run(args, ",".join(DEMO_SCENARIOS), "1,2,3", "estimate", "gt", None)
+    return _run(args, ",".join(DEMO_SCENARIOS), "1,2,3", "estimate", "slam", None)

@@ -37,6 +37,41 @@ GAIN_PAIRS = (
 )
 
 
+#: The mapping run behind ``--map slam``: the simulator's coverage tour, with the camera on.
+MAPPING_SEED = 0
+SLAM_PRESET = "sim"
+
+
+def build_slam_map(out: Path, progress: bool = True) -> tuple[Path, dict]:
+    """Map the simulated CeDRI hallways as the dissertation did, from the robot's own sensors.
+
+    Simulates the ``mapping`` route (seed :data:`MAPPING_SEED`, LiDAR, odometry and the ceiling
+    camera) into ``out/mapping_run``, runs ``tagloc map`` on it (preset :data:`SLAM_PRESET`) into
+    ``out/slam_map``, which aligns the map to the marker frame, and returns the map YAML and a
+    summary of how good the map is (alignment residual, wall errors against the world).
+    """
+    from tagloc.sim.camera import CeilingCameraConfig
+    from tagloc.sim.log import simulate
+    from tagloc.slam.pipeline import map_log, slam_config
+
+    run_dir, map_dir = out / "mapping_run", out / "slam_map"
+    if progress:
+        print("building the map: simulated mapping run, then tagloc map (SLAM + marker-frame alignment)",
+              file=sys.stderr)
+    simulate(run_dir, "cedri", route="mapping", seed=MAPPING_SEED, camera=CeilingCameraConfig(), progress=progress)
+    _, stats = map_log(run_dir, map_dir, slam_config(SLAM_PRESET), progress=progress)
+    align = stats.get("alignment") or {}
+    quality = {
+        "source": f"tagloc map --preset {SLAM_PRESET} on tagloc simulate --route mapping --seed {MAPPING_SEED}",
+        "marker0_offset_m": align.get("marker0_offset_m"),
+        "alignment_rms_m": align.get("rms_residual_m"),
+        "markers_sighted": len(align.get("marker_ids", [])),
+        "trajectory_rms_m": stats.get("trajectory_rms_m"),
+        "wall_rms_m": (stats.get("walls") or {}).get("wall_rms_m"),
+    }
+    return map_dir / "map.yaml", quality
+
+
 def prepare_out(out: Path, force: bool) -> None:
     """Create ``out``; ConfigError if it exists and is not empty, unless ``force``."""
     if out.exists() and any(out.iterdir()):
@@ -86,6 +121,9 @@ def run_experiment(
 ) -> dict:
     """Run every (scenario, route, seed) and write the outputs under ``out``.
 
+    ``map_path``: None for the world's ground-truth map, ``"slam"`` to build the map from a
+    simulated mapping run first (:func:`build_slam_map`, into ``out/map``), or a map_server YAML.
+
     Returns the content of ``results.json``. Ctrl-C stops the remaining runs; the finished ones
     are kept and the results are written with ``interrupted: true``.
     """
@@ -95,20 +133,25 @@ def run_experiment(
         raise ConfigError(f"--seeds must be >= 1, got {seeds}")
     if jobs < 1:
         raise ConfigError(f"--jobs must be >= 1, got {jobs}")
+    from tagloc.experiments.runner import _world, check_map_covers, load_experiment_map
+
     out = Path(out)
+    map_quality = None
+    if map_path == "slam":
+        prepare_out(out, force)
+        map_file, map_quality = build_slam_map(out / "map", progress)
+        map_path = str(map_file)
+    grid = load_experiment_map(map_path)
+    for r in routes:
+        check_map_covers(grid, _world(), _world().waypoints.route(str(r)))
+    if map_quality is None:
+        prepare_out(out, force)
     specs = [
         RunSpec(s, r, seed, drive=drive, map_path=map_path, waypoints=waypoints)
         for r in routes
         for s in scenarios
         for seed in range(seeds)
     ]
-    # Check the map against every route before anything is written.
-    from tagloc.experiments.runner import _world, check_map_covers, load_experiment_map
-
-    grid = load_experiment_map(map_path)
-    for r in routes:
-        check_map_covers(grid, _world(), _world().waypoints.route(str(r)))
-    prepare_out(out, force)
     records: list[dict] = []
     interrupted = False
     bar = tqdm(total=len(specs), desc="runs", unit="run", disable=not progress, file=sys.stderr)
@@ -134,6 +177,9 @@ def run_experiment(
         print(f"\ninterrupted: keeping the {len(records)} finished run(s) of {len(specs)}", file=sys.stderr)
     finally:
         bar.close()
+    map_label = "gt" if map_path is None else ("slam" if map_quality else str(map_path))
+    for rec in records:
+        rec["map"] = map_label
     order = {name: k for k, name in enumerate(SCENARIOS)}
     records.sort(key=lambda r: (r["route"], order[r["scenario"]], r["seed"]))
     summary = sorted(aggregate(records), key=lambda s: (s["route"], order[s["scenario"]]))
@@ -143,7 +189,8 @@ def run_experiment(
             "routes": routes,
             "seeds": seeds,
             "drive": drive,
-            "map": "gt" if map_path is None else str(map_path),
+            "map": map_label,
+            "map_quality": map_quality,
             "route_waypoints": waypoints,
         },
         "interrupted": interrupted,

@@ -30,6 +30,19 @@ def _times(values) -> str:
     return ", ".join("never" if v is None else f"{v:.1f} s" for v in values)
 
 
+def _map_name(setup: dict) -> str:
+    if setup["map"] == "gt":
+        return "the world's ground-truth map (not built from the robot's sensors)"
+    q = setup.get("map_quality")
+    if setup["map"] == "slam" and q:
+        return (
+            f"the map built from the robot's own sensors ({q['source']}), aligned to the marker frame: "
+            f"marker 0 {_f(q['marker0_offset_m'])} from the origin, alignment RMS {_f(q['alignment_rms_m'])} over "
+            f"{q['markers_sighted']} markers, walls {_f(q['wall_rms_m'])} RMS from the true walls"
+        )
+    return setup["map"]
+
+
 def _table(summary: list[dict], kind: str, seeds: int, map_name: str) -> list[str]:
     title, base, diss, ours = TABLES[kind]
     by = {(s["scenario"], s["route"]): s for s in summary}
@@ -156,12 +169,12 @@ def write_report(results: dict, out: str | Path) -> Path:
         f"Scenarios {', '.join(s['name'] for s in setup['scenarios'])} on routes "
         f"{', '.join(map(str, setup['routes']))}, {setup['seeds']} seed(s), driving from the "
         f"{'estimate (closed loop)' if setup['drive'] == 'estimate' else 'ground truth (open loop)'}, "
-        f"map: {'ground truth (SLAM map not used)' if setup['map'] == 'gt' else setup['map']}.",
+        f"map: {_map_name(setup)}.",
         "",
     ]
     if results.get("interrupted"):
         lines += ["**Interrupted**: only the finished runs are included.", ""]
-    map_name = "the ground-truth map (tagloc's SLAM map is not used yet)" if setup["map"] == "gt" else setup["map"]
+    map_name = _map_name(setup)
     for kind in TABLES:
         lines += _table(summary, kind, setup["seeds"], map_name)
     lines += _extensions(summary, runs)
