@@ -1,6 +1,7 @@
 """A short experiment in CI: one route segment, one seed, AMCL-only against markers."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -72,3 +73,35 @@ def test_bad_scenario_route_and_map(tmp_path):
     with pytest.raises(ConfigError, match="does not cover the route"):
         run_experiment([SCENARIOS["S1"]], [2], 1, tmp_path / "o", map_path=str(small), progress=False)
     assert not (tmp_path / "o").exists()
+
+
+def test_same_seeds_give_the_same_results_json(short_run, tmp_path):
+    out, _ = short_run
+    scns = [SCENARIOS[n] for n in ("S1", "S2", "S2+")]
+    run_experiment(scns, [1], 1, tmp_path / "twin", jobs=2, waypoints=4, progress=False)
+    assert (tmp_path / "twin" / "results.json").read_bytes() == (out / "results.json").read_bytes()
+
+
+def test_ctrl_c_keeps_the_finished_runs(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "interrupted"
+    cmd = [sys.executable, "-m", "tagloc", "experiment", "--scenarios", "S1,S2+", "--routes", "1,2,3", "--seeds", "4",
+           "--map", "gt", "--waypoints", "3", "--jobs", "1", "--out", str(out)]
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2] / "src"))
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list((out / "runs").glob("*.json"))) < 2:
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    results = json.loads((out / "results.json").read_text())
+    kept = sorted(p.stem for p in (out / "runs").glob("*.json"))
+    assert results["interrupted"] is True
+    assert 2 <= len(results["runs"]) == len(kept) < 24
+    assert sorted(f"{r['scenario']}_r{r['route']}_s{r['seed']}" for r in results["runs"]) == kept
