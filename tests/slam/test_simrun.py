@@ -18,8 +18,9 @@ def route1_run(tmp_path_factory):
 
 def test_map_sim_run_aligned_to_markers(route1_run, tmp_path):
     out = tmp_path / "map"
-    assert main(["map", str(route1_run), "--out", str(out), "--preset", "sim", "--quiet"]) == 0
+    assert main(["map", str(route1_run), "--out", str(out), "--quiet"]) == 0
     stats = json.loads((out / "stats.json").read_text())
+    assert stats["config"]["ceres_translation_weight"] == 10.0  # the sim preset is the default for runs
     al = stats["alignment"]
     assert len(al["marker_ids"]) >= 3
     assert al["marker0_offset_m"] < 0.05

@@ -13,7 +13,8 @@ def register(subparsers) -> None:
     parser.add_argument("--out", type=Path, required=True,
                         help="output folder: map.yaml/.pgm, trajectory.tum, stats.json")
     parser.add_argument("--resolution", type=float, default=None, help="grid cell size [m] (overrides the preset)")
-    parser.add_argument("--preset", default="default", help="parameter preset from tagloc/data/slam (default: default)")
+    parser.add_argument("--preset", default=None,
+                        help="parameter preset from tagloc/data/slam (default: sim for a simulator run, else default)")
     parser.add_argument("--config", type=Path, default=None, help="YAML of SLAM parameters overriding the preset")
     parser.add_argument("--force", action="store_true", help="overwrite existing outputs in --out")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -22,9 +23,11 @@ def register(subparsers) -> None:
 
 def _map(args: argparse.Namespace) -> int:
     from tagloc.slam.pipeline import map_log, slam_config
+    from tagloc.slam.simrun import is_sim_run
 
     overrides = {} if args.resolution is None else {"resolution": args.resolution}
-    cfg = slam_config(args.preset, args.config, overrides)
+    preset = args.preset or ("sim" if is_sim_run(args.log) else "default")
+    cfg = slam_config(preset, args.config, overrides)
     _, stats = map_log(args.log, args.out, cfg, force=args.force, progress=not args.quiet)
     print(f"{stats['scans']} scans, {stats['nodes']} nodes, {stats['submaps']} submaps, "
           f"{stats['loop_closures']} loop closures", file=sys.stderr)

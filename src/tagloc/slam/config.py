@@ -22,7 +22,7 @@ class SlamConfig:
     max_range: float = 50.0
     missing_data_ray_length: float = 5.0
     # Motion filter: a scan becomes a graph node when the robot moved this much since the last node.
-    motion_filter_max_distance: float = 0.2
+    motion_filter_max_distance: float = 0.1
     motion_filter_max_angle: float = math.radians(5.0)
     motion_filter_max_time: float = 5.0
     # Submaps: probability grids built from num_range_data consecutive nodes (two overlap).
@@ -42,7 +42,7 @@ class SlamConfig:
     ceres_rotation_weight: float = 4.0
     refine_max_iterations: int = 20
     # Loop closure: branch-and-bound search of a node against older finished submaps.
-    constraint_sampling: int = 5
+    constraint_sampling: int = 8
     max_constraint_distance: float = 6.0
     max_submaps_per_node: int = 6
     loop_linear_search_window: float = 3.0

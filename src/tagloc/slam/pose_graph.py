@@ -4,9 +4,8 @@ Each edge (a, b, z) says that pose b seen from pose a is z: residual
 ``e = [R_aᵀ(t_b − t_a) − z_xy, wrap(θ_b − θ_a − z_θ)]``, whitened by per-component sigmas. Edges
 flagged robust get a Huber loss on the norm of their whitened residual, applied by iteratively
 reweighted least squares. The solver is Levenberg-Marquardt on the sparse normal equations,
-factorised with SuperLU without pivoting (the damped normal matrix is positive definite) in the
-natural order: nodes in time order form a band and submaps come last, so fill-in stays small.
-Pose 0 is held fixed.
+factorised with SuperLU without pivoting (the damped normal matrix is positive definite) after a
+minimum-degree ordering of AᵀA (``MMD_AT_PLUS_A``, the symmetric ordering). Pose 0 is held fixed.
 """
 
 from __future__ import annotations
@@ -95,7 +94,7 @@ def optimize_pose_graph(poses, a, b, z, sqrt_info, robust, huber: float, max_ite
         improved = False
         for _attempt in range(6):
             lhs = hess + sp.diags(lam * diag + 1e-9)
-            step = spla.splu(lhs.tocsc(), permc_spec="NATURAL", diag_pivot_thresh=0.0).solve(-grad)
+            step = spla.splu(lhs.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0).solve(-grad)
             x_new = x.copy()
             x_new[1:] += step.reshape(-1, 3)
             x_new[:, 2] = wrap_angle(x_new[:, 2])

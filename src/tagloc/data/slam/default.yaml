@@ -8,7 +8,7 @@ max_range: 50.0                # longer readings are treated as no return [m]
 missing_data_ray_length: 5.0   # a no-return beam clears space up to this length [m]; 0 = not at all
 
 # Motion filter: a scan becomes a pose-graph node after this much motion since the last node
-motion_filter_max_distance: 0.2      # [m]
+motion_filter_max_distance: 0.1      # [m]
 motion_filter_max_angle: 0.0872665   # [rad] (5 deg)
 motion_filter_max_time: 5.0          # [s]
 
@@ -31,7 +31,7 @@ ceres_rotation_weight: 4.0           # pull towards the correlative-search headi
 refine_max_iterations: 20
 
 # Loop closure: branch-and-bound search of every n-th node against nearby finished submaps
-constraint_sampling: 5
+constraint_sampling: 8
 max_constraint_distance: 6.0          # node to submap centre [m]
 max_submaps_per_node: 6
 loop_linear_search_window: 3.0        # [m]
