@@ -33,7 +33,6 @@ from pathlib import Path
 import numpy as np
 
 from tagloc.errors import FormatError
-from tagloc.geometry import compose
 
 SENTINEL_MIN_FRACTION = 1e-3
 
@@ -250,7 +249,3 @@ def detect_max_range(ranges: np.ndarray) -> float:
         return math.inf
     return top
 
-
-def base_poses_from_laser(laser_poses: np.ndarray, frontlaser_offset: float) -> np.ndarray:
-    """base_link poses (N, 3) from laser poses (N, 3) with laser_in_base = (offset, 0, 0)."""
-    return compose(laser_poses, np.array([-frontlaser_offset, 0.0, 0.0]))
