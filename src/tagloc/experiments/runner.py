@@ -184,8 +184,6 @@ def run_one(spec: RunSpec) -> tuple[dict, dict]:
     from tagloc.sim.people import PeopleConfig
     from tagloc.sim.robot import robot_preset
     from tagloc.sim.simulation import (
-        CameraFrame,
-        GoalReached,
         GroundTruth,
         Odometry,
         Scan,
@@ -253,7 +251,7 @@ def run_one(spec: RunSpec) -> tuple[dict, dict]:
 
     # tf: the estimate at the last filter change, and the odometry then.
     est = amcl.estimate()
-    odom_in_map = compose(est.pose, inverse(np.zeros(3)))
+    odom_in_map = est.pose.copy()
     odom_now = np.zeros(3)
     gt_now = start.copy()
     t_samples, est_samples, gt_samples, dist_samples, fixed_flags, cov_samples = [], [], [], [], [], []
@@ -282,21 +280,16 @@ def run_one(spec: RunSpec) -> tuple[dict, dict]:
             sim.base_in_map, rng_camera, turn_rate=sim.robot.w, accel=(sim.robot.accel, sim.robot.v * sim.robot.w)
         )
         observations, fix = localizer.locate(image, "camera frame")
-        if scn.uses_markers and scn.gated and fix is not None:
-            amcl.advance(odom_now)
-            scan_fit = None if last_scan is None else (lambda poses: amcl.scan_likelihood(poses, last_scan))
-            kept = corrector.screen(amcl, observations, scan_fit)
-            fix = localizer.combine(kept)
-        if fix is None:
-            if scn.uses_markers:
-                corrector.on_frame(amcl, None)
-            return
         current = compose(odom_in_map, odom_now)
         if not scn.uses_markers:
-            if waypoint:
+            if waypoint and fix is not None:
                 marker_vs_amcl.append(float(np.hypot(*(current[:2] - fix.base_in_map[:2]))))
             return
-        amcl.advance(odom_now)
+        if fix is not None:
+            amcl.advance(odom_now)
+            if scn.gated:
+                scan_fit = None if last_scan is None else (lambda poses: amcl.scan_likelihood(poses, last_scan))
+                fix = localizer.combine(corrector.screen(amcl, observations, scan_fit))
         event = corrector.on_frame(amcl, fix)
         if event.result is None:
             return
@@ -350,8 +343,6 @@ def run_one(spec: RunSpec) -> tuple[dict, dict]:
                 corrector.on_waypoint()
             else:
                 process_frame(ev.stamp, waypoint=True)
-        elif isinstance(ev, (GoalReached, CameraFrame)):
-            pass
 
     t = np.asarray(t_samples)
     est_arr = np.asarray(est_samples).reshape(-1, 3)
