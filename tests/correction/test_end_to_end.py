@@ -8,7 +8,7 @@ from tagloc.markers.database import load_marker_db
 from tagloc.markers.detection import DetectorConfig, MarkerDetector
 from tagloc.markers.localize import MarkerLocalizer, MarkerLocalizerConfig
 from tagloc.sim.camera import CeilingCamera, CeilingCameraConfig
-from tests.correction.particles import ParticleSet
+from tests.correction.particles import particle_filter
 
 
 def test_kidnapped_filter_recovers_from_one_rendered_marker():
@@ -21,7 +21,7 @@ def test_kidnapped_filter_recovers_from_one_rendered_marker():
     rng = np.random.default_rng(61)
     truth = np.array([10.4, 0.1, 2.0])  # under marker 7 (10.5, 0)
     # The filter is sure the robot is 5 m away (kidnapped).
-    f = ParticleSet(truth + [-5.0, 0.0, 0.0] + rng.normal(0, [0.05, 0.05, 0.02], (1000, 3)), rng=rng)
+    f = particle_filter(truth + [-5.0, 0.0, 0.0] + rng.normal(0, [0.05, 0.05, 0.02], (1000, 3)), rng=rng)
     _, fix = loc.locate(cam.render(truth, rng, turn_rate=0.3))
     assert fix is not None and fix.marker_ids == (7,)
     corrector = MarkerCorrector(CorrectorConfig(trigger="always", policy=PolicyConfig(policy="fuse+inject")), rng)

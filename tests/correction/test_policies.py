@@ -1,4 +1,4 @@
-"""Correction policies, consistency check and triggers on a plain particle set."""
+"""Correction policies, consistency check and triggers on a real Amcl holding a known particle set."""
 
 import numpy as np
 import pytest
@@ -14,7 +14,7 @@ from tagloc.correction.policies import (
 from tagloc.correction.triggers import TRIGGERS, CorrectorConfig, MarkerCorrector
 from tagloc.errors import InputError
 from tagloc.markers.localize import MarkerFix
-from tests.correction.particles import ParticleSet
+from tests.correction.particles import particle_filter
 
 TRUTH = np.array([3.0, 1.0, 0.5])
 FIX_COV = np.diag([0.03**2, 0.03**2, 0.02**2])
@@ -22,7 +22,7 @@ FIX_COV = np.diag([0.03**2, 0.03**2, 0.02**2])
 
 def _filter(center, std, n, seed):
     rng = np.random.default_rng(seed)
-    return ParticleSet(center + rng.standard_normal((n, 3)) * std, rng=rng)
+    return particle_filter(center + rng.standard_normal((n, 3)) * std, rng=rng)
 
 
 def test_likelihood_is_a_wrapped_gaussian():
