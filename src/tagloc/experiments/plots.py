@@ -191,6 +191,14 @@ def draw_run(world, traces: dict, title: str, out: Path, arrow_every_s: float = 
     fixes = traces.get("fixes")
     if fixes is not None and len(fixes):
         ax.scatter(fixes[:, 0], fixes[:, 1], s=3, color="black", zorder=11, label="marker fixes")
+    teleport = traces.get("teleport")
+    if teleport is not None and len(teleport) == 2:
+        ax.annotate("", xy=teleport[1], xytext=teleport[0], zorder=12,
+                    arrowprops=dict(arrowstyle="-|>", color="#1f77b4", lw=2.0, ls="--",
+                                    connectionstyle="arc3,rad=0.6", mutation_scale=16))
+        ax.text(*(teleport.mean(axis=0) + [0.0, 1.2]), "teleport", color="#1f77b4", ha="center", fontsize=9,
+                weight="bold", zorder=12)
+        ax.plot([], [], color="#1f77b4", lw=2.0, ls="--", label="teleport (kidnapping)")
     ax.set_title(title)
     ax.legend(loc="lower left", fontsize=8)
     fig.tight_layout()

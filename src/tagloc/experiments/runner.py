@@ -171,8 +171,9 @@ def run_one(spec: RunSpec) -> tuple[dict, dict]:
     record : dict
         The per-run metrics (keys documented in docs/experiments.md).
     traces : dict of ndarray
-        ``t`` (K,), ``est`` (K, 3), ``gt`` (K, 3), ``distance`` (K,) at 10 Hz, and ``fixes``
-        (F, 3) of applied marker fixes.
+        ``t`` (K,), ``est`` (K, 3), ``gt`` (K, 3), ``distance`` (K,) at 10 Hz, ``fixes``
+        (F, 3) of applied marker fixes, and ``teleport`` (2, 2): from and to of a kidnap (empty
+        without one).
     """
     from tagloc.correction.policies import PolicyConfig
     from tagloc.correction.triggers import CorrectorConfig, MarkerCorrector
@@ -267,6 +268,7 @@ def run_one(spec: RunSpec) -> tuple[dict, dict]:
     applied = 0
     misplaced_applied = 0
     last_scan = None
+    teleport = np.zeros((0, 2))
 
     def publish():
         nonlocal est, odom_in_map
@@ -316,6 +318,7 @@ def run_one(spec: RunSpec) -> tuple[dict, dict]:
             if not kidnapped and travelled >= KIDNAP_AT_ROUTE_FRACTION * route_length:
                 target = gt_now[:2] - KIDNAP_DISTANCE * np.array([math.cos(gt_now[2]), math.sin(gt_now[2])])
                 if float(world.clearance(target)) > robot_cfg.footprint_radius + 0.15:
+                    teleport = np.array([gt_now[:2], target])
                     sim.teleport([target[0], target[1], gt_now[2]])
                     gt_now = sim.base_in_map
                     kidnapped, kidnap_t = True, ev.stamp
@@ -388,7 +391,8 @@ def run_one(spec: RunSpec) -> tuple[dict, dict]:
         record["misplaced_marker_fixes_applied"] = int(misplaced_applied)
     if scn.kidnap:
         record.update(_kidnap_metrics(t, err, kidnap_t, first_fix_after_kidnap))
-    traces = {"t": t, "est": est_arr, "gt": gt_arr, "distance": dist, "fixes": np.asarray(fixes).reshape(-1, 3)}
+    traces = {"t": t, "est": est_arr, "gt": gt_arr, "distance": dist, "fixes": np.asarray(fixes).reshape(-1, 3),
+              "teleport": teleport}
     return record, traces
 
 
