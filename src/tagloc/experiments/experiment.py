@@ -82,6 +82,13 @@ def prepare_out(out: Path, force: bool) -> None:
         (out / sub).mkdir(parents=True, exist_ok=True)
 
 
+def _single_threaded_worker() -> None:
+    """Each worker process keeps OpenCV to one thread: the processes already share the cores."""
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
 def _run_and_save(args: tuple[RunSpec, str]) -> dict:
     spec, out = args
     record, traces = run_one(spec)
@@ -163,7 +170,7 @@ def run_experiment(
                 bar.set_postfix_str(task[0].key)
                 bar.update()
         else:
-            with multiprocessing.get_context("fork").Pool(jobs) as pool:
+            with multiprocessing.get_context("fork").Pool(jobs, initializer=_single_threaded_worker) as pool:
                 try:
                     for rec in pool.imap_unordered(_run_and_save, tasks):
                         records.append(rec)
