@@ -82,13 +82,6 @@ def prepare_out(out: Path, force: bool) -> None:
         (out / sub).mkdir(parents=True, exist_ok=True)
 
 
-def _single_threaded_worker() -> None:
-    """Each worker process keeps OpenCV to one thread: the processes already share the cores."""
-    import cv2
-
-    cv2.setNumThreads(1)
-
-
 def _run_and_save(args: tuple[RunSpec, str]) -> dict:
     spec, out = args
     record, traces = run_one(spec)
@@ -170,7 +163,7 @@ def run_experiment(
                 bar.set_postfix_str(task[0].key)
                 bar.update()
         else:
-            with multiprocessing.get_context("fork").Pool(jobs, initializer=_single_threaded_worker) as pool:
+            with multiprocessing.get_context("fork").Pool(jobs) as pool:
                 try:
                     for rec in pool.imap_unordered(_run_and_save, tasks):
                         records.append(rec)
