@@ -163,7 +163,7 @@ def run_experiment(
                 bar.set_postfix_str(task[0].key)
                 bar.update()
         else:
-            with multiprocessing.get_context("fork").Pool(jobs) as pool:
+            with multiprocessing.get_context("forkserver").Pool(jobs) as pool:
                 try:
                     for rec in pool.imap_unordered(_run_and_save, tasks):
                         records.append(rec)
