@@ -11,9 +11,8 @@ import math
 from pathlib import Path
 from typing import Any, Mapping, TypeVar
 
-import yaml
-
 from tagloc.errors import ConfigError
+from tagloc.yamlio import read_yaml
 
 T = TypeVar("T")
 
@@ -66,12 +65,7 @@ def _coerce(value: Any, field: dataclasses.Field, source: str) -> Any:
 def load_config(cls: type[T], path: str | Path, section: str | None = None) -> T:
     """Load ``cls`` from a YAML file, optionally from one top-level ``section``."""
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {str(exc).splitlines()[0]}") from None
+    data = read_yaml(path, "config", ConfigError) or {}
     if section is not None:
         if not isinstance(data, Mapping) or section not in data:
             raise ConfigError(f"{path}: no section '{section}'")

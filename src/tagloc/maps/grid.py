@@ -29,6 +29,7 @@ import numpy as np
 import yaml
 
 from tagloc.errors import FormatError
+from tagloc.yamlio import read_yaml
 
 FREE = 0
 OCCUPIED = 100
@@ -158,12 +159,7 @@ def _field(meta: dict, key: str, path: Path, kind, default=None):
 def load_map(yaml_path: str | Path) -> OccupancyGrid:
     """Load a ROS map_server map (YAML + image); see the module docstring for the rules."""
     yaml_path = Path(yaml_path)
-    try:
-        meta = yaml.safe_load(yaml_path.read_text())
-    except OSError as exc:
-        raise FormatError(f"{yaml_path}: cannot read map YAML: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise FormatError(f"{yaml_path}: not valid YAML: {str(exc).splitlines()[0]}") from None
+    meta = read_yaml(yaml_path, "map YAML")
     if not isinstance(meta, dict):
         raise FormatError(f"{yaml_path}: map YAML must be a mapping of fields")
     known = {"image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode"}

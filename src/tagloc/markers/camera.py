@@ -19,7 +19,7 @@ import numpy as np
 import yaml
 
 from tagloc.errors import ConfigError, FormatError, InputError
-from tagloc.markers.yamlio import read_yaml
+from tagloc.yamlio import read_yaml
 
 DISTORTION_MODELS = {"plumb_bob": 5, "rational_polynomial": 8}
 

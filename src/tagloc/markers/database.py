@@ -37,7 +37,7 @@ import yaml
 from tagloc.errors import FormatError, InputError
 from tagloc.markers.dictionaries import DEFAULT_DICTIONARY, check_dictionary, dictionary_length
 from tagloc.markers.se3 import matrix_from_rpy, rot_x, transform
-from tagloc.markers.yamlio import parse_yaml, read_yaml
+from tagloc.yamlio import parse_yaml, read_yaml
 
 BUILTIN_DATABASES = ("cedri",)
 _MARKER_KEYS = ("id", "x", "y", "z", "roll", "pitch", "yaw", "size", "dictionary")

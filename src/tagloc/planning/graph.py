@@ -14,9 +14,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from tagloc.errors import FormatError, InputError
+from tagloc.yamlio import read_yaml
 
 
 @dataclass(frozen=True, eq=False)
@@ -236,14 +236,7 @@ def graph_from_mapping(data, source: str = "waypoint graph") -> WaypointGraph:
 
 def load_graph(path: str | Path) -> WaypointGraph:
     """Read a waypoint graph YAML file (format in ``docs/sim.md``)."""
-    path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise FormatError(f"{path}: cannot read: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise FormatError(f"{path}: not valid YAML: {str(exc).splitlines()[0]}") from None
-    return graph_from_mapping(data, str(path))
+    return graph_from_mapping(read_yaml(path, "waypoint graph"), str(path))
 
 
 def floats_field(value, n: int, where: str) -> list[float]:

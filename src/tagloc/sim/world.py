@@ -15,11 +15,11 @@ from pathlib import Path
 
 import numba
 import numpy as np
-import yaml
 
 from tagloc.errors import ConfigError, FormatError
 from tagloc.maps.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 from tagloc.planning.graph import WaypointGraph, floats_field, graph_from_mapping
+from tagloc.yamlio import read_yaml
 
 #: Segment kinds in :attr:`World.segment_kind`.
 WALL, DOOR, OBSTACLE, ROOM = 0, 1, 2, 3
@@ -375,13 +375,7 @@ def _waypoints(spec, source: str, base_dir: Path | None) -> WaypointGraph:
     if not isinstance(spec, str):
         raise FormatError(f"{source}: waypoints must be a file name or an inline graph")
     path = Path(spec) if base_dir is None else base_dir / spec
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise FormatError(f"{source}: waypoints file {spec}: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise FormatError(f"{spec}: not valid YAML: {str(exc).splitlines()[0]}") from None
-    return graph_from_mapping(data, path.name)
+    return graph_from_mapping(read_yaml(path, f"the waypoint graph of {source}"), path.name)
 
 
 def builtin_worlds() -> list[str]:
@@ -399,13 +393,7 @@ def load_world(name_or_path: str | Path) -> World:
         if text not in builtin_worlds():
             raise ConfigError(f"unknown world {text!r} (built-in: {', '.join(builtin_worlds())}; or a YAML file path)")
         path = Path(str(resources.files("tagloc") / "data" / "worlds" / f"{text}.yaml"))
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise FormatError(f"{path}: cannot read: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise FormatError(f"{path}: not valid YAML: {str(exc).splitlines()[0]}") from None
-    return world_from_mapping(data, path.name, path.parent)
+    return world_from_mapping(read_yaml(path, "world"), path.name, path.parent)
 
 
 def rasterize(world: World, resolution: float = 0.05, margin: float = 1.0) -> OccupancyGrid:

@@ -9,7 +9,6 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
-import yaml
 
 from tagloc.config import config_from_mapping
 from tagloc.errors import ConfigError, FormatError, InputError
@@ -21,6 +20,7 @@ from tagloc.slam.align import align_to_markers, transform_grid
 from tagloc.slam.config import SlamConfig
 from tagloc.slam.mapper import SlamResult, run_slam
 from tagloc.slam.simrun import is_sim_run, marker_database, marker_sightings, sim_scans, wall_errors
+from tagloc.yamlio import parse_yaml
 
 OUTPUTS = ("map.yaml", "map.pgm", "trajectory.tum", "stats.json")
 
@@ -32,10 +32,7 @@ def preset_names() -> list[str]:
 
 
 def _yaml_mapping(text: str, source: str) -> dict:
-    try:
-        data = yaml.safe_load(text) or {}
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{source}: not valid YAML: {str(exc).splitlines()[0]}") from None
+    data = parse_yaml(text, source, ConfigError) or {}
     if not isinstance(data, Mapping):
         raise ConfigError(f"{source}: expected a mapping of SLAM parameters")
     return dict(data)
