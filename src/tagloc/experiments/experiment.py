@@ -133,7 +133,7 @@ def run_experiment(
         raise ConfigError(f"--seeds must be >= 1, got {seeds}")
     if jobs < 1:
         raise ConfigError(f"--jobs must be >= 1, got {jobs}")
-    from tagloc.experiments.runner import _world, check_map_covers, load_experiment_map
+    from tagloc.experiments.runner import cedri_world, check_map_covers, load_experiment_map
 
     out = Path(out)
     map_quality = None
@@ -143,7 +143,7 @@ def run_experiment(
         map_path = str(map_file)
     grid = load_experiment_map(map_path)
     for r in routes:
-        check_map_covers(grid, _world(), _world().waypoints.route(str(r)))
+        check_map_covers(grid, cedri_world(), cedri_world().waypoints.route(str(r)))
     if map_quality is None:
         prepare_out(out, force)
     specs = [

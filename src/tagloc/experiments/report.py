@@ -130,11 +130,11 @@ def _marker_metric(summary: list[dict]) -> list[str]:
 def write_report(results: dict, out: str | Path) -> Path:
     """Write ``report.md`` and ``figures/`` for ``results`` (the content of results.json) under ``out``."""
     from tagloc.experiments.plots import draw_error_curves, draw_run
-    from tagloc.experiments.runner import _world
+    from tagloc.experiments.runner import cedri_world
 
     out = Path(out)
     summary, runs, setup = results["summary"], results["runs"], results["setup"]
-    world = _world()
+    world = cedri_world()
     figures = []
     for rec in runs:
         if rec["seed"] != 0:

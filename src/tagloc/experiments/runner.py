@@ -100,8 +100,9 @@ def amcl_config(scenario: Scenario):
     )
 
 
-@lru_cache(maxsize=4)
-def _world():
+@lru_cache(maxsize=1)
+def cedri_world():
+    """The built-in ``cedri`` world every experiment runs in (loaded once per process)."""
     from tagloc.sim.world import load_world
 
     return load_world("cedri")
@@ -113,7 +114,7 @@ def load_experiment_map(map_path: str | None):
     from tagloc.maps import load_map
     from tagloc.sim.world import rasterize
 
-    return rasterize(_world(), 0.05) if map_path is None else load_map(map_path)
+    return rasterize(cedri_world(), 0.05) if map_path is None else load_map(map_path)
 
 
 def check_map_covers(grid, world, route_nodes) -> None:
@@ -195,7 +196,7 @@ def run_one(spec: RunSpec) -> tuple[dict, dict]:
     )
 
     scn = spec.scenario
-    world = _world()
+    world = cedri_world()
     nodes = world.waypoints.route(str(spec.route))
     if spec.waypoints is not None:
         nodes = nodes[: max(2, spec.waypoints)]
