@@ -187,3 +187,15 @@ def test_nan_and_inf_ranges_are_handled(room):
     scan[1::7] = np.inf
     f.update([0, 0, 0], scan)
     assert np.isfinite(f.weights).all() and f.weights.sum() == pytest.approx(1.0)
+
+
+def test_omni_corrected_turn_probe_through_the_public_api(room):
+    """Issue 9's probe: a pure 0.8 rad turn, only odom_alpha1 = 0.2 → yaw std √0.2·0.8 = 0.358 rad, no translation."""
+    n = 20000
+    f = make(room, odom_model_type="omni-corrected", odom_alpha1=0.2, odom_alpha2=0.0, odom_alpha3=0.0,
+             odom_alpha4=0.0, odom_alpha5=0.0, min_particles=n, max_particles=n)
+    f.reset(TRUTH, np.zeros((3, 3)))
+    f.predict([1.0, 2.0, 0.3], [1.0, 2.0, 1.1])
+    yaw = wrap_angle(f.particles[:, 2] - TRUTH[2] - 0.8)
+    assert np.std(yaw) == pytest.approx(math.sqrt(0.2) * 0.8, rel=5.0 / math.sqrt(2 * n))  # 5 standard errors
+    np.testing.assert_allclose(f.particles[:, :2] - TRUTH[:2], 0.0, atol=1e-12)

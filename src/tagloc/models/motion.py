@@ -7,8 +7,14 @@ ROS amcl's ``odom_model_type``:
   the weighted sum of squares (``alpha1·rot1² + alpha2·trans²``, …), which is what ROS does
   (a known unit slip, kept for compatibility).
 * ``diff-corrected``: the same with the square root taken, i.e. the book's variances.
-* ``omni`` / ``omni-corrected``: translation along the odometry bearing plus a strafe term
-  weighted by ``odom_alpha5``; likewise without / with the square root.
+* ``omni``: translation along the odometry bearing plus a strafe term. Standard deviations
+  (again sums of squares, as ROS) ``alpha3·t² + alpha1·r²`` (translation), ``alpha4·r² +
+  alpha2·t²`` (rotation) and ``alpha1·r² + alpha5·t²`` (strafe), t the translation and r the
+  rotation of the step.
+* ``omni-corrected``: ``√(alpha3·t² + alpha4·r²)``, ``√(alpha1·r² + alpha2·t²)`` and
+  ``√(alpha4·r² + alpha5·t²)``: ROS 1 (``ODOM_MODEL_OMNI_CORRECTED``) and Nav2
+  (``omni_motion_model.cpp``) also swap the alphas into the roles they have in the diff
+  models (alpha1 rotation from rotation, alpha4 translation from rotation), not only the root.
 
 The odometry delta is taken as ROS takes it: the difference of two ``base_in_odom`` poses in
 the odom frame (``dx, dy, angle_diff(yaw1, yaw0)``), not the motion in the robot frame.
@@ -85,11 +91,14 @@ def sample_motion(particles, n, delta, old_yaw, model, alphas, rng):
             particles[i, 1] += trans_hat * math.sin(th + rot1_hat)
             particles[i, 2] = _wrap(th + rot1_hat + rot2_hat)
     else:
-        s_trans = a3 * trans * trans + a1 * dth * dth
-        s_rot = a4 * dth * dth + a2 * trans * trans
-        s_strafe = a1 * dth * dth + a5 * trans * trans
         if corrected:
-            s_trans, s_rot, s_strafe = math.sqrt(s_trans), math.sqrt(s_rot), math.sqrt(s_strafe)
+            s_trans = math.sqrt(a3 * trans * trans + a4 * dth * dth)
+            s_rot = math.sqrt(a1 * dth * dth + a2 * trans * trans)
+            s_strafe = math.sqrt(a4 * dth * dth + a5 * trans * trans)
+        else:
+            s_trans = a3 * trans * trans + a1 * dth * dth
+            s_rot = a4 * dth * dth + a2 * trans * trans
+            s_strafe = a1 * dth * dth + a5 * trans * trans
         bearing0 = _angle_diff(math.atan2(dy, dx), old_yaw)
         for i in range(n):
             th = particles[i, 2]
