@@ -64,22 +64,47 @@ def test_laser_pose_in_base_is_applied():
 
 def test_scan_cleaning_follows_ros_rules():
     laser = LaserSetup(np.linspace(-1, 1, 7), (0.0, 0.0, 0.0), 0.1, RMAX, 4)
-    assert laser.step == 2 and laser.used.tolist() == [0, 2, 4, 6]
-    obs, bearings = laser.clean(np.array([np.nan, 0, 0.05, 0, np.inf, 0, 7.0]))
+    assert laser.step == 2 and laser.used(laser.step).tolist() == [0, 2, 4, 6]
+    obs, bearings = laser.clean(np.array([np.nan, 0, 0.05, 0, np.inf, 0, 7.0]), laser.step)
     assert obs.tolist() == [RMAX, RMAX, RMAX]  # short → max, inf → max, above max → max
     np.testing.assert_allclose(bearings, np.linspace(-1, 1, 7)[[2, 4, 6]])
-    obs, _ = laser.clean(np.array([1.0, 0, -np.inf, 0, 2.5, 0, 3.0]))
+    obs, _ = laser.clean(np.array([1.0, 0, -np.inf, 0, 2.5, 0, 3.0]), laser.step)
     assert obs.tolist() == [1.0, RMAX, 2.5, 3.0]
 
 
-def test_max_beams_60_of_1081_uses_61_beams_like_ros():
-    assert LaserSetup(np.zeros(1081), (0, 0, 0), 0.0, 10.0, 60).used.size == 61
-    assert LaserSetup(np.zeros(1081), (0, 0, 0), 0.0, 10.0, 180).used.size == 181
+def test_beam_steps_of_1081_ranges_like_ros():
+    # amcl_laser.cpp: BeamModel/LikelihoodFieldModel step (B − 1)/(max − 1), LikelihoodFieldModelProb ceil(B / max)
+    for max_beams, n_field, n_prob in ((60, 61, 57), (180, 181, 155), (30, 30, 30)):
+        laser = LaserSetup(np.zeros(1081), (0, 0, 0), 0.0, 10.0, max_beams)
+        assert laser.used(laser.step).size == n_field
+        assert laser.used(laser.prob_step).size == n_prob
+        assert laser.prob_step == math.ceil(1081 / max_beams)
+
+
+def test_each_field_model_weighs_the_beams_of_its_own_step():
+    # 9 ranges, laser_max_beams 4: likelihood_field step 8 // 3 = 2 (beams 0, 2, 4, 6, 8),
+    # likelihood_field_prob step ceil(9 / 4) = 3 (beams 0, 3, 6)
+    angles = np.zeros(9)
+    angles[[2, 8]] = math.pi / 2
+    laser = LaserSetup(angles, (0.0, 0.0, 0.0), 0.1, RMAX, 4)
+    ranges = np.where(angles == 0.0, 2.0, 1.0)  # from (0.5, 2.5): on the obstacle, or sqrt(5) m from it
+    pose = np.array([[0.5, 2.5, 0.0]])
+    field = LikelihoodFieldModel(_grid5(), laser, z_hit=Z_HIT, z_rand=Z_RAND, sigma_hit=SIGMA,
+                                 likelihood_max_dist=MAX_DIST)
+    w = np.ones(1)
+    field.weigh(pose, 1, w, ranges)
+    assert w[0] == pytest.approx(1 + 3 * _pz(0.0) ** 3 + 2 * _pz(math.sqrt(5.0)) ** 3, rel=REL)
+    prob = LikelihoodFieldProbModel(_grid5(), laser, z_hit=Z_HIT, z_rand=Z_RAND, sigma_hit=SIGMA,
+                                    likelihood_max_dist=MAX_DIST, do_beamskip=False, beam_skip_distance=0.5,
+                                    beam_skip_threshold=0.3, beam_skip_error_threshold=0.9, max_particles=1)
+    w = np.ones(1)
+    log_scale = prob.weigh(pose, 1, w, ranges)
+    assert w[0] * math.exp(log_scale) == pytest.approx(_pz(0.0) ** 3, rel=REL)
 
 
 def test_scan_with_wrong_beam_count_is_one_line_input_error():
     with pytest.raises(InputError, match="scan has 3 ranges, the laser config .* has 2") as info:
-        _laser().clean(np.ones(3))
+        _laser().clean(np.ones(3), 1)
     assert "\n" not in str(info.value)
 
 

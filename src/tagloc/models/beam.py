@@ -149,12 +149,13 @@ class BeamModel:
         self.inv_denom = 1.0 / (2.0 * sigma_hit * sigma_hit)
         self.lambda_short = lambda_short
         self.laser_pose = np.array(laser.laser_in_base)
-        self._scratch = np.zeros((4, laser.used.size))
-        self._idx = np.zeros(laser.used.size, dtype=np.int64)
+        n_used = laser.used(laser.step).size
+        self._scratch = np.zeros((4, n_used))
+        self._idx = np.zeros(n_used, dtype=np.int64)
 
     def weigh(self, particles, n, weights, ranges, converged=False):
         """Multiply ``weights[:n]`` by ``1 + Σ pz³``; returns 0 (the weights are exact)."""
-        obs, bearings = self.laser.clean(ranges)
+        obs, bearings = self.laser.clean(ranges, self.laser.step)
         rmax = self.laser.range_max
         const = np.where(obs == rmax, self.z_max, 0.0) + np.where(obs < rmax, self.z_rand / rmax, 0.0)
         short = self.z_short * self.lambda_short * np.exp(-self.lambda_short * obs)

@@ -2,9 +2,12 @@
 
 ROS amcl (``amcl_node.cpp``, ``amcl_laser.cpp``) rules, which all three models follow:
 
-* Beams: of the B ranges of a scan, beams ``0, step, 2·step, …`` with
-  ``step = max(1, (B − 1) // (laser_max_beams − 1))`` are used. With B = 1081 and
-  ``laser_max_beams = 60`` the step is 18 and 61 beams are used (ROS and Nav2 do the same).
+* Beams: of the B ranges of a scan, beams ``0, step, 2·step, …`` are used. ``beam`` and
+  ``likelihood_field`` take ``step = max(1, (B − 1) // (laser_max_beams − 1))``
+  (:attr:`LaserSetup.step`): with B = 1081 and ``laser_max_beams = 60`` the step is 18 and 61
+  beams are used. ``likelihood_field_prob`` takes ``step = max(1, ceil(B / laser_max_beams))``
+  (:attr:`LaserSetup.prob_step`): step 19, 57 beams. ROS 1 and Nav2 differ between the models
+  in the same way (``amcl_laser.cpp``, ``LikelihoodFieldModelProb``).
 * Range limits: ``range_max`` is the sensor's (``LaserScan.range_max``), lowered to
   ``laser_max_range`` when that is > 0; ``range_min`` is the sensor's, raised to
   ``laser_min_range`` when that is > 0 (ROS defaults -1: use the sensor's).
@@ -75,20 +78,27 @@ class LaserSetup:
 
     @property
     def step(self) -> int:
+        """Beam step of ``beam`` and ``likelihood_field``: ``max(1, (B − 1) // (max_beams − 1))``."""
         return max(1, (self.n_ranges - 1) // (self.max_beams - 1))
 
     @property
-    def used(self) -> np.ndarray:
-        """Indices of the beams the models evaluate."""
-        return np.arange(0, self.n_ranges, self.step)
+    def prob_step(self) -> int:
+        """Beam step of ``likelihood_field_prob``: ``max(1, ceil(B / max_beams))``."""
+        return max(1, -(-self.n_ranges // self.max_beams))
 
-    def clean(self, ranges) -> tuple[np.ndarray, np.ndarray]:
+    def used(self, step: int) -> np.ndarray:
+        """Indices ``0, step, 2·step, …`` (< B) of the beams a model with that step evaluates."""
+        return np.arange(0, self.n_ranges, step)
+
+    def clean(self, ranges, step: int) -> tuple[np.ndarray, np.ndarray]:
         """Select and clean a scan.
 
         Parameters
         ----------
         ranges : array_like, shape (B,)
             Ranges [m] of one scan, in the order of ``beam_angles``.
+        step : int
+            The model's beam step (:attr:`step` or :attr:`prob_step`).
 
         Returns
         -------
@@ -101,7 +111,7 @@ class LaserSetup:
         if r.shape != (self.n_ranges,):
             got = r.size if r.ndim == 1 else r.shape
             raise InputError(f"scan has {got} ranges, the laser config (beam_angles) has {self.n_ranges}")
-        sel = self.used
+        sel = self.used(step)
         r = r[sel]
         keep = ~np.isnan(r)
         r = r[keep]

@@ -125,8 +125,10 @@ def surface_distance_field(grid, max_dist: float) -> np.ndarray:
 class _FieldBase:
     """Shared set-up: the distance field, the per-beam end points and the grid frame."""
 
-    def __init__(self, grid, laser: LaserSetup, *, z_hit, z_rand, sigma_hit, likelihood_max_dist, surface=False):
+    def __init__(self, grid, laser: LaserSetup, step: int, *, z_hit, z_rand, sigma_hit, likelihood_max_dist,
+                 surface=False):
         self.laser = laser
+        self.step = step
         if surface:
             self.dist = surface_distance_field(grid, likelihood_max_dist)
         else:
@@ -138,17 +140,17 @@ class _FieldBase:
         self.res = grid.resolution
 
     def _endpoints(self, ranges):
-        obs, bearings = self.laser.clean(ranges)
+        obs, bearings = self.laser.clean(ranges, self.step)
         keep = obs < self.laser.range_max
         ex, ey = self.laser.endpoints_in_base(obs[keep], bearings[keep])
         return np.ascontiguousarray(ex / self.res), np.ascontiguousarray(ey / self.res)
 
 
 class LikelihoodFieldModel(_FieldBase):
-    """ROS amcl ``likelihood_field``: ``weight *= 1 + Σ pz³``."""
+    """ROS amcl ``likelihood_field``: ``weight *= 1 + Σ pz³``, beams at :attr:`LaserSetup.step`."""
 
     def __init__(self, grid, laser, *, z_hit, z_rand, sigma_hit, likelihood_max_dist, surface=False):
-        super().__init__(grid, laser, z_hit=z_hit, z_rand=z_rand, sigma_hit=sigma_hit,
+        super().__init__(grid, laser, laser.step, z_hit=z_hit, z_rand=z_rand, sigma_hit=sigma_hit,
                          likelihood_max_dist=likelihood_max_dist, surface=surface)
         self.table = np.ascontiguousarray(self.pz**3)
         self.outside = self.pz_outside**3
@@ -165,7 +167,8 @@ class LikelihoodFieldModel(_FieldBase):
 
 
 class LikelihoodFieldProbModel(_FieldBase):
-    """ROS amcl ``likelihood_field_prob``: ``weight *= Π pz``, with optional beam skipping.
+    """ROS amcl ``likelihood_field_prob``: ``weight *= Π pz`` over the beams at
+    :attr:`LaserSetup.prob_step`, with optional beam skipping.
 
     Beam skipping (``do_beamskip``, only once the filter has converged, as in ROS): a beam is
     kept when more than ``beam_skip_threshold`` of the particles put its end point within
@@ -179,7 +182,7 @@ class LikelihoodFieldProbModel(_FieldBase):
 
     def __init__(self, grid, laser, *, z_hit, z_rand, sigma_hit, likelihood_max_dist, do_beamskip,
                  beam_skip_distance, beam_skip_threshold, beam_skip_error_threshold, max_particles, surface=False):
-        super().__init__(grid, laser, z_hit=z_hit, z_rand=z_rand, sigma_hit=sigma_hit,
+        super().__init__(grid, laser, laser.prob_step, z_hit=z_hit, z_rand=z_rand, sigma_hit=sigma_hit,
                          likelihood_max_dist=likelihood_max_dist, surface=surface)
         self.table = np.ascontiguousarray(np.log(self.pz))
         self.outside = math.log(self.pz_outside)
@@ -188,7 +191,7 @@ class LikelihoodFieldProbModel(_FieldBase):
         self.threshold = beam_skip_threshold
         self.error_threshold = beam_skip_error_threshold
         self.logp = np.empty(max_particles)
-        n_used = laser.used.size
+        n_used = laser.used(self.step).size
         self.temp = np.empty((max_particles if do_beamskip else 0, n_used))
         self.count = np.zeros(n_used, dtype=np.int64)
         self.last_skipped = 0
