@@ -177,3 +177,30 @@ def test_beam_skipping_drops_beams_no_particle_explains_once_converged():
     m = model.weigh(poses, 2, w, ranges, converged=True)
     assert model.last_skipped == 0
     assert w[0] * math.exp(m) == pytest.approx(_pz(0.0) * _pz(math.sqrt(5.0)), rel=REL)
+
+
+def test_beam_skipping_counts_max_range_nan_and_empty_slots_as_ros():
+    # 7 ranges, laser_max_beams 5: prob step ceil(7 / 5) = 2, beams 0, 2, 4, 6 and one empty slot.
+    # Beam 0 ends on the obstacle for both particles, beam 2 sqrt(5) m from it, beam 4 is max-range,
+    # beam 6 NaN. ROS (amcl_laser.cpp LikelihoodFieldModelProb) skips 4 of the 5 slots: beam 2 (no particle
+    # near), beams 4 and 6 (no count) and the empty slot.
+    angles = np.zeros(7)
+    angles[2] = math.pi / 2
+    laser = LaserSetup(angles, (0.0, 0.0, 0.0), 0.1, RMAX, 5)
+    ranges = np.array([2.0, 9.0, 1.0, 9.0, RMAX, 9.0, np.nan])
+    poses = np.array([[0.5, 2.5, 0.0], [0.5, 2.4, 0.0]])
+
+    def weigh(error_threshold):
+        model = LikelihoodFieldProbModel(_grid5(), laser, z_hit=Z_HIT, z_rand=Z_RAND, sigma_hit=SIGMA,
+                                         likelihood_max_dist=MAX_DIST, do_beamskip=True, beam_skip_distance=0.5,
+                                         beam_skip_threshold=0.3, beam_skip_error_threshold=error_threshold,
+                                         max_particles=2)
+        w = np.ones(2)
+        m = model.weigh(poses, 2, w, ranges, converged=True)
+        return w[0] * math.exp(m), model.last_skipped
+
+    # 4 < 0.85 · 5: beam 0 alone
+    assert weigh(0.85) == (pytest.approx(_pz(0.0), rel=REL), 4)
+    # 4 >= 0.75 · 5: too much skipped, every valid beam (0 and 2) is used (counting valid beams only,
+    # 1 of 2 skipped, would have skipped beam 2 here)
+    assert weigh(0.75) == (pytest.approx(_pz(0.0) * _pz(math.sqrt(5.0)), rel=REL), 0)

@@ -171,10 +171,15 @@ class LikelihoodFieldProbModel(_FieldBase):
     :attr:`LaserSetup.prob_step`, with optional beam skipping.
 
     Beam skipping (``do_beamskip``, only once the filter has converged, as in ROS): a beam is
-    kept when more than ``beam_skip_threshold`` of the particles put its end point within
-    ``beam_skip_distance`` of an obstacle; if the skipped beams reach
-    ``beam_skip_error_threshold`` of all beams, every beam is used. Unlike ROS, beams that
-    were skipped as max-range or NaN count as skipped and never reuse stale values.
+    kept when more than ``beam_skip_threshold`` of the particles put its end point on the map
+    within ``beam_skip_distance`` of an obstacle. Skipped beams are counted as ROS counts them,
+    over ``laser_max_beams`` slots: the beams that fail that test, the max-range and NaN beams
+    (no particle counts for them) and the slots beyond the last used beam (with the ceil step,
+    ``laser_max_beams − ⌈B / step⌉`` of them: 3 of 60 for 1081 ranges) all count. When
+    ``skipped ≥ beam_skip_error_threshold · laser_max_beams`` every beam is used, meaning
+    every valid beam: ROS would also add ``log`` of stale or zero values for the max-range,
+    NaN and empty slots, from an earlier scan or from allocation.
+    ``last_skipped`` is that count when beams were skipped, 0 otherwise.
 
     The product is accumulated as a sum of logs and the weights are rescaled by the largest
     log-likelihood, so 180 beams cannot underflow to zero (ROS's ``exp(log_p)`` can).
@@ -209,8 +214,8 @@ class LikelihoodFieldProbModel(_FieldBase):
         self.last_skipped = 0
         if skip and nb:
             mask = count / n > self.threshold
-            skipped = int(nb - mask.sum())
-            if skipped < nb * self.error_threshold:
+            skipped = self.laser.max_beams - int(mask.sum())
+            if skipped < self.laser.max_beams * self.error_threshold:
                 self.last_skipped = skipped
                 _masked_sums(temp, n, mask, logp)
         m = float(logp.max()) if n else 0.0
