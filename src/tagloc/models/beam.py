@@ -33,7 +33,7 @@ from scipy import ndimage
 
 from tagloc.maps import cast_ray
 from tagloc.maps.raycast import blocking_mask
-from tagloc.models.lidar import LaserSetup, grid_frame
+from tagloc.models.lidar import LaserSetup, grid_frame, pose_in_grid
 
 _FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}  # fastmath without "ninf"/"nnan": inf means "no hit"
 _JUMP_MIN = 1.0  # cells of clearance below which the cast switches to DDA
@@ -90,20 +90,17 @@ def trace_rays(blocked, clearance, gx, gy, dxs, dys, max_cells, out, t, idx):
 @numba.njit(cache=True, nogil=True, fastmath=_FAST)
 def _weigh_beam(particles, n, weights, laser, cb, sb, obs, const, short, z_hit, inv_denom,
                 blocked, clearance, frame, max_cells, res, dxs, dys, out, t, idx):
-    ox, oy, c0, s0, oyaw, inv_res = frame
-    lx, ly, lth = laser[0], laser[1], laser[2]
+    inv_res = frame[5]
+    lx, ly = laser[0], laser[1]
+    clt, slt = math.cos(laser[2]), math.sin(laser[2])
     nb = obs.shape[0]
     total = 0.0
     for j in range(n):
-        th = particles[j, 2] - oyaw
-        c = math.cos(th)
-        s = math.sin(th)
-        dx = particles[j, 0] - ox
-        dy = particles[j, 1] - oy
-        gx = (c0 * dx + s0 * dy) * inv_res + (c * lx - s * ly) * inv_res
-        gy = (c0 * dy - s0 * dx) * inv_res + (s * lx + c * ly) * inv_res
-        cl = math.cos(th + lth)
-        sl = math.sin(th + lth)
+        gx, gy, c, s = pose_in_grid(particles[j, 0], particles[j, 1], particles[j, 2], frame)
+        gx += (c * lx - s * ly) * inv_res
+        gy += (s * lx + c * ly) * inv_res
+        cl = c * clt - s * slt
+        sl = s * clt + c * slt
         for b in range(nb):
             dxs[b] = cl * cb[b] - sl * sb[b]
             dys[b] = sl * cb[b] + cl * sb[b]

@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from tagloc.errors import ConfigError, InputError
@@ -130,3 +131,21 @@ def grid_frame(grid):
     """(ox, oy, cos(oyaw), sin(oyaw), oyaw, 1/resolution) of a grid's origin, for the kernels."""
     ox, oy, oyaw = grid.origin
     return ox, oy, math.cos(oyaw), math.sin(oyaw), oyaw, 1.0 / grid.resolution
+
+
+@numba.njit(cache=True, inline="always")
+def pose_in_grid(x, y, yaw, frame):
+    """A pose in map (x, y [m], yaw [rad]) in grid coordinates: (gx, gy) [cells], cos and sin of
+    its yaw relative to the grid. ``frame`` is :func:`grid_frame` as an array."""
+    dx = x - frame[0]
+    dy = y - frame[1]
+    th = yaw - frame[4]
+    return ((frame[2] * dx + frame[3] * dy) * frame[5], (frame[2] * dy - frame[3] * dx) * frame[5],
+            math.cos(th), math.sin(th))
+
+
+@numba.njit(cache=True, inline="always")
+def end_cell(gx, gy, c, s, ex, ey):
+    """(column, row) of the cell holding the point (ex, ey) [cells, base_link axes] of a base at
+    grid point (gx, gy) with yaw cosine/sine (c, s) (:func:`pose_in_grid`)."""
+    return int(math.floor(gx + c * ex - s * ey)), int(math.floor(gy + s * ex + c * ey))

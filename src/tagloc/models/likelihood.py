@@ -30,30 +30,20 @@ import numpy as np
 from scipy import ndimage
 
 from tagloc.maps import distance_field
-from tagloc.models.lidar import LaserSetup, grid_frame
+from tagloc.models.lidar import LaserSetup, end_cell, grid_frame, pose_in_grid
 
 
 @numba.njit(cache=True, nogil=True, fastmath=True)
 def _weigh_sum(particles, n, weights, ex, ey, table, outside, frame):
     """weights[j] *= 1 + Σ_b table[cell of end point b]; returns Σ weights."""
-    ox, oy, c0, s0, oyaw, inv_res = frame
     h, w = table.shape
     nb = ex.shape[0]
     total = 0.0
     for j in range(n):
-        dx = particles[j, 0] - ox
-        dy = particles[j, 1] - oy
-        gx = (c0 * dx + s0 * dy) * inv_res
-        gy = (c0 * dy - s0 * dx) * inv_res
-        th = particles[j, 2] - oyaw
-        c = math.cos(th)
-        s = math.sin(th)
+        gx, gy, c, s = pose_in_grid(particles[j, 0], particles[j, 1], particles[j, 2], frame)
         p = 1.0
         for b in range(nb):
-            u = gx + c * ex[b] - s * ey[b]
-            v = gy + s * ex[b] + c * ey[b]
-            iu = int(math.floor(u))
-            iv = int(math.floor(v))
+            iu, iv = end_cell(gx, gy, c, s, ex[b], ey[b])
             if iu >= 0 and iv >= 0 and iu < w and iv < h:
                 p += table[iv, iu]
             else:
@@ -67,24 +57,14 @@ def _weigh_sum(particles, n, weights, ex, ey, table, outside, frame):
 def _log_terms(particles, n, ex, ey, table, outside, near, frame, logp, temp, count):
     """Σ_b log pz per particle into ``logp``; with ``temp`` (N, M) also keep every term and
     count in ``count[b]`` the particles whose end point b lies within beam_skip_distance."""
-    ox, oy, c0, s0, oyaw, inv_res = frame
     h, w = table.shape
     nb = ex.shape[0]
     keep = temp.shape[0] > 0
     for j in range(n):
-        dx = particles[j, 0] - ox
-        dy = particles[j, 1] - oy
-        gx = (c0 * dx + s0 * dy) * inv_res
-        gy = (c0 * dy - s0 * dx) * inv_res
-        th = particles[j, 2] - oyaw
-        c = math.cos(th)
-        s = math.sin(th)
+        gx, gy, c, s = pose_in_grid(particles[j, 0], particles[j, 1], particles[j, 2], frame)
         acc = 0.0
         for b in range(nb):
-            u = gx + c * ex[b] - s * ey[b]
-            v = gy + s * ex[b] + c * ey[b]
-            iu = int(math.floor(u))
-            iv = int(math.floor(v))
+            iu, iv = end_cell(gx, gy, c, s, ex[b], ey[b])
             if iu >= 0 and iv >= 0 and iu < w and iv < h:
                 t = table[iv, iu]
                 if keep and near[iv, iu]:
