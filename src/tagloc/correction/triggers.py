@@ -26,13 +26,15 @@ TRIGGERS = ("start+waypoint", "always", "request")
 class CorrectorConfig:
     """Trigger, policy and consistency-check parameters of :class:`MarkerCorrector`.
 
-    ``lidar_support``: see :meth:`MarkerCorrector.screen`.
+    ``lidar_support``: see :meth:`MarkerCorrector.screen`. ``screen``: run that consistency
+    check on every fix that may correct (False for the dissertation's system, which had none).
     """
 
     trigger: str = "always"
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     consistency: ConsistencyConfig = field(default_factory=ConsistencyConfig)
     lidar_support: float = 0.8
+    screen: bool = True
 
     def __post_init__(self):
         if not 0.0 < self.lidar_support:
@@ -84,6 +86,14 @@ class MarkerCorrector:
     def request(self) -> None:
         """Ask for a correction (``request``: with the next fix that arrives)."""
         self._request_pending = True
+
+    def wants_fix(self) -> bool:
+        """True when a fix arriving now would be applied (if it passes the checks)."""
+        if self.config.trigger == "always":
+            return True
+        if self.config.trigger == "request":
+            return self._request_pending
+        return self._start_pending or self._waypoint_pending
 
     def _triggered(self, has_fix: bool) -> bool:
         trigger = self.config.trigger

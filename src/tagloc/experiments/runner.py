@@ -5,15 +5,13 @@ did: a lost filter sends it the wrong way, and that counts) or from ground truth
 (``drive="truth"``, which isolates localization). Per run:
 
 1. The simulator emits ground truth and odometry at 50 Hz and LiDAR scans at the preset's rate.
-2. Every scan goes to :meth:`tagloc.filters.Amcl.update`, which applies ROS amcl's gates.
-3. In marker scenarios the ceiling camera renders a frame at 10 Hz; the detector and
-   :class:`~tagloc.markers.localize.MarkerLocalizer` turn it into a fix, and
-   :class:`~tagloc.correction.MarkerCorrector` applies the scenario's trigger and policy
-   (the filter is first moved to the frame's odometry, so the fix and the particles refer to
-   the same instant). AMCL-only runs render a frame only at waypoints, to score AMCL against
-   the marker fix there (the dissertation's real-robot metric, Tables 6.3/6.4).
-4. The estimate the robot uses is the last filter estimate carried forward by odometry (the
-   tf chain map→odom→base_link). It is scored against ground truth at 10 Hz.
+2. Odometry and scans go to :class:`tagloc.localizer.Localizer`, which applies ROS amcl's gates.
+3. In marker scenarios the ceiling camera renders a frame at 10 Hz and the Localizer detects,
+   solves, gates and corrects with the scenario's trigger and policy. AMCL-only runs render a
+   frame only at waypoints, where the Localizer's fix (never applied) scores AMCL against the
+   marker fix there (the dissertation's real-robot metric, Tables 6.3/6.4).
+4. The estimate the robot uses is the Localizer's map→odom∘odom→base_link. It is scored against
+   ground truth at 10 Hz.
 """
 
 from __future__ import annotations
@@ -29,7 +27,7 @@ import numpy as np
 from tagloc.errors import ConfigError
 from tagloc.experiments.metrics import first_converged, run_metrics
 from tagloc.experiments.scenarios import Scenario
-from tagloc.geometry import compose, inverse, wrap_angle
+from tagloc.geometry import wrap_angle
 
 #: Scoring and camera rate [Hz].
 SAMPLE_RATE_HZ = 10.0
@@ -72,31 +70,25 @@ class RunSpec:
         return f"{self.scenario.name}_r{self.route}_s{self.seed}"
 
 
-def amcl_config(scenario: Scenario):
-    """The AMCL parameters of every scenario: ROS names; documented in docs/experiments.md."""
-    from tagloc.filters import AmclConfig
+def localizer_config(scenario: Scenario, dictionary: str):
+    """The Localizer's config of a scenario: the tuned CeDRI preset (``tagloc/data/localizer``) with
+    the scenario's marker policy, trigger, combination and gates. AMCL-only scenarios keep the
+    markers, on trigger ``request`` with no request, to score AMCL against the fixes."""
+    from tagloc.localizer import LocalizerConfig, preset_path
 
-    tracking = scenario.init == "tracking"
-    return AmclConfig(
-        min_particles=500,
-        max_particles=3000 if tracking else 10000,
-        laser_model_type="likelihood_field",
-        laser_max_beams=60,
-        laser_sigma_hit=0.1,
-        laser_z_hit=0.9,
-        laser_z_rand=0.1,
-        laser_likelihood_max_dist=2.0,
-        laser_likelihood_surface=True,
-        odom_model_type="diff-corrected",
-        update_min_d=0.1,
-        update_min_a=0.1,
-        resample_interval=1,
-        recovery_alpha_slow=0.0 if tracking else 0.001,
-        recovery_alpha_fast=0.0 if tracking else 0.1,
-        odom_alpha1=0.05,
-        odom_alpha2=0.05,
-        odom_alpha3=0.05,
-        odom_alpha4=0.05,
+    cfg = LocalizerConfig.from_yaml(preset_path(f"cedri_{scenario.init}"))
+    gates = {} if scenario.gated else dict(max_viewing_angle=math.pi / 2, max_reprojection_error=1e9, edge_margin=0.0)
+    corrector = cfg.corrector
+    return dataclasses.replace(
+        cfg,
+        markers=dataclasses.replace(cfg.markers, combine=scenario.combine, **gates),
+        detector=dataclasses.replace(cfg.detector, dictionary=dictionary),
+        corrector=dataclasses.replace(
+            corrector,
+            trigger=scenario.trigger if scenario.uses_markers else "request",
+            screen=scenario.gated,
+            policy=dataclasses.replace(corrector.policy, policy=scenario.policy or "reset"),
+        ),
     )
 
 
@@ -176,225 +168,175 @@ def run_one(spec: RunSpec) -> tuple[dict, dict]:
         (F, 3) of applied marker fixes, and ``teleport`` (2, 2): from and to of a kidnap (empty
         without one).
     """
-    from tagloc.correction.policies import PolicyConfig
-    from tagloc.correction.triggers import CorrectorConfig, MarkerCorrector
-    from tagloc.filters import Amcl
-    from tagloc.markers.detection import DetectorConfig, MarkerDetector
-    from tagloc.markers.localize import MarkerLocalizer, MarkerLocalizerConfig
-    from tagloc.sim.camera import CeilingCamera
-    from tagloc.sim.lidar import lidar_preset
-    from tagloc.sim.people import PeopleConfig
-    from tagloc.sim.robot import robot_preset
-    from tagloc.sim.simulation import (
-        GroundTruth,
-        Odometry,
-        Scan,
-        SimConfig,
-        Simulation,
-        WaypointReached,
-        start_pose,
-    )
+    from tagloc.sim.simulation import GroundTruth, Odometry, Scan, WaypointReached
 
     scn = spec.scenario
-    world = cedri_world()
-    nodes = world.waypoints.route(str(spec.route))
-    if spec.waypoints is not None:
-        nodes = nodes[: max(2, spec.waypoints)]
-    grid = load_experiment_map(spec.map_path)
-    check_map_covers(grid, world, nodes)
-    robot_cfg = robot_preset(scn.robot)
-    lidar_cfg = lidar_preset(scn.lidar)
-    route_length = world.waypoints.path_length(nodes)
-    max_duration = TIME_LIMIT_FACTOR * route_length / (0.5 * robot_cfg.max_vel_x) + 30.0
-    sim = Simulation(
-        world,
-        nodes,
-        robot=robot_cfg,
-        lidar=lidar_cfg,
-        camera=None,
-        people=PeopleConfig(count=scn.people),
-        seed=_seed_for(spec),
-        config=SimConfig(
-            max_duration=max_duration, steer_from="estimate" if spec.drive == "estimate" else "ground_truth"
-        ),
-    )
-    rng_filter, rng_correct, rng_camera = (np.random.default_rng(s) for s in _filter_seed(spec).spawn(3))
-    amcl = Amcl(
-        amcl_config(scn),
-        grid,
-        lidar_cfg.angles,
-        tuple(lidar_cfg.laser_in_base),
-        rng=rng_filter,
-        range_min=lidar_cfg.range_min,
-        range_max=lidar_cfg.range_max,
-    )
-    start = start_pose(world, nodes)
-    if scn.init == "tracking":
-        amcl.reset(start, np.diag([0.05**2, 0.05**2, math.radians(3.0) ** 2]))
-    else:
-        amcl.global_localization()
-
-    cam_cfg = _camera_config(scn)
-    camera = CeilingCamera(cam_cfg, markers=world.marker_database(), ceiling_height=world.ceiling_height)
-    detector = MarkerDetector(DetectorConfig(dictionary=cam_cfg.dictionary), camera.camera)
-    gates = {} if scn.gated else dict(max_viewing_angle=math.pi / 2, max_reprojection_error=1e9, edge_margin=0.0)
-    localizer = MarkerLocalizer(
-        MarkerLocalizerConfig(combine=scn.combine, **gates),
-        camera.camera,
-        cam_cfg.camera_in_base,
-        _localizer_database(world, scn),
-        detector=detector,
-    )
-    corrector = MarkerCorrector(
-        CorrectorConfig(trigger=scn.trigger, policy=PolicyConfig(policy=scn.policy or "reset")), rng_correct
-    )
-    if scn.uses_markers:
-        corrector.on_navigation_start()
-
-    # tf: the estimate at the last filter change, and the odometry then.
-    est = amcl.estimate()
-    odom_in_map = est.pose.copy()
-    odom_now = np.zeros(3)
-    gt_now = start.copy()
-    t_samples, est_samples, gt_samples, dist_samples, fixed_flags, cov_samples = [], [], [], [], [], []
-    fixes: list[np.ndarray] = []
-    marker_vs_amcl: list[float] = []
-    travelled = 0.0
-    next_sample = 0.0
-    next_frame = 0.0
-    fixed_since_sample = False
-    kidnap_t = None
-    kidnapped = not scn.kidnap
-    first_fix_after_kidnap = None
-    applied = 0
-    misplaced_applied = 0
-    last_scan = None
-    teleport = np.zeros((0, 2))
-
-    def publish():
-        nonlocal est, odom_in_map
-        est = amcl.estimate()
-        odom_in_map = compose(est.pose, inverse(odom_now))
-        sim.set_estimate(est.pose)
-
-    def process_frame(t: float, waypoint: bool):
-        nonlocal applied, misplaced_applied, fixed_since_sample, first_fix_after_kidnap
-        image = camera.render(
-            sim.base_in_map, rng_camera, turn_rate=sim.robot.w, accel=(sim.robot.accel, sim.robot.v * sim.robot.w)
-        )
-        observations, fix = localizer.locate(image, "camera frame")
-        current = compose(odom_in_map, odom_now)
-        if not scn.uses_markers:
-            if waypoint and fix is not None:
-                marker_vs_amcl.append(float(np.hypot(*(current[:2] - fix.base_in_map[:2]))))
-            return
-        if fix is not None:
-            amcl.advance(odom_now)
-            if scn.gated:
-                scan_fit = None if last_scan is None else (lambda poses: amcl.scan_likelihood(poses, last_scan))
-                fix = localizer.combine(corrector.screen(amcl, observations, scan_fit))
-        event = corrector.on_frame(amcl, fix)
-        if event.result is None:
-            return
-        marker_vs_amcl.append(float(np.hypot(*(current[:2] - fix.base_in_map[:2]))))
-        if scn.policy == "reset":
-            amcl.advance(odom_now)
-        applied += 1
-        if scn.misplaced_marker in event.marker_ids:
-            misplaced_applied += 1
-        if kidnap_t is not None and first_fix_after_kidnap is None:
-            first_fix_after_kidnap = t
-        fixes.append(np.asarray(fix.base_in_map, float))
-        fixed_since_sample = True
-        jumped = float(np.hypot(*(est.pose[:2] - fix.base_in_map[:2])))
-        publish()
-        if jumped > REPLAN_JUMP:
-            # The estimate moved far (a kidnap recovered): re-plan from it, as /robot_cedri would.
-            sim.set_route(world.waypoints.plan(est.pose[:2], nodes[-1]))
-
+    run = _Run(spec)
+    sim, loc, world = run.sim, run.loc, run.world
     for ev in sim.run():
         if isinstance(ev, GroundTruth):
-            travelled += float(np.hypot(*(ev.base_in_map[:2] - gt_now[:2])))
-            gt_now = ev.base_in_map
-            if not kidnapped and travelled >= KIDNAP_AT_ROUTE_FRACTION * route_length:
-                target = gt_now[:2] - KIDNAP_DISTANCE * np.array([math.cos(gt_now[2]), math.sin(gt_now[2])])
-                if float(world.clearance(target)) > robot_cfg.footprint_radius + 0.15:
-                    teleport = np.array([gt_now[:2], target])
-                    sim.teleport([target[0], target[1], gt_now[2]])
-                    gt_now = sim.base_in_map
-                    kidnapped, kidnap_t = True, ev.stamp
-            if ev.stamp + 1e-9 >= next_sample:
-                next_sample += 1.0 / SAMPLE_RATE_HZ
-                t_samples.append(ev.stamp)
-                est_samples.append(compose(odom_in_map, odom_now))
-                gt_samples.append(gt_now.copy())
-                dist_samples.append(travelled)
-                cov_samples.append(est.cov)
-                fixed_flags.append(fixed_since_sample)
-                fixed_since_sample = False
-            if scn.uses_markers and ev.stamp + 1e-9 >= next_frame:
-                next_frame += 1.0 / SAMPLE_RATE_HZ
-                process_frame(ev.stamp, waypoint=False)
+            run.on_truth(ev)
+            if scn.uses_markers and ev.stamp + 1e-9 >= run.next_frame:
+                run.next_frame += 1.0 / SAMPLE_RATE_HZ
+                run.on_frame(ev.stamp, waypoint=False)
         elif isinstance(ev, Odometry):
-            odom_now = ev.base_in_odom
+            loc.on_odom(ev.stamp, ev.base_in_odom)
         elif isinstance(ev, Scan):
-            odom_now = ev.base_in_odom
-            last_scan = ev.ranges
-            if amcl.update(odom_now, ev.ranges):
-                publish()
+            if loc.on_scan(ev.stamp, ev.ranges, base_in_odom=ev.base_in_odom):
+                sim.set_estimate(loc.base_in_map(ev.base_in_odom))
         elif isinstance(ev, WaypointReached):
             if scn.uses_markers:
-                corrector.on_waypoint()
+                loc.on_waypoint()
             else:
-                process_frame(ev.stamp, waypoint=True)
+                run.on_frame(ev.stamp, waypoint=True)
+    return run.results(world)
 
-    t = np.asarray(t_samples)
-    est_arr = np.asarray(est_samples).reshape(-1, 3)
-    gt_arr = np.asarray(gt_samples).reshape(-1, 3)
-    dist = np.asarray(dist_samples)
-    fixed = np.asarray(fixed_flags, bool)
-    if scn.init == "tracking":
-        start_idx = 0 if len(t) else None
-    else:
-        start_idx = first_converged(np.asarray(cov_samples).reshape(-1, 3, 3), fixed if scn.uses_markers else None)
-    record = {
-        "scenario": scn.name,
-        "route": spec.route,
-        "seed": spec.seed,
-        "drive": spec.drive,
-        "map": "gt" if spec.map_path is None else spec.map_path,
-        **run_metrics(t, est_arr, gt_arr, start_idx, dist),
-    }
-    goal = world.waypoints.poses[world.waypoints.index(nodes[-1]), :2]
-    summary = localizer.rejection_summary()
-    rejections = {k: int(v) for k, v in summary.items() if k != "accepted"}
-    rejections.update({k: int(corrector.held[k]) for k in ("flagged", "inconsistent")})
-    err = np.hypot(*(est_arr[:, :2] - gt_arr[:, :2]).T) if len(t) else np.zeros(0)
-    record.update(
-        {
-            "goal_reached": bool(sim.goal_reached and np.hypot(*(gt_now[:2] - goal)) < GOAL_TOLERANCE),
+
+class _Run:
+    """The state of one run around the Localizer: the simulator, the scoring samples, the kidnapping."""
+
+    def __init__(self, spec: RunSpec):
+        from tagloc.localizer import LaserSpec, Localizer
+        from tagloc.sim.camera import CeilingCamera
+        from tagloc.sim.lidar import lidar_preset
+        from tagloc.sim.people import PeopleConfig
+        from tagloc.sim.robot import robot_preset
+        from tagloc.sim.simulation import SimConfig, Simulation, start_pose
+
+        self.spec = spec
+        scn = spec.scenario
+        self.world = world = cedri_world()
+        nodes = world.waypoints.route(str(spec.route))
+        self.nodes = nodes = nodes if spec.waypoints is None else nodes[: max(2, spec.waypoints)]
+        grid = load_experiment_map(spec.map_path)
+        check_map_covers(grid, world, nodes)
+        self.robot_cfg = robot_preset(scn.robot)
+        lidar_cfg = lidar_preset(scn.lidar)
+        self.route_length = world.waypoints.path_length(nodes)
+        max_duration = TIME_LIMIT_FACTOR * self.route_length / (0.5 * self.robot_cfg.max_vel_x) + 30.0
+        steer = "estimate" if spec.drive == "estimate" else "ground_truth"
+        self.sim = Simulation(world, nodes, robot=self.robot_cfg, lidar=lidar_cfg, camera=None,
+                              people=PeopleConfig(count=scn.people), seed=_seed_for(spec),
+                              config=SimConfig(max_duration=max_duration, steer_from=steer))
+        rng_filter, rng_camera = (np.random.default_rng(s) for s in _filter_seed(spec).spawn(2))
+        cam_cfg = _camera_config(scn)
+        self.camera = CeilingCamera(cam_cfg, markers=world.marker_database(), ceiling_height=world.ceiling_height)
+        self.rng_camera = rng_camera
+        laser = LaserSpec(lidar_cfg.angles, lidar_cfg.range_min, lidar_cfg.range_max, tuple(lidar_cfg.laser_in_base))
+        self.loc = loc = Localizer(localizer_config(scn, cam_cfg.dictionary), grid, laser,
+                                   markers=_localizer_database(world, scn), camera=self.camera.camera,
+                                   camera_in_base=cam_cfg.camera_in_base, rng=rng_filter)
+        start = start_pose(world, nodes)
+        if scn.init == "tracking":
+            loc.set_pose(start, np.diag([0.05**2, 0.05**2, math.radians(3.0) ** 2]))
+        else:
+            loc.global_localization()
+        if scn.uses_markers:
+            loc.on_navigation_start()
+        self.gt_now = start.copy()
+        self.samples: dict[str, list] = {k: [] for k in ("t", "est", "gt", "distance", "fixed", "cov")}
+        self.fixes: list[np.ndarray] = []
+        self.marker_vs_amcl: list[float] = []
+        self.travelled = 0.0
+        self.next_sample = self.next_frame = 0.0
+        self.fixed_since_sample = False
+        self.kidnapped, self.kidnap_t, self.first_fix_after_kidnap = not scn.kidnap, None, None
+        self.misplaced_applied = 0
+        self.teleport = np.zeros((0, 2))
+
+    def on_truth(self, ev) -> None:
+        """Ground truth: distance, the kidnapping, and the 10 Hz scoring sample."""
+        sim = self.sim
+        self.travelled += float(np.hypot(*(ev.base_in_map[:2] - self.gt_now[:2])))
+        self.gt_now = ev.base_in_map
+        if not self.kidnapped and self.travelled >= KIDNAP_AT_ROUTE_FRACTION * self.route_length:
+            gt = self.gt_now
+            target = gt[:2] - KIDNAP_DISTANCE * np.array([math.cos(gt[2]), math.sin(gt[2])])
+            if float(self.world.clearance(target)) > self.robot_cfg.footprint_radius + 0.15:
+                self.teleport = np.array([gt[:2], target])
+                sim.teleport([target[0], target[1], gt[2]])
+                self.gt_now = sim.base_in_map
+                self.kidnapped, self.kidnap_t = True, ev.stamp
+        if ev.stamp + 1e-9 >= self.next_sample:
+            self.next_sample += 1.0 / SAMPLE_RATE_HZ
+            for key, value in (("t", ev.stamp), ("est", self.loc.base_in_map()), ("gt", self.gt_now.copy()),
+                               ("distance", self.travelled), ("cov", self.loc.estimate().cov),
+                               ("fixed", self.fixed_since_sample)):
+                self.samples[key].append(value)
+            self.fixed_since_sample = False
+
+    def on_frame(self, stamp: float, waypoint: bool) -> None:
+        """Render a ceiling frame and hand it to the Localizer; score AMCL against the fix."""
+        sim, loc, scn = self.sim, self.loc, self.spec.scenario
+        robot = sim.robot
+        image = self.camera.render(sim.base_in_map, self.rng_camera, turn_rate=robot.w,
+                                   accel=(robot.accel, robot.v * robot.w))
+        out = loc.on_image(stamp, image)
+        if out is None or out.base_in_map is None:
+            return
+        if out.fate == "applied" or (waypoint and not scn.uses_markers):
+            self.marker_vs_amcl.append(float(np.hypot(*(out.estimate_before[:2] - out.base_in_map[:2]))))
+        if out.fate != "applied":
+            return
+        if scn.misplaced_marker in out.marker_ids:
+            self.misplaced_applied += 1
+        if self.kidnap_t is not None and self.first_fix_after_kidnap is None:
+            self.first_fix_after_kidnap = stamp
+        self.fixes.append(out.base_in_map)
+        self.fixed_since_sample = True
+        now = loc.base_in_map()
+        sim.set_estimate(now)
+        if float(np.hypot(*(now[:2] - out.estimate_before[:2]))) > REPLAN_JUMP:
+            # The estimate moved far (a kidnap recovered): re-plan from it, as /robot_cedri would.
+            sim.set_route(self.world.waypoints.plan(now[:2], self.nodes[-1]))
+
+    def results(self, world) -> tuple[dict, dict]:
+        spec, scn, sim, loc = self.spec, self.spec.scenario, self.sim, self.loc
+        s = self.samples
+        t = np.asarray(s["t"])
+        est_arr = np.asarray(s["est"]).reshape(-1, 3)
+        gt_arr = np.asarray(s["gt"]).reshape(-1, 3)
+        fixed = np.asarray(s["fixed"], bool)
+        if scn.init == "tracking":
+            start_idx = 0 if len(t) else None
+        else:
+            start_idx = first_converged(np.asarray(s["cov"]).reshape(-1, 3, 3), fixed if scn.uses_markers else None)
+        record = {"scenario": scn.name, "route": spec.route, "seed": spec.seed, "drive": spec.drive,
+                  "map": "gt" if spec.map_path is None else spec.map_path,
+                  **run_metrics(t, est_arr, gt_arr, start_idx, np.asarray(s["distance"]))}
+        goal = world.waypoints.poses[world.waypoints.index(self.nodes[-1]), :2]
+        summary = loc.marker_localizer.rejection_summary()
+        rejections = {k: int(v) for k, v in summary.items() if k != "accepted"}
+        rejections.update({k: int(loc.corrector.held[k]) for k in ("flagged", "inconsistent")})
+        status = loc.status()
+        applied = status.fixes_applied if scn.uses_markers else 0
+        err = np.hypot(*(est_arr[:, :2] - gt_arr[:, :2]).T) if len(t) else np.zeros(0)
+        mva = self.marker_vs_amcl
+        record.update({
+            "goal_reached": bool(sim.goal_reached and np.hypot(*(self.gt_now[:2] - goal)) < GOAL_TOLERANCE),
             "duration_s": float(sim.time),
-            "path_length_m": float(travelled),
-            "route_length_m": float(route_length),
+            "path_length_m": float(self.travelled),
+            "route_length_m": float(self.route_length),
             "collision": bool(sim.collision_ticks > 0),
             "min_clearance_m": float(sim.min_clearance),
+            "laser_updates": int(status.laser_updates),
+            "fixes_applied": int(applied),
             "corrections_accepted": int(applied),
             "corrections_rejected": int(sum(rejections.values())),
             "markers_accepted": int(summary["accepted"]),
             "rejections": rejections,
-            "marker_vs_amcl_err_mean_m": float(np.mean(marker_vs_amcl)) if marker_vs_amcl else None,
-            "marker_vs_amcl_err_max_m": float(np.max(marker_vs_amcl)) if marker_vs_amcl else None,
-        }
-    )
-    if scn.misplaced_marker is not None:
-        record["misplaced_marker"] = scn.misplaced_marker
-        record["misplaced_marker_flagged"] = bool(corrector.monitor.is_flagged(scn.misplaced_marker))
-        record["misplaced_marker_fixes_applied"] = int(misplaced_applied)
-    if scn.kidnap:
-        record.update(_kidnap_metrics(t, err, kidnap_t, first_fix_after_kidnap))
-    traces = {"t": t, "est": est_arr, "gt": gt_arr, "distance": dist, "fixes": np.asarray(fixes).reshape(-1, 3),
-              "teleport": teleport}
-    return record, traces
+            "marker_vs_amcl_err_mean_m": float(np.mean(mva)) if mva else None,
+            "marker_vs_amcl_err_max_m": float(np.max(mva)) if mva else None,
+        })
+        if scn.misplaced_marker is not None:
+            record["misplaced_marker"] = scn.misplaced_marker
+            record["misplaced_marker_flagged"] = bool(loc.corrector.monitor.is_flagged(scn.misplaced_marker))
+            record["misplaced_marker_fixes_applied"] = int(self.misplaced_applied)
+        if scn.kidnap:
+            record.update(_kidnap_metrics(t, err, self.kidnap_t, self.first_fix_after_kidnap))
+        traces = {"t": t, "est": est_arr, "gt": gt_arr, "distance": np.asarray(s["distance"]),
+                  "fixes": np.asarray(self.fixes).reshape(-1, 3), "teleport": self.teleport}
+        return record, traces
 
 
 def _kidnap_metrics(t, err, kidnap_t, first_fix_t) -> dict:

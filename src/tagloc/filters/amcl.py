@@ -316,16 +316,23 @@ class Amcl:
         self._force = True
 
     # -- the steps -----------------------------------------------------------------------
-    def advance(self, odom_pose) -> None:
-        """Move the particles to ``odom_pose`` (3,) with the motion model alone, without a scan.
+    @property
+    def odom_ref(self) -> np.ndarray | None:
+        """base_link in odom (3,) at the particles' instant (the last weighed scan), or None.
 
-        Used before a marker correction, so that the fix and the particles refer to the same
-        instant. Before the first scan it only anchors the odometry.
+        ROS's ``pf_odom_pose_``: it moves only when a scan is weighed, or by :meth:`anchor`.
         """
-        odom = _finite_pose(odom_pose, "odom_pose")
-        if self._odom_ref is not None:
-            self.predict(self._odom_ref, odom)
-        self._odom_ref = odom
+        return None if self._odom_ref is None else self._odom_ref.copy()
+
+    def anchor(self, odom_pose) -> None:
+        """Declare that the particles stand at ``odom_pose`` (3,) (base_link in odom) and force an update.
+
+        After :meth:`reset` at a pose known at some odometry instant (``/initialpose``, a marker
+        reset), the next scan moves the particles from there by the motion model and is always
+        weighed, as the first scan after ``/initialpose`` is in ROS.
+        """
+        self._odom_ref = _finite_pose(odom_pose, "odom_pose")
+        self._force = True
 
     def predict(self, odom_prev, odom_now) -> None:
         """Move every particle by one sampled step of the odometry motion model.

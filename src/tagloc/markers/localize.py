@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tagloc.config import check_range
+from tagloc.errors import InputError
 from tagloc.geometry import wrap_angle
 from tagloc.markers.camera import CameraModel
 from tagloc.markers.database import Marker, MarkerDatabase
@@ -105,6 +106,7 @@ class MarkerLocalizerConfig:
 class MarkerObservation:
     """One detected marker after solving and gating.
 
+    ``detection`` is None for a pose solved elsewhere (:meth:`MarkerLocalizer.observe_pose`).
     ``base_in_map`` (3,) and ``cov`` (3, 3) are set for an accepted marker; ``marker_in_camera``
     (4, 4) whenever a pose could be solved; ``ippe`` (both IPPE solutions) with the ``ippe``
     solver. ``reason`` is "" for an accepted marker, else one of
@@ -112,7 +114,7 @@ class MarkerObservation:
     NaN when not computed.
     """
 
-    detection: Detection
+    detection: Detection | None
     marker: Marker | None
     accepted: bool
     reason: str
@@ -270,15 +272,41 @@ class MarkerLocalizer:
         cov = self.covariance(distance, height, angle, error, det.side_px)
         return MarkerObservation(det, marker, True, "", base_in_map=base_in_map, cov=cov, **common)
 
-    # ------------------------------------------------------------ several
-    def observe(self, detections) -> tuple[list[MarkerObservation], MarkerFix | None]:
-        """Gate all detections of one image and combine the accepted ones; updates the counters."""
-        obs = [self.observe_one(d) for d in detections]
-        for o in obs:
+    def observe_pose(self, marker_id: int, marker_in_camera) -> MarkerObservation:
+        """Gate one marker pose solved elsewhere (aruco_detect, ar_track_alvar); no counters.
+
+        ``marker_in_camera`` (4, 4) is the marker in the optical frame. With no corners, the
+        reprojection error counts as 0 and the marker's side in pixels is taken as
+        ``f · size / distance``; only the unknown-id and viewing-angle gates apply.
+        """
+        t = np.asarray(marker_in_camera, float)
+        if t.shape != (4, 4) or not np.isfinite(t).all():
+            raise InputError(f"marker {marker_id}: marker_in_camera must be a finite 4x4 transform")
+        marker = self.markers.get(int(marker_id))
+        if marker is None:
+            return MarkerObservation(None, None, False, "unknown_id", marker_in_camera=t)
+        distance, angle = viewing_geometry(t)
+        common = dict(marker_in_camera=t, distance=distance, viewing_angle=angle, reprojection_error=0.0)
+        if angle > self.config.max_viewing_angle:
+            return MarkerObservation(None, marker, False, "viewing_angle", **common)
+        base_in_map = se2_from_transform(base_from_marker(marker.marker_in_map(), t, self.camera_in_base))
+        side_px = 0.5 * (self.camera.fx + self.camera.fy) * marker.size / max(distance, 1e-6)
+        cov = self.covariance(distance, abs(t[2, 3]), angle, 0.0, side_px)
+        return MarkerObservation(None, marker, True, "", base_in_map=base_in_map, cov=cov, **common)
+
+    def count(self, observations) -> None:
+        """Add ``observations`` to the accepted and rejection counters."""
+        for o in observations:
             if o.accepted:
                 self.accepted += 1
             else:
                 self.rejections[o.reason] += 1
+
+    # ------------------------------------------------------------ several
+    def observe(self, detections) -> tuple[list[MarkerObservation], MarkerFix | None]:
+        """Gate all detections of one image and combine the accepted ones; updates the counters."""
+        obs = [self.observe_one(d) for d in detections]
+        self.count(obs)
         return obs, self.combine([o for o in obs if o.accepted])
 
     def combine(self, accepted: list[MarkerObservation]) -> MarkerFix | None:
@@ -294,7 +322,7 @@ class MarkerLocalizer:
         weights = [np.linalg.inv(o.cov - t) for o, t in zip(accepted, tilt, strict=True)]
         info = sum(weights)
         cov = np.linalg.inv(info) + sum(tilt) / len(tilt)
-        if self.config.solver == "planar":
+        if self.config.solver == "planar" and all(o.detection is not None for o in accepted):
             corners = np.concatenate([o.marker.corners_in_map() for o in accepted])
             pixels = np.concatenate([o.detection.corners for o in accepted])
             sol = solve_planar(self.camera, self.camera_in_base, corners, pixels, initial=closest.base_in_map)

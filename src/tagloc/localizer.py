@@ -1,0 +1,668 @@
+"""The online localizer: AMCL on a LiDAR map, corrected by ceiling-marker fixes, behind one event API.
+
+A ROS node, a recording replay and the simulator runner all drive the same object::
+
+    loc = Localizer(LocalizerConfig.from_yaml(path), grid, LaserSpec(angles, 0.06, 10.0), markers=db,
+                    camera=camera, camera_in_base=(0, 0, 0.3, 0, 0, 0), rng=np.random.default_rng(0))
+    loc.on_odom(t, base_in_odom)      # 50 Hz
+    loc.on_scan(t, ranges)            # ROS amcl's laserReceived: gated by update_min_d / update_min_a
+    loc.on_image(t, image)            # detect, solve, gate, screen, correct
+    base_in_map = compose(loc.odom_in_map(), base_in_odom)
+
+Timing (what ``experiments/runner.py`` used to handle by hand):
+
+- Odometry arrives through :meth:`Localizer.on_odom` and is kept for ``odom_history`` seconds. A
+  scan or frame is placed on it by interpolation at its stamp; one up to ``odom_tolerance`` newer
+  than the latest odometry is extrapolated at the last velocity. Older than the history, or newer
+  than the tolerance: the event is dropped and counted (``status().drops``). A scan may also bring
+  its own odometry (``base_in_odom=``), as CARMEN logs and the simulator do.
+- Stamps going backwards (odometry, scans, frames, each against its own stream) are dropped and
+  counted, never used.
+- The particles stand at one odometry instant, that of the last weighed scan (ROS
+  ``pf_odom_pose_``). A marker fix taken at another instant is carried to that instant along
+  the odometry before it is compared with or applied to the particles, so a camera frame never
+  moves the particles or the update gate. (The earlier runner advanced the filter by the motion
+  model on every frame with a fix: at 10 Hz the LiDAR then almost never passed the gate.)
+- After a reset (``set_pose``, a ``reset`` correction) the particles are anchored at the
+  odometry of the pose's instant and the next scan is always weighed, as after ``/initialpose``
+  in ROS.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import tempfile
+from collections import Counter, deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import numpy as np
+
+from tagloc.config import config_from_mapping
+from tagloc.correction.consistency import ConsistencyConfig
+from tagloc.correction.policies import PolicyConfig
+from tagloc.correction.triggers import CorrectorConfig, MarkerCorrector
+from tagloc.errors import ConfigError, FormatError, InputError
+from tagloc.filters.amcl import Amcl, AmclConfig, Estimate
+from tagloc.geometry import compose, inverse, relative, wrap_angle
+from tagloc.maps import OccupancyGrid
+from tagloc.markers.detection import DetectorConfig, MarkerDetector
+from tagloc.markers.localize import MarkerFix, MarkerLocalizer, MarkerLocalizerConfig, MarkerObservation
+from tagloc.yamlio import read_yaml
+
+#: What a frame's fix came to (:attr:`FixOutcome.fate`).
+FATES = ("applied", "not_triggered", "gated", "held", "skipped", "dropped")
+#: Format tag of :meth:`Localizer.save_state` files.
+STATE_FORMAT = "tagloc-localizer-state"
+
+
+@dataclass(frozen=True)
+class LaserSpec:
+    """The LiDAR as the filter needs it.
+
+    Parameters
+    ----------
+    angles : ndarray, shape (B,)
+        Bearing [rad] of each range, in the laser frame.
+    range_min, range_max : float
+        ``LaserScan.range_min`` / ``range_max`` [m].
+    laser_in_base : tuple of 3 float
+        Laser in base_link: x [m], y [m], yaw [rad].
+    """
+
+    angles: np.ndarray
+    range_min: float
+    range_max: float
+    laser_in_base: tuple = (0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        a = np.asarray(self.angles, float).ravel()
+        if a.size < 2 or not np.isfinite(a).all():
+            raise ConfigError(f"laser angles must be at least 2 finite values, got {a.size}")
+        if not (math.isfinite(self.range_max) and 0 <= self.range_min < self.range_max):
+            raise ConfigError(f"laser ranges must satisfy 0 <= range_min < range_max, got {self.range_min}, "
+                              f"{self.range_max}")
+        object.__setattr__(self, "angles", a)
+        object.__setattr__(self, "laser_in_base", tuple(float(v) for v in self.laser_in_base))
+
+
+@dataclass(frozen=True)
+class LocalizerConfig:
+    """Every parameter of the online localizer.
+
+    In YAML the ROS amcl parameters stand at the top level with their ROS names (an amcl
+    ``params.yaml`` is a valid file), beside ``odom_tolerance`` and ``odom_history`` and the
+    sections ``markers`` (:class:`~tagloc.markers.localize.MarkerLocalizerConfig`), ``detector``
+    (:class:`~tagloc.markers.detection.DetectorConfig`) and ``corrector``
+    (:class:`~tagloc.correction.triggers.CorrectorConfig`, with its own ``policy`` and
+    ``consistency`` sections). An unknown key is an error. ``tagloc dump-config`` writes the defaults.
+
+    Parameters
+    ----------
+    amcl, markers, detector, corrector
+        The components' configs.
+    odom_tolerance : float
+        How far [s] a scan or frame may be newer than the latest odometry (extrapolated).
+    odom_history : float
+        How long [s] odometry is kept for placing late frames.
+    """
+
+    amcl: AmclConfig = field(default_factory=AmclConfig)
+    markers: MarkerLocalizerConfig = field(default_factory=MarkerLocalizerConfig)
+    detector: DetectorConfig = field(default_factory=DetectorConfig)
+    corrector: CorrectorConfig = field(default_factory=CorrectorConfig)
+    odom_tolerance: float = 0.1
+    odom_history: float = 2.0
+
+    def __post_init__(self):
+        for name in ("odom_tolerance", "odom_history"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise ConfigError(f"{name}={value!r} must be a finite number >= 0")
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any], source: str = "localizer config") -> LocalizerConfig:
+        """Build from a mapping laid out as the YAML file (class docstring)."""
+        if not isinstance(values, Mapping):
+            raise ConfigError(f"{source}: expected a mapping of parameters, got {type(values).__name__}")
+        sections = {"markers": MarkerLocalizerConfig, "detector": DetectorConfig}
+        amcl_keys = {f.name for f in dataclasses.fields(AmclConfig)}
+        top = {f.name for f in dataclasses.fields(cls)} - {"amcl", *sections, "corrector"}
+        unknown = sorted(set(values) - amcl_keys - top - set(sections) - {"corrector"})
+        if unknown:
+            raise ConfigError(f"{source}: unknown parameter(s) {', '.join(map(str, unknown))}")
+        kwargs: dict[str, Any] = {
+            "amcl": config_from_mapping(AmclConfig, {k: v for k, v in values.items() if k in amcl_keys}, source)
+        }
+        for name, kind in sections.items():
+            kwargs[name] = config_from_mapping(kind, values.get(name) or {}, f"{source}: {name}")
+        kwargs["corrector"] = _corrector_from_mapping(values.get("corrector") or {}, f"{source}: corrector")
+        for name in top:
+            if name in values:
+                value = values[name]
+                if isinstance(value, bool) or not isinstance(value, (int, float)):
+                    raise ConfigError(f"{source}: parameter {name}={value!r} is not a float")
+                kwargs[name] = float(value)
+        return cls(**kwargs)
+
+    @classmethod
+    def from_yaml(cls, path) -> LocalizerConfig:
+        """Load a YAML file (ConfigError naming the file for a bad one)."""
+        return cls.from_mapping(read_yaml(path, "localizer config") or {}, str(path))
+
+    def to_mapping(self) -> dict:
+        """The YAML layout of this config (``from_mapping(to_mapping())`` gives it back)."""
+        c = self.corrector
+        corrector = {k: v for k, v in dataclasses.asdict(c).items() if k not in ("policy", "consistency")}
+        corrector["policy"] = dataclasses.asdict(c.policy)
+        corrector["consistency"] = dataclasses.asdict(c.consistency)
+        return {
+            **dataclasses.asdict(self.amcl),
+            "odom_tolerance": self.odom_tolerance,
+            "odom_history": self.odom_history,
+            "markers": dataclasses.asdict(self.markers),
+            "detector": dataclasses.asdict(self.detector),
+            "corrector": corrector,
+        }
+
+
+def _corrector_from_mapping(values, source: str) -> CorrectorConfig:
+    if not isinstance(values, Mapping):
+        raise ConfigError(f"{source}: expected a mapping of parameters, got {type(values).__name__}")
+    flat = {k: v for k, v in values.items() if k not in ("policy", "consistency")}
+    policy = config_from_mapping(PolicyConfig, values.get("policy") or {}, f"{source}: policy")
+    consistency = config_from_mapping(ConsistencyConfig, values.get("consistency") or {}, f"{source}: consistency")
+    base = config_from_mapping(CorrectorConfig, flat, source)
+    return dataclasses.replace(base, policy=policy, consistency=consistency)
+
+
+@dataclass(frozen=True)
+class FixOutcome:
+    """What one camera frame (or one set of external detections) came to.
+
+    Attributes
+    ----------
+    stamp : float
+        The frame's stamp [s].
+    fate : str
+        One of :data:`FATES`: ``applied`` (the policy corrected the filter), ``not_triggered`` (a
+        fix, but no correction was due), ``gated`` (no marker passed the gates), ``held`` (held
+        back by the consistency check), ``skipped`` (the policy declined it), ``dropped`` (no
+        odometry for its stamp, or out of order).
+    reason : str
+        Why, for ``gated`` (the rejection reasons), ``held``, ``skipped`` and ``dropped``; the
+        policy's action (``reset``, ``fuse``, ``inject``) for ``applied``.
+    marker_ids : tuple of int
+        Markers of the fix (accepted markers for ``gated``/``held``: empty).
+    base_in_map : ndarray, shape (3,) or None
+        The fix at the frame's instant [m, m, rad], when there was one.
+    estimate_before : ndarray, shape (3,) or None
+        The localizer's pose at the frame's instant before any correction.
+    """
+
+    stamp: float
+    fate: str
+    reason: str = ""
+    marker_ids: tuple[int, ...] = ()
+    base_in_map: np.ndarray | None = None
+    estimate_before: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class LocalizerStatus:
+    """A small record of the localizer's state and counters (see :meth:`Localizer.status`)."""
+
+    converged: bool
+    clusters: int
+    laser_scans: int
+    laser_updates: int
+    frames: int
+    fixes: dict
+    drops: dict
+    last_fix: FixOutcome | None
+
+    @property
+    def fixes_applied(self) -> int:
+        return int(self.fixes.get("applied", 0))
+
+
+class _OdomHistory:
+    """base_link in odom over time, for placing scans and frames at their stamps."""
+
+    def __init__(self, horizon: float, tolerance: float):
+        self.horizon = horizon
+        self.tolerance = tolerance
+        self._t: deque[float] = deque()
+        self._p: deque[np.ndarray] = deque()
+
+    @property
+    def latest(self) -> np.ndarray | None:
+        return self._p[-1] if self._p else None
+
+    @property
+    def latest_stamp(self) -> float | None:
+        return self._t[-1] if self._t else None
+
+    def add(self, stamp: float, pose: np.ndarray) -> None:
+        self._t.append(stamp)
+        self._p.append(pose)
+        while len(self._t) > 2 and self._t[1] < stamp - self.horizon:
+            self._t.popleft()
+            self._p.popleft()
+
+    def at(self, stamp: float) -> np.ndarray | str:
+        """The pose at ``stamp`` (3,), or the drop reason ``no_odom`` / ``stale``."""
+        if not self._t:
+            return "no_odom"
+        t, p = self._t, self._p
+        if stamp >= t[-1]:
+            if stamp - t[-1] > self.tolerance:
+                return "no_odom"
+            if len(t) < 2 or t[-1] <= t[-2] or stamp == t[-1]:
+                return p[-1].copy()
+            return _interpolate(p[-2], p[-1], (stamp - t[-2]) / (t[-1] - t[-2]))
+        if stamp < t[0]:
+            return "stale"
+        k = int(np.searchsorted(np.fromiter(t, float, len(t)), stamp, side="right"))
+        t0, t1 = t[k - 1], t[k]
+        return _interpolate(p[k - 1], p[k], 0.0 if t1 <= t0 else (stamp - t0) / (t1 - t0))
+
+
+def _interpolate(a: np.ndarray, b: np.ndarray, s: float) -> np.ndarray:
+    """Pose between a (s = 0) and b (s = 1), yaw along the shorter way; s > 1 extrapolates."""
+    d = b - a
+    d[2] = wrap_angle(d[2])
+    out = a + s * d
+    out[2] = wrap_angle(out[2])
+    return out
+
+
+def _carry(pose, cov, delta) -> tuple[np.ndarray, np.ndarray]:
+    """``pose ∘ delta`` (3,) and its covariance: the yaw error swings the position by the lever arm."""
+    moved = compose(pose, delta)
+    jac = np.eye(3)
+    jac[0, 2] = -(moved[1] - pose[1])
+    jac[1, 2] = moved[0] - pose[0]
+    return moved, jac @ np.asarray(cov, float) @ jac.T
+
+
+def _check_pose(pose, name: str) -> np.ndarray:
+    p = np.asarray(pose, dtype=np.float64)
+    if p.shape != (3,) or not np.isfinite(p).all():
+        raise InputError(f"{name} must be 3 finite values (x, y, yaw), got {np.asarray(pose).tolist()!r}")
+    return p
+
+
+def _check_stamp(stamp, name: str) -> float:
+    t = float(stamp)
+    if not math.isfinite(t):
+        raise InputError(f"{name} stamp must be finite, got {stamp!r}")
+    return t
+
+
+class Localizer:
+    """AMCL plus marker fixes, driven by events (module docstring).
+
+    Parameters
+    ----------
+    config : LocalizerConfig
+    grid : OccupancyGrid
+        The map.
+    laser : LaserSpec
+    markers : MarkerDatabase, optional
+        The markers' global poses; without it (or without ``camera``) the localizer is AMCL alone
+        and :meth:`on_image` / :meth:`on_fix` raise ConfigError.
+    camera : CameraModel, optional
+        Intrinsics of the upward camera.
+    camera_in_base : array_like, shape (6,) or (4, 4), optional
+        Optical frame in base_link (x, y, z [m], roll, pitch, yaw [rad], or a 4×4 transform).
+    rng : numpy.random.Generator
+        The only source of randomness (filter and corrections).
+    """
+
+    def __init__(self, config: LocalizerConfig, grid: OccupancyGrid, laser: LaserSpec, *, markers=None,
+                 camera=None, camera_in_base=None, rng: np.random.Generator):
+        if not isinstance(config, LocalizerConfig):
+            raise ConfigError(f"config must be a LocalizerConfig, got {type(config).__name__}")
+        if not isinstance(laser, LaserSpec):
+            raise ConfigError(f"laser must be a LaserSpec, got {type(laser).__name__}")
+        self.config = config
+        self.laser = laser
+        self.rng = rng
+        self._amcl = self._make_filter(grid)
+        self._odom = _OdomHistory(config.odom_history, config.odom_tolerance)
+        self._markers: MarkerLocalizer | None = None
+        self._detector: MarkerDetector | None = None
+        if markers is not None and camera is not None:
+            if camera_in_base is None:
+                raise ConfigError("markers and camera given without camera_in_base")
+            self._markers = MarkerLocalizer(config.markers, camera, camera_in_base, markers)
+        self._corrector = MarkerCorrector(config.corrector, rng)
+        self._last_scan_stamp = -math.inf
+        self._last_frame_stamp = -math.inf
+        self._weighed_scan: np.ndarray | None = None
+        self._scans = 0
+        self._updates = 0
+        self._frames = 0
+        self._fates: Counter[str] = Counter()
+        self._drops: Counter[str] = Counter()
+        self._last_fix: FixOutcome | None = None
+        self._stamp = math.nan
+        self._publish()
+
+    def _make_filter(self, grid) -> Amcl:
+        lz = self.laser
+        return Amcl(self.config.amcl, grid, lz.angles, lz.laser_in_base, rng=self.rng, range_min=lz.range_min,
+                    range_max=lz.range_max)
+
+    # -- what a node publishes -----------------------------------------------------------
+    @property
+    def particles(self) -> np.ndarray:
+        """(N, 3) particles: base_link in map, x [m], y [m], yaw [rad]."""
+        return self._amcl.particles
+
+    @property
+    def weights(self) -> np.ndarray:
+        """(N,) normalised weights."""
+        return self._amcl.weights
+
+    @property
+    def grid(self) -> OccupancyGrid:
+        return self._amcl.grid
+
+    def estimate(self) -> Estimate:
+        """The filter's estimate at its instant (:attr:`stamp`): the heaviest cluster's pose, ROS's covariance."""
+        return self._amcl.estimate()
+
+    @property
+    def stamp(self) -> float:
+        """Stamp [s] of the particles' instant (the last weighed scan or reset); NaN before any."""
+        return self._stamp
+
+    def odom_in_map(self) -> np.ndarray:
+        """odom in map (3,): the transform a node publishes as map→odom."""
+        return self._odom_in_map.copy()
+
+    def base_in_map(self, base_in_odom=None) -> np.ndarray:
+        """base_link in map through map→odom→base_link, at ``base_in_odom`` (default: the latest odometry)."""
+        odom = self._odom.latest if base_in_odom is None else _check_pose(base_in_odom, "base_in_odom")
+        return compose(self._odom_in_map, np.zeros(3) if odom is None else odom)
+
+    def status(self) -> LocalizerStatus:
+        est = self._amcl.estimate()
+        return LocalizerStatus(
+            converged=bool(self._amcl.converged), clusters=int(est.n_clusters), laser_scans=self._scans,
+            laser_updates=self._updates, frames=self._frames, fixes=dict(self._fates), drops=dict(self._drops),
+            last_fix=self._last_fix)
+
+    @property
+    def marker_localizer(self) -> MarkerLocalizer | None:
+        """The marker solver and its rejection counters (None without markers)."""
+        return self._markers
+
+    @property
+    def corrector(self) -> MarkerCorrector:
+        """Trigger, policy and consistency monitor (``corrector.monitor.flagged``)."""
+        return self._corrector
+
+    def _publish(self) -> None:
+        ref = self._amcl.odom_ref
+        if ref is None:
+            ref = self._odom.latest if self._odom.latest is not None else np.zeros(3)
+        self._odom_in_map = compose(self._amcl.estimate().pose, inverse(ref))
+
+    # -- events --------------------------------------------------------------------------
+    def on_odom(self, stamp: float, base_in_odom) -> None:
+        """Odometry: base_link in odom (3,) at ``stamp`` [s]. An older stamp than the last is dropped."""
+        t = _check_stamp(stamp, "odometry")
+        pose = _check_pose(base_in_odom, "base_in_odom")
+        last = self._odom.latest_stamp
+        if last is not None and t < last:
+            self._drops["odom_backwards"] += 1
+            return
+        self._odom.add(t, pose)
+
+    def on_scan(self, stamp: float, ranges, base_in_odom=None) -> bool:
+        """One LiDAR scan (B,) [m]; True when the filter updated (ROS ``laserReceived``'s gates).
+
+        ``base_in_odom`` (3,) is the odometry at the scan's stamp when the caller has it; else it
+        is interpolated from :meth:`on_odom`'s history. A scan with the wrong number of ranges is
+        an InputError; one out of order or without odometry is dropped and counted.
+        """
+        t = _check_stamp(stamp, "scan")
+        r = np.asarray(ranges, dtype=np.float64)
+        if r.shape != self.laser.angles.shape:
+            raise InputError(f"scan has {r.size} ranges, the laser has {self.laser.angles.size}")
+        if t < self._last_scan_stamp:
+            self._drops["scan_backwards"] += 1
+            return False
+        odom = self._odom.at(t) if base_in_odom is None else _check_pose(base_in_odom, "base_in_odom")
+        if isinstance(odom, str):
+            self._drops[f"scan_{odom}"] += 1
+            return False
+        self._last_scan_stamp = t
+        self._scans += 1
+        if not self._amcl.update(odom, r):
+            return False
+        self._updates += 1
+        self._weighed_scan = r
+        self._stamp = t
+        self._publish()
+        return True
+
+    def on_image(self, stamp: float, image) -> FixOutcome | None:
+        """Detect the markers in one camera image and correct as the trigger and policy say.
+
+        Returns None when no marker was detected; else the frame's :class:`FixOutcome`.
+        """
+        self._require_markers()
+        if self._detector is None:
+            self._detector = MarkerDetector(self.config.detector, self._markers.camera)
+        detections = self._detector.detect(image, "camera frame")
+        if not detections:
+            self._frames += 1
+            self._corrector.on_frame(self._amcl, None)
+            return None
+        return self._observe(stamp, [self._markers.observe_one(d) for d in detections])
+
+    def on_fix(self, stamp: float, poses: Iterable) -> FixOutcome | None:
+        """Detections made elsewhere: ``(marker_id, marker_in_camera (4, 4))`` pairs, optical frame.
+
+        This is how aruco_detect's FiducialTransformArray or ar_track_alvar's markers come in.
+        """
+        self._require_markers()
+        obs = [self._markers.observe_pose(int(i), t) for i, t in poses]
+        if not obs:
+            return None
+        return self._observe(stamp, obs)
+
+    def _require_markers(self) -> None:
+        if self._markers is None:
+            raise ConfigError("this localizer has no markers: give markers, camera and camera_in_base")
+
+    def _outcome(self, outcome: FixOutcome) -> FixOutcome:
+        self._fates[outcome.fate] += 1
+        self._last_fix = outcome
+        return outcome
+
+    def _observe(self, stamp, observations: list[MarkerObservation]) -> FixOutcome:
+        t = _check_stamp(stamp, "frame")
+        self._markers.count(observations)
+        self._frames += 1
+        if t < self._last_frame_stamp:
+            self._corrector.on_frame(self._amcl, None)
+            return self._outcome(FixOutcome(t, "dropped", "frame_backwards"))
+        odom_f = self._odom.at(t)
+        if isinstance(odom_f, str):
+            self._corrector.on_frame(self._amcl, None)
+            return self._outcome(FixOutcome(t, "dropped", odom_f))
+        self._last_frame_stamp = t
+        accepted = [o for o in observations if o.accepted]
+        before = self.base_in_map(odom_f)
+        if not accepted:
+            reasons = ",".join(sorted({o.reason for o in observations}))
+            self._corrector.on_frame(self._amcl, None)
+            return self._outcome(FixOutcome(t, "gated", reasons, estimate_before=before))
+        if self._amcl.odom_ref is None:
+            self._amcl.anchor(odom_f)
+        ref = self._amcl.odom_ref
+        delta = relative(odom_f, ref)
+        kept = accepted
+        if self.config.corrector.screen and self._corrector.wants_fix():
+            held_before = Counter(self._corrector.held)
+            moved = []
+            for o in accepted:
+                pose, cov = _carry(o.base_in_map, o.cov, delta)
+                moved.append(dataclasses.replace(o, base_in_map=pose, cov=cov))
+            scan_fit = None
+            if self._weighed_scan is not None:
+                scan = self._weighed_scan
+                scan_fit = lambda poses: self._amcl.scan_likelihood(poses, scan)  # noqa: E731
+            keep = {id(o) for o in self._corrector.screen(self._amcl, moved, scan_fit)}
+            kept = [o for o, m in zip(accepted, moved, strict=True) if id(m) in keep]
+            if not kept:
+                reason = ",".join(sorted(self._corrector.held - held_before))
+                self._corrector.on_frame(self._amcl, None)
+                return self._outcome(FixOutcome(t, "held", reason, estimate_before=before))
+        fix = self._markers.combine(kept)
+        pose_ref, cov_ref = _carry(fix.base_in_map, fix.cov, delta)
+        event = self._corrector.on_frame(self._amcl, MarkerFix(pose_ref, cov_ref, fix.marker_ids))
+        common = dict(marker_ids=tuple(fix.marker_ids), base_in_map=np.asarray(fix.base_in_map, float),
+                      estimate_before=before)
+        if event.action == "none":
+            return self._outcome(FixOutcome(t, "not_triggered", **common))
+        if event.action == "suspect":
+            return self._outcome(FixOutcome(t, "held", "flagged", **common))
+        if event.action == "skipped":
+            return self._outcome(FixOutcome(t, "skipped", "likelihood_collapsed", **common))
+        if self._amcl.odom_ref is None:
+            self._amcl.anchor(ref)
+        self._publish()
+        return self._outcome(FixOutcome(t, "applied", event.action, **common))
+
+    # -- commands ------------------------------------------------------------------------
+    def on_navigation_start(self) -> None:
+        """Navigation began (trigger ``start+waypoint``: the first fix that arrives corrects)."""
+        self._corrector.on_navigation_start()
+
+    def on_waypoint(self) -> None:
+        """A waypoint was reached (trigger ``start+waypoint``: the next frame's fix corrects)."""
+        self._corrector.on_waypoint()
+
+    def request_correction(self) -> None:
+        """``/navigation_request`` (trigger ``request``): the next fix that arrives corrects."""
+        self._corrector.request()
+
+    def set_pose(self, pose, cov, stamp: float | None = None) -> None:
+        """Re-draw the particles from N(pose, cov) (ROS ``/initialpose``).
+
+        ``pose`` (3,) is base_link in map at ``stamp`` (default: the latest odometry); the
+        particles are anchored at the odometry of that instant and the next scan is weighed.
+        """
+        odom = self._odom.latest if stamp is None else self._odom.at(_check_stamp(stamp, "pose"))
+        if isinstance(odom, str):
+            raise InputError(f"set_pose: no odometry at stamp {stamp} ({odom})")
+        self._amcl.reset(_check_pose(pose, "pose"), cov)
+        if odom is not None:
+            self._amcl.anchor(odom)
+        self._stamp = self._odom.latest_stamp if stamp is None else float(stamp)
+        self._publish()
+
+    def global_localization(self) -> None:
+        """Spread the particles uniformly over the free space (ROS ``global_localization``)."""
+        self._amcl.global_localization()
+        self._publish()
+
+    def request_nomotion_update(self) -> None:
+        """Weigh the next scan even without motion (ROS ``request_nomotion_update``)."""
+        self._amcl.force_update()
+
+    def set_map(self, grid: OccupancyGrid) -> None:
+        """Localize on a new map from now on; the particle set and its odometry instant carry over."""
+        old = self._amcl
+        new = self._make_filter(grid)
+        new.set_particles(old.particles, old.weights)
+        if old.odom_ref is not None:
+            new.anchor(old.odom_ref)
+        self._amcl = new
+        self._publish()
+
+    # -- persistence ---------------------------------------------------------------------
+    def save_state(self, path, particles: bool = False) -> None:
+        """Write the estimate and its covariance (and the particle set) to a JSON file, atomically.
+
+        ROS amcl keeps the last pose in ``~initial_pose_*`` for a restart; this is the same idea
+        as a file. The file is written beside ``path`` and renamed over it, so a crash mid-write
+        leaves the old file whole.
+        """
+        est = self._amcl.estimate()
+        state: dict[str, Any] = {"format": STATE_FORMAT, "version": 1, "stamp": _json_float(self._stamp),
+                                 "pose": est.pose.tolist(), "cov": est.cov.tolist()}
+        if particles:
+            state["particles"] = self._amcl.particles.tolist()
+            state["weights"] = self._amcl.weights.tolist()
+        write_atomic(path, json.dumps(state, indent=1) + "\n")
+
+    def load_state(self, path) -> None:
+        """Restore a :meth:`save_state` file: the particle set when it has one, else N(pose, cov).
+
+        A malformed file is a FormatError and changes nothing.
+        """
+        path = Path(path)
+        try:
+            state = json.loads(path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise FormatError(f"{path}: not a localizer state file ({exc})") from None
+        if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+            raise FormatError(f"{path}: not a localizer state file (no format: {STATE_FORMAT})")
+        try:
+            pose = _check_pose(state["pose"], "pose")
+            cov = np.asarray(state["cov"], float)
+            parts = None
+            if "particles" in state:
+                parts = (np.asarray(state["particles"], float), np.asarray(state["weights"], float))
+            if parts is not None:
+                self._amcl.set_particles(*parts)
+                odom = self._odom.latest
+                if odom is not None:
+                    self._amcl.anchor(odom)
+                self._publish()
+            else:
+                self.set_pose(pose, cov)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise FormatError(f"{path}: bad localizer state ({exc})") from None
+
+
+def preset_path(name: str) -> Path:
+    """The YAML file of a shipped localizer preset (``tagloc/data/localizer/<name>.yaml``)."""
+    from importlib import resources
+
+    folder = Path(str(resources.files("tagloc") / "data" / "localizer"))
+    path = folder / f"{name}.yaml"
+    if not path.is_file():
+        known = ", ".join(sorted(p.stem for p in folder.glob("*.yaml")))
+        raise ConfigError(f"unknown localizer preset {name!r} (known: {known})")
+    return path
+
+
+def _json_float(x: float):
+    return x if math.isfinite(x) else None
+
+
+def write_atomic(path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
