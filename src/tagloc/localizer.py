@@ -521,7 +521,7 @@ class Localizer:
             scan_fit = None
             if self._weighed_scan is not None:
                 scan = self._weighed_scan
-                scan_fit = lambda poses: self._amcl.scan_likelihood(poses, scan)  # noqa: E731
+                scan_fit = lambda poses: self._amcl.scan_log_likelihood(poses, scan)  # noqa: E731
             keep = {id(o) for o in self._corrector.screen(self._amcl, moved, scan_fit)}
             kept = [o for o, m in zip(accepted, moved, strict=True) if id(m) in keep]
             if not kept:

@@ -50,11 +50,11 @@ def test_misplaced_marker_is_held_and_flagged_when_the_lidar_backs_the_filter():
     wrong = TRUTH + [0.3, 0.0, math.radians(10.0)]
     good = TRUTH + [0.005, -0.005, 0.002]
     for _ in range(3):
-        kept = corr.screen(f, [observation(7, wrong), observation(3, good)], lambda p: f.scan_likelihood(p, scan))
+        kept = corr.screen(f, [observation(7, wrong), observation(3, good)], lambda p: f.scan_log_likelihood(p, scan))
         assert [o.marker.id for o in kept] == [3]
     assert corr.monitor.is_flagged(7) and not corr.monitor.is_flagged(3)
     assert corr.held["inconsistent"] == 3
-    assert corr.screen(f, [observation(7, wrong)], lambda p: f.scan_likelihood(p, scan)) == []
+    assert corr.screen(f, [observation(7, wrong)], lambda p: f.scan_log_likelihood(p, scan)) == []
     assert corr.held["flagged"] == 1
 
 
@@ -63,10 +63,10 @@ def test_kidnapped_filter_keeps_the_marker_because_the_lidar_backs_it():
     believed = TRUTH + [1.5, 0.8, 0.0]
     f = localized_filter(grid, believed, 3)
     scan = scan_at(grid, TRUTH)
-    likes = f.scan_likelihood(np.stack([believed, TRUTH]), scan)
+    likes = f.scan_log_likelihood(np.stack([believed, TRUTH]), scan)
     assert likes[1] > likes[0]
     corr = MarkerCorrector(CorrectorConfig(), np.random.default_rng(4))
-    kept = corr.screen(f, [observation(5, TRUTH)], lambda p: f.scan_likelihood(p, scan))
+    kept = corr.screen(f, [observation(5, TRUTH)], lambda p: f.scan_log_likelihood(p, scan))
     assert [o.marker.id for o in kept] == [5]
     assert not corr.monitor.records  # nothing counted against the marker
 
@@ -77,3 +77,47 @@ def test_without_lidar_a_disagreeing_marker_is_counted_and_kept():
     corr = MarkerCorrector(CorrectorConfig(), np.random.default_rng(6))
     kept = corr.screen(f, [observation(7, TRUTH + [0.5, 0.0, 0.0])])
     assert len(kept) == 1 and corr.monitor.records[7].disagreements == 1
+
+
+def test_likelihood_field_prob_compares_in_log_space():
+    """Issue 9: with likelihood_field_prob the products of many beams underflow to 0 at both poses, and a
+    linear comparison (0 >= 0.8 · 0) then accepts any marker; the log-likelihoods stay finite."""
+    grid = l_shaped_room()
+    world = grid.data.copy()
+    for a in np.radians(np.arange(-100.0, 100.1, 0.5)):  # people 0.6 m around the robot, not on the map
+        x, y = TRUTH[:2] + 0.6 * np.array([math.cos(TRUTH[2] + a), math.sin(TRUTH[2] + a)])
+        world[int((y + 0.05) / 0.05), int((x + 0.05) / 0.05)] = 100
+    scan = scan_at(OccupancyGrid(world, 0.05, grid.origin), TRUTH)
+    cfg = AmclConfig(min_particles=500, max_particles=500, laser_max_beams=BEAMS.size,
+                     laser_model_type="likelihood_field_prob", laser_likelihood_surface=True)
+    wrong = TRUTH + [0.3, 0.0, math.radians(10.0)]
+    f = Amcl(cfg, grid, BEAMS, rng=np.random.default_rng(7), range_max=10.0)
+    f.reset(TRUTH, np.diag([0.02**2, 0.02**2, 0.01**2]))
+    at_truth, at_wrong = f.scan_log_likelihood(np.stack([TRUTH, wrong]), scan)
+    assert np.isfinite([at_truth, at_wrong]).all()
+    assert math.exp(at_truth) == 0.0 and math.exp(at_wrong) == 0.0  # the linear likelihoods underflow
+    assert at_truth - at_wrong > 50.0
+    # the filter at the truth holds the misplaced marker back...
+    corr = MarkerCorrector(CorrectorConfig(), np.random.default_rng(8))
+    assert corr.screen(f, [observation(7, wrong)], lambda p: f.scan_log_likelihood(p, scan)) == []
+    assert corr.held["inconsistent"] == 1
+    # ...and a kidnapped filter (at the wrong pose) keeps the marker at the truth
+    g = Amcl(cfg, grid, BEAMS, rng=np.random.default_rng(9), range_max=10.0)
+    g.reset(wrong, np.diag([0.02**2, 0.02**2, 0.01**2]))
+    corr = MarkerCorrector(CorrectorConfig(), np.random.default_rng(10))
+    kept = corr.screen(g, [observation(5, TRUTH)], lambda p: g.scan_log_likelihood(p, scan))
+    assert [o.marker.id for o in kept] == [5] and not corr.monitor.records
+
+
+def test_scan_log_likelihood_is_the_log_of_the_weigh_factor():
+    grid = l_shaped_room()
+    poses = np.stack([TRUTH, TRUTH + [0.1, -0.05, 0.02], TRUTH + [0.4, 0.2, -0.1]])
+    scan = scan_at(grid, TRUTH)
+    for model in ("likelihood_field", "likelihood_field_prob", "beam"):
+        cfg = AmclConfig(min_particles=3, max_particles=3, laser_max_beams=60, laser_model_type=model)
+        f = Amcl(cfg, grid, BEAMS, rng=np.random.default_rng(1), range_max=10.0)
+        f.set_particles(poses, np.ones(3))
+        log_l = f.scan_log_likelihood(f.particles, scan)  # the stored poses: end points lie on cell edges
+        f.weigh(scan)  # uniform prior: the normalised weights are the likelihood ratios
+        np.testing.assert_allclose(f.weights, np.exp(log_l - log_l.max()) / np.exp(log_l - log_l.max()).sum(),
+                                   rtol=1e-9)

@@ -11,6 +11,7 @@ Every trigger works with every policy (:mod:`tagloc.correction.policies`).
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -110,18 +111,20 @@ class MarkerCorrector:
             self._start_pending = False
         return fire
 
-    def screen(self, filt, observations, scan_likelihood=None) -> list:
+    def screen(self, filt, observations, scan_log_likelihood=None) -> list:
         """The accepted observations of one frame that may correct ``filt``; runs the consistency check.
 
         Each accepted :class:`~tagloc.markers.localize.MarkerObservation` is checked on its own
         against the filter while the filter is well localized. A flagged marker is dropped. A
         marker that disagrees with the filter is weighed against it with the LiDAR when
-        ``scan_likelihood`` (callable: poses (K, 3) → likelihoods (K,) of the latest scan) is
-        given: if the scan fits the marker's pose at least ``lidar_support`` times as well as
-        the filter's estimate, the filter is the one that is wrong (a kidnapped robot) and the
-        marker is kept without counting against it; otherwise the disagreement is counted and
-        the marker is held back. Without ``scan_likelihood`` a disagreeing marker is counted
-        and kept.
+        ``scan_log_likelihood`` (callable: poses (K, 3) → log-likelihoods (K,) of the latest
+        scan, e.g. :meth:`Amcl.scan_log_likelihood <tagloc.filters.amcl.Amcl.scan_log_likelihood>`)
+        is given: if the scan fits the marker's pose at least ``lidar_support`` times as well
+        as the filter's estimate (``log at_marker ≥ log lidar_support + log at_estimate``, in
+        log space, where ``likelihood_field_prob``'s products would underflow), the filter is
+        the one that is wrong (a kidnapped robot) and the marker is kept without counting
+        against it; otherwise the disagreement is counted and the marker is held back. Without
+        ``scan_log_likelihood`` a disagreeing marker is counted and kept.
         """
         est = filt.estimate()
         kept = []
@@ -138,9 +141,9 @@ class MarkerCorrector:
             policy = self.config.policy
             cov = floored_cov(obs.cov, policy.min_std_xy, policy.min_std_yaw)
             agrees = self.monitor.agrees(obs.base_in_map, cov, est.pose, est.cov)
-            if not agrees and scan_likelihood is not None:
-                at_estimate, at_marker = scan_likelihood(np.stack([est.pose, obs.base_in_map]))
-                if at_marker >= self.config.lidar_support * at_estimate:
+            if not agrees and scan_log_likelihood is not None:
+                at_estimate, at_marker = scan_log_likelihood(np.stack([est.pose, obs.base_in_map]))
+                if at_marker >= math.log(self.config.lidar_support) + at_estimate:
                     kept.append(obs)
                     continue
                 self.monitor.record(marker_id, obs.base_in_map, est.pose, agrees)

@@ -381,18 +381,17 @@ class Amcl:
             self.n_effective = float(n)
         self._changed()
 
-    def scan_likelihood(self, poses, ranges) -> np.ndarray:
-        """The sensor model's likelihood (K,) of one scan at each of ``poses`` (K, 3) [base_link in map].
+    def scan_log_likelihood(self, poses, ranges) -> np.ndarray:
+        """The sensor model's log-likelihood (K,) of one scan at each of ``poses`` (K, 3) [base_link in map].
 
-        The factor :meth:`weigh` would multiply a particle's weight by; only ratios between
-        poses are meaningful. The particles are not touched.
+        The log of the factor :meth:`weigh` would multiply a particle's weight by (every beam:
+        no beam skipping); only differences between poses are meaningful. Finite even where the
+        linear likelihood underflows (``likelihood_field_prob``). The particles are not touched.
         """
         p = np.ascontiguousarray(np.asarray(poses, dtype=np.float64).reshape(-1, 3))
         if not np.isfinite(p).all():
             raise InputError("poses contain NaN or inf")
-        w = np.ones(len(p))
-        log_scale = self.model.weigh(p, len(p), w, ranges, False)
-        return w * math.exp(log_scale)
+        return self.model.log_likelihood(p, ranges)
 
     def resample(self) -> None:
         """KLD low-variance resampling with random injection (``pf_update_resample``).

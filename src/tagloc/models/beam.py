@@ -162,3 +162,9 @@ class BeamModel:
                     self.z_hit, self.inv_denom, self.blocked, self.clearance, self.frame, rmax / self.res, self.res,
                     dxs, dys, out, t, self._idx[:nb])
         return 0.0
+
+    def log_likelihood(self, poses, ranges) -> np.ndarray:
+        """``log(1 + Σ pz³)`` (K,) of one scan at each of ``poses`` (K, 3) [base_link in map]."""
+        w = np.ones(len(poses))
+        self.weigh(poses, len(poses), w, ranges)
+        return np.log(w)

@@ -145,6 +145,12 @@ class LikelihoodFieldModel(_FieldBase):
         _weigh_sum(particles, n, weights, ex, ey, self.table, self.outside, self.frame)
         return 0.0
 
+    def log_likelihood(self, poses, ranges) -> np.ndarray:
+        """``log(1 + Σ pz³)`` (K,) of one scan at each of ``poses`` (K, 3) [base_link in map]."""
+        w = np.ones(len(poses))
+        self.weigh(poses, len(poses), w, ranges)
+        return np.log(w)
+
 
 class LikelihoodFieldProbModel(_FieldBase):
     """ROS amcl ``likelihood_field_prob``: ``weight *= Π pz`` over the beams at
@@ -181,23 +187,30 @@ class LikelihoodFieldProbModel(_FieldBase):
         self.count = np.zeros(n_used, dtype=np.int64)
         self.last_skipped = 0
 
-    def weigh(self, particles, n, weights, ranges, converged=False):
-        """Multiply ``weights[:n]`` by ``Π pz / exp(m)``; returns ``m``, the largest log-likelihood."""
+    def _log_likelihoods(self, particles, n, ranges, skip):
+        """Σ log pz (n,) per particle, and the skipped-beam count (0 when no beam was skipped)."""
         ex, ey = self._endpoints(ranges)
         nb = ex.size
-        skip = self.do_beamskip and converged
         temp = self.temp[:, :nb] if skip else self.temp[:0, :nb]
         count = self.count[:nb]
         count[:] = 0
-        logp = self.logp[:n]
+        logp = self.logp[:n] if n <= self.logp.size else np.empty(n)
         _log_terms(particles, n, ex, ey, self.table, self.outside, self.near, self.frame, logp, temp, count)
-        self.last_skipped = 0
         if skip and nb:
             mask = count / n > self.threshold
             skipped = self.laser.max_beams - int(mask.sum())
             if skipped < self.laser.max_beams * self.error_threshold:
-                self.last_skipped = skipped
                 _masked_sums(temp, n, mask, logp)
+                return logp, skipped
+        return logp, 0
+
+    def weigh(self, particles, n, weights, ranges, converged=False):
+        """Multiply ``weights[:n]`` by ``Π pz / exp(m)``; returns ``m``, the largest log-likelihood."""
+        logp, self.last_skipped = self._log_likelihoods(particles, n, ranges, self.do_beamskip and converged)
         m = float(logp.max()) if n else 0.0
         weights[:n] *= np.exp(logp - m)
         return m
+
+    def log_likelihood(self, poses, ranges) -> np.ndarray:
+        """``Σ log pz`` (K,) of one scan at each of ``poses`` (K, 3), every beam (no skipping)."""
+        return self._log_likelihoods(poses, len(poses), ranges, False)[0].copy()
