@@ -129,7 +129,16 @@ def test_estimate_is_the_heaviest_cluster(room):
     est = f.estimate()
     assert est.n_clusters == 2 and est.weight == pytest.approx(0.7)
     np.testing.assert_allclose(est.pose, a.mean(axis=0), atol=1e-9)
-    np.testing.assert_allclose(est.cov, np.cov(a.T, bias=True), atol=1e-9)
+    np.testing.assert_allclose(est.cluster_cov, np.cov(a.T, bias=True), atol=1e-9)
+    # cov is the whole set's, as ROS publishes (amcl_node.cpp: set->cov): about the set's weighted mean
+    # (circular in yaw), with the yaw residuals wrapped
+    p = np.vstack([a, b])
+    mean_yaw = math.atan2(np.dot(w, np.sin(p[:, 2])), np.dot(w, np.cos(p[:, 2])))
+    e = np.column_stack([p[:, :2] - w @ p[:, :2], wrap_angle(p[:, 2] - mean_yaw)])
+    np.testing.assert_allclose(est.cov, (w[:, None] * e).T @ e, atol=1e-9)
+    # two clusters 3.6 m apart: the set's position spread is metres, the cluster's centimetres
+    assert np.sqrt(np.linalg.eigvalsh(est.cov[:2, :2]).max()) > 1.5
+    assert np.sqrt(np.linalg.eigvalsh(est.cluster_cov[:2, :2]).max()) < 0.07
 
 
 def test_global_localization_is_uniform_over_free_cells(room):

@@ -117,14 +117,18 @@ class AmclConfig:
 
 @dataclass(frozen=True, eq=False)
 class Estimate:
-    """A pose estimate: the heaviest cluster's weighted mean and covariance.
+    """A pose estimate as ROS amcl publishes it: the heaviest cluster's weighted mean, with the
+    covariance of the whole particle set (:mod:`tagloc.filters.clusters`).
 
     Attributes
     ----------
     pose : ndarray, shape (3,)
-        base_link in map: x [m], y [m], yaw [rad].
+        The heaviest cluster's mean, base_link in map: x [m], y [m], yaw [rad].
     cov : ndarray, shape (3, 3)
-        Covariance of (x, y, yaw) [m², m·rad, rad²].
+        Covariance of (x, y, yaw) [m², m·rad, rad²] of the whole weighted particle set, about
+        its own mean (ROS's ``amcl_pose`` covariance): large while several clusters remain.
+    cluster_cov : ndarray, shape (3, 3)
+        Covariance of the heaviest cluster alone, about ``pose``.
     weight : float
         Total weight of that cluster (0 … 1).
     n_clusters : int
@@ -133,6 +137,7 @@ class Estimate:
 
     pose: np.ndarray
     cov: np.ndarray
+    cluster_cov: np.ndarray
     weight: float = 1.0
     n_clusters: int = 1
 
@@ -421,14 +426,15 @@ class Amcl:
         self.converged = bool(all_near_mean(self._parts, self._w, self._n, 0.5))
 
     def estimate(self) -> Estimate:
-        """The heaviest cluster's mean and covariance (:mod:`tagloc.filters.clusters`)."""
+        """The heaviest cluster's mean, the whole set's covariance and the cluster's (:class:`Estimate`)."""
         if self._estimate is None:
             pose = np.zeros(3)
+            cluster_cov = np.zeros((3, 3))
             cov = np.zeros((3, 3))
             t = self._bins
             weight, k = cluster_stats(self._parts, self._w, self._n, t.keys, t.stamps, t.values, t.next_generation(),
-                                      *self._scratch, pose, cov)
-            self._estimate = Estimate(pose, cov, float(weight), int(k))
+                                      *self._scratch, pose, cluster_cov, cov)
+            self._estimate = Estimate(pose, cov, cluster_cov, float(weight), int(k))
         return self._estimate
 
     def bin_count(self) -> int:

@@ -1,14 +1,17 @@
-"""Pose estimate as in ROS amcl: the heaviest cluster of connected pose bins.
+"""Pose estimate as in ROS amcl: the heaviest cluster's mean, the whole set's covariance.
 
 ``pf_cluster_stats`` (``pf.c``) groups the occupied 0.5 m / 10° bins of the kd-tree into
-clusters of bins that touch (including diagonally: 26 neighbours); the node then publishes
-the weighted mean of the heaviest cluster. We do the same with the bin hash table of
-:mod:`tagloc.filters.kld`, yaw bins being cyclic.
+clusters of bins that touch (including diagonally: 26 neighbours); the node
+(``amcl_node.cpp``, ``laserReceived``) then publishes the weighted mean of the heaviest
+cluster with the covariance of the *whole* particle set (``set->cov``: "Report the overall
+filter covariance, rather than the covariance for the highest-weight cluster"); Nav2 does
+the same. We do the same with the bin hash table of :mod:`tagloc.filters.kld`, yaw bins
+being cyclic, and also return the heaviest cluster's own covariance.
 
-The mean yaw is the circular mean ``atan2(Σw sin θ, Σw cos θ)``. The covariance is the
-weighted covariance of (x, y, wrap(θ − mean)) within the cluster, with its cross terms; ROS
-sets the x–θ and y–θ terms to 0 and uses ``−2 ln R`` (R = mean resultant length) for θ–θ,
-which agrees to first order for concentrated clusters.
+Mean yaws are circular means ``atan2(Σw sin θ, Σw cos θ)``. A covariance is the weighted
+covariance of (x, y, wrap(θ − mean)) about that set's (or cluster's) own mean, with its
+cross terms; ROS sets the x–θ and y–θ terms to 0 and uses ``−2 ln R`` (R = mean resultant
+length) for θ–θ, which agrees to first order for concentrated sets.
 """
 
 from __future__ import annotations
@@ -30,14 +33,37 @@ def _cos_sin_small(d):
     return c, s
 
 
+@numba.njit(cache=True, inline="always")
+def _add_outer(cov, w, e0, e1, e2):
+    """``cov += w · e eᵀ`` on the upper triangle, for e = (e0, e1, e2) with e2 wrapped to [−π, π)."""
+    if e2 >= math.pi:
+        e2 -= 2.0 * math.pi
+    elif e2 < -math.pi:
+        e2 += 2.0 * math.pi
+    cov[0, 0] += w * e0 * e0
+    cov[0, 1] += w * e0 * e1
+    cov[0, 2] += w * e0 * e2
+    cov[1, 1] += w * e1 * e1
+    cov[1, 2] += w * e1 * e2
+    cov[2, 2] += w * e2 * e2
+
+
+@numba.njit(cache=True, inline="always")
+def _symmetrize(cov):
+    cov[1, 0] = cov[0, 1]
+    cov[2, 0] = cov[0, 2]
+    cov[2, 1] = cov[1, 2]
+
+
 @numba.njit(cache=True, nogil=True)
 def cluster_stats(particles, weights, n, keys, stamps, values, gen, pbin, bins, label, stack, bsum, out_pose,
-                  out_cov):
-    """Mean and covariance of the heaviest cluster of ``particles[:n]``.
+                  out_cov, out_set_cov):
+    """Mean and covariance of the heaviest cluster of ``particles[:n]``, and the covariance of all of them.
 
     Scratch arrays (length ≥ n): ``pbin`` (int64), ``bins`` (n, 3) int64, ``label``
     (int64), ``stack`` (int64), ``bsum`` (n, 5) float64. Writes ``out_pose`` (3,) and
-    ``out_cov`` (3, 3).
+    ``out_cov`` (3, 3) of the heaviest cluster and ``out_set_cov`` (3, 3) of the whole set
+    (about the set's own weighted mean).
 
     Per bin it sums w, w·x, w·y and w·(cos, sin) of the yaw offset from the bin's centre
     (a short series: no trigonometry per particle), then rotates the bin sums by the centre.
@@ -98,38 +124,36 @@ def cluster_stats(particles, weights, n, keys, stamps, values, gen, pbin, bins, 
     for c in range(n_clusters):
         if cw[c] > cw[best]:
             best = c
-    sw = sx = sy = sc = ss = 0.0
+    sw = sx = sy = sc = ss = 0.0  # the heaviest cluster
+    tw = tx = ty = tc = ts = 0.0  # the whole set
     for q in range(k):
+        centre = (bins[q, 2] + 0.5) * BIN_YAW - math.pi
+        cc, cs = math.cos(centre), math.sin(centre)
+        qc = cc * bsum[q, 3] - cs * bsum[q, 4]
+        qs = cs * bsum[q, 3] + cc * bsum[q, 4]
+        tw += bsum[q, 0]
+        tx += bsum[q, 1]
+        ty += bsum[q, 2]
+        tc += qc
+        ts += qs
         if label[q] == best:
-            centre = (bins[q, 2] + 0.5) * BIN_YAW - math.pi
-            cc, cs = math.cos(centre), math.sin(centre)
             sw += bsum[q, 0]
             sx += bsum[q, 1]
             sy += bsum[q, 2]
-            sc += cc * bsum[q, 3] - cs * bsum[q, 4]
-            ss += cs * bsum[q, 3] + cc * bsum[q, 4]
+            sc += qc
+            ss += qs
     mx, my, mt = sx / sw, sy / sw, math.atan2(ss, sc)
+    ax, ay, at = tx / tw, ty / tw, math.atan2(ts, tc)
     out_pose[0], out_pose[1], out_pose[2] = mx, my, mt
     out_cov[:, :] = 0.0
+    out_set_cov[:, :] = 0.0
     for i in range(n):
+        x, y, th = particles[i, 0], particles[i, 1], particles[i, 2]
+        _add_outer(out_set_cov, weights[i] / tw, x - ax, y - ay, th - at)
         if label[pbin[i]] == best:
-            w = weights[i] / sw
-            e0 = particles[i, 0] - mx
-            e1 = particles[i, 1] - my
-            e2 = particles[i, 2] - mt
-            if e2 >= math.pi:
-                e2 -= 2.0 * math.pi
-            elif e2 < -math.pi:
-                e2 += 2.0 * math.pi
-            out_cov[0, 0] += w * e0 * e0
-            out_cov[0, 1] += w * e0 * e1
-            out_cov[0, 2] += w * e0 * e2
-            out_cov[1, 1] += w * e1 * e1
-            out_cov[1, 2] += w * e1 * e2
-            out_cov[2, 2] += w * e2 * e2
-    out_cov[1, 0] = out_cov[0, 1]
-    out_cov[2, 0] = out_cov[0, 2]
-    out_cov[2, 1] = out_cov[1, 2]
+            _add_outer(out_cov, weights[i] / sw, x - mx, y - my, th - mt)
+    _symmetrize(out_cov)
+    _symmetrize(out_set_cov)
     return cw[best], n_clusters
 
 
