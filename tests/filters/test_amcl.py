@@ -208,3 +208,28 @@ def test_omni_corrected_turn_probe_through_the_public_api(room):
     yaw = wrap_angle(f.particles[:, 2] - TRUTH[2] - 0.8)
     assert np.std(yaw) == pytest.approx(math.sqrt(0.2) * 0.8, rel=5.0 / math.sqrt(2 * n))  # 5 standard errors
     np.testing.assert_allclose(f.particles[:, :2] - TRUTH[:2], 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("restart", ["reset", "global_localization"])
+def test_restart_zeroes_the_resample_count_and_converged_like_pf_init(room, restart):
+    f = make(room, resample_interval=2, max_particles=500, min_particles=500)
+    tight = np.diag([0.01**2, 0.01**2, 0.01**2])
+    f.reset(TRUTH, tight)
+    assert not f.converged  # pf_init_converged: not converged until a resample says so, however tight
+    scan = scan_at(room, TRUTH)
+    f.update([0, 0, 0], scan)  # update 1 of 2: weighed only
+    f.force_update()
+    f.update([0, 0, 0], scan)  # update 2 of 2: resampled
+    assert np.ptp(f.weights) == 0 and f.converged
+    f.force_update()
+    f.update([0, 0, 0], scan)  # update 1 of the next 2
+    if restart == "reset":
+        f.reset(TRUTH, tight)
+    else:
+        f.global_localization()
+    assert not f.converged
+    f.update([0, 0, 0], scan)  # ROS: resample_count_ = 0 on the first scan after pf_init, so this is 1 of 2
+    assert np.ptp(f.weights) > 0
+    f.force_update()
+    f.update([0, 0, 0], scan)
+    assert np.ptp(f.weights) == 0

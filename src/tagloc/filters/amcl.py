@@ -253,11 +253,14 @@ class Amcl:
         self._estimate = None
 
     def _restart(self):
-        """What ROS does after pf_init / pf_init_model: reset averages, next scan re-anchors odometry."""
+        """What ROS does after pf_init / pf_init_model: uniform weights, averages and ``converged``
+        reset (``pf_init_converged``), the resample counter zeroed (``laserReceived`` on the first
+        scan after ``pf_init_ = false``); the next scan re-anchors odometry."""
         self._w[: self._n] = 1.0 / self._n
         self.w_slow = self.w_fast = 0.0
         self._odom_ref = None
-        self._update_converged()
+        self._resample_count = 0
+        self.converged = False
         self._changed()
 
     def reset(self, pose, cov) -> None:
