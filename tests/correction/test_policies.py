@@ -9,7 +9,6 @@ from tagloc.correction.policies import (
     apply_policy,
     mahalanobis2,
     marker_log_likelihood,
-    systematic_resample,
 )
 from tagloc.correction.triggers import TRIGGERS, CorrectorConfig, MarkerCorrector
 from tagloc.errors import InputError
@@ -32,13 +31,6 @@ def test_likelihood_is_a_wrapped_gaussian():
     expected = -0.5 * 1.0 - 0.5 * np.log((2 * np.pi) ** 3 * 0.1**2 * 0.2**2 * 0.05**2)
     assert marker_log_likelihood(near_wrap, pose, cov)[0] == pytest.approx(expected, abs=1e-9)
     assert mahalanobis2(near_wrap[0], np.zeros((3, 3)), pose, cov) == pytest.approx(1.0, abs=1e-9)
-
-
-def test_systematic_resample_counts():
-    w = np.array([0.5, 0.25, 0.125, 0.125])
-    idx = systematic_resample(np.repeat(w, 25) / 25, np.random.default_rng(3))
-    counts = np.bincount(idx // 25, minlength=4)
-    assert counts.tolist() == [50, 25, 12, 13] or counts.tolist() == [50, 25, 13, 12]
 
 
 def test_reset_puts_the_mean_at_the_fix():

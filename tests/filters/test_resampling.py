@@ -3,10 +3,13 @@
 import math
 
 import numpy as np
+import pytest
 
+from tagloc.errors import InputError
 from tagloc.filters import systematic_resample
 from tagloc.filters.kld import BinTable, count_bins, kld_limits
-from tagloc.filters.resampling import kld_resample
+from tagloc.filters.resampling import kld_resample, sample_gaussian_poses
+from tagloc.geometry import wrap_angle
 
 
 def test_systematic_counts_are_floor_or_ceil_of_n_w():
@@ -74,3 +77,50 @@ def test_bins_are_half_metre_ten_degree_and_cyclic_in_yaw():
     p = np.array([[0.1, 0.1, 0.0], [0.4, 0.4, 0.1], [0.6, 0.1, 0.0], [0.1, 0.1, -math.pi], [0.1, 0.1, 0.2]])
     assert count_bins(p, 2, table.keys, table.stamps, table.values, table.next_generation()) == 1
     assert count_bins(p, 5, table.keys, table.stamps, table.values, table.next_generation()) == 4
+
+
+def test_systematic_counts_of_a_repeated_set():
+    w = np.array([0.5, 0.25, 0.125, 0.125])
+    idx = systematic_resample(np.repeat(w, 25) / 25, 100, np.random.default_rng(3))
+    counts = np.bincount(idx // 25, minlength=4)
+    assert counts.tolist() in ([50, 25, 12, 13], [50, 25, 13, 12])
+    assert (np.diff(idx) >= 0).all()
+
+
+def test_kld_resample_with_a_fixed_count_is_the_systematic_resampler():
+    """One resampler: kld_resample with min == max draws exactly systematic_resample's indices."""
+    rng = np.random.default_rng(30)
+    n = 200
+    w = rng.random(n) ** 2
+    w /= w.sum()
+    src = np.column_stack([np.arange(n, dtype=float), np.zeros(n), np.zeros(n)])
+    dst = np.zeros((n, 3))
+    table = BinTable(n)
+    m = kld_resample(src, w, n, dst, n, n, kld_limits(n, n, 0.01, 0.99), 0.0, np.zeros((1, 2), np.int64),
+                     np.zeros(6), 0.05, np.random.default_rng(31), np.zeros(n, np.int64), table.keys, table.stamps,
+                     table.values, table.next_generation())
+    assert m == n
+    np.testing.assert_array_equal(dst[:, 0].astype(int), systematic_resample(w, n, np.random.default_rng(31)))
+
+
+def test_gaussian_pose_sampler_matches_its_covariance_also_when_rank_deficient():
+    n = 40000
+    pose = np.array([1.0, -2.0, 3.1])
+    a = np.array([[0.04, 0.03, 0.0], [0.03, 0.09, 0.0], [0.0, 0.0, 0.01]])
+    line = np.outer([1.0, 2.0, 0.0], [1.0, 2.0, 0.0]) * 0.01  # rank 1: all spread along (1, 2, 0)
+    for cov in (a, line):
+        p = sample_gaussian_poses(pose, cov, n, np.random.default_rng(32))
+        assert (p[:, 2] >= -math.pi).all() and (p[:, 2] < math.pi).all()
+        d = p - pose
+        d[:, 2] = wrap_angle(d[:, 2])
+        se = np.sqrt((np.outer(np.diag(cov), np.diag(cov)) + cov**2) / n)  # std error of each sample covariance
+        np.testing.assert_allclose(np.cov(d.T, bias=True), cov, atol=5 * se.max())
+    d = sample_gaussian_poses(pose, line, 100, np.random.default_rng(33)) - pose
+    np.testing.assert_allclose(d[:, 1], 2.0 * d[:, 0], atol=1e-12)  # nothing off the line
+
+
+@pytest.mark.parametrize("cov,match", [(-np.eye(3), "positive semi-definite"), (np.triu(np.ones((3, 3))), "symmetric"),
+                                       (np.full((3, 3), np.nan), "finite"), (np.eye(2), "3x3")])
+def test_gaussian_pose_sampler_rejects_bad_covariances(cov, match):
+    with pytest.raises(InputError, match=match):
+        sample_gaussian_poses(np.zeros(3), cov, 5, np.random.default_rng(0))

@@ -23,6 +23,7 @@ import numpy as np
 
 from tagloc.config import check_range
 from tagloc.errors import InputError
+from tagloc.filters.resampling import sample_gaussian_poses, systematic_resample
 from tagloc.geometry import wrap_angle
 
 POLICIES = ("reset", "fuse", "fuse+inject")
@@ -126,27 +127,10 @@ def mahalanobis2(estimate_pose, estimate_cov, pose, cov) -> float:
     return float(d @ np.linalg.solve(s, d))
 
 
-def systematic_resample(weights, rng: np.random.Generator) -> np.ndarray:
-    """Indices (N,) drawn by systematic resampling of normalised ``weights`` (N,)."""
-    n = len(weights)
-    c = np.cumsum(weights)
-    c[-1] = 1.0
-    return np.minimum(np.searchsorted(c, (rng.random() + np.arange(n)) / n), n - 1)
-
-
 def effective_sample_size(weights) -> float:
     """``1 / Σ w²`` of normalised weights."""
     w = np.asarray(weights, float)
     return float(1.0 / np.sum(w * w))
-
-
-def sample_poses(pose, cov, n: int, rng: np.random.Generator) -> np.ndarray:
-    """``n`` poses (n, 3) from N(pose, cov), yaw wrapped."""
-    vals, vecs = np.linalg.eigh(np.asarray(cov, float))
-    z = rng.standard_normal((n, 3)) * np.sqrt(np.clip(vals, 0.0, None))
-    out = np.asarray(pose, float) + z @ vecs.T
-    out[:, 2] = wrap_angle(out[:, 2])
-    return out
 
 
 def _fuse(filt, particles, weights, log_l, config, rng, force_resample=False) -> None:
@@ -154,7 +138,7 @@ def _fuse(filt, particles, weights, log_l, config, rng, force_resample=False) ->
     w = np.exp(log_w - log_w.max())
     w /= w.sum()
     if force_resample or effective_sample_size(w) < config.resample_neff_ratio * len(w):
-        idx = systematic_resample(w, rng)
+        idx = systematic_resample(w, len(w), rng)
         filt.set_particles(particles[idx], np.full(len(w), 1.0 / len(w)))
     else:
         filt.set_particles(particles, w)
@@ -189,7 +173,7 @@ def _inject(filt, particles, weights, log_l, log_peak, pose, cov, config, rng) -
     n = len(particles)
     m = max(1, int(round(config.inject_fraction * n)))
     worst = np.argsort(log_l)[:m]
-    injected = sample_poses(pose, cov, m, rng)
+    injected = sample_gaussian_poses(pose, cov, m, rng)
     particles[worst] = injected
     log_inj = marker_log_likelihood(injected, pose, cov)
     # Injected poses were drawn from the fix itself: give them all the same (mean) likelihood,

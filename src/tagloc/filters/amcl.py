@@ -17,7 +17,7 @@ import numpy as np
 from tagloc.errors import ConfigError, InputError
 from tagloc.filters.clusters import all_near_mean, cluster_stats
 from tagloc.filters.kld import BinTable, count_bins, kld_limits
-from tagloc.filters.resampling import fill_random, kld_resample
+from tagloc.filters.resampling import fill_random, kld_resample, sample_gaussian_poses
 from tagloc.maps import OccupancyGrid
 from tagloc.models.beam import BeamModel
 from tagloc.models.lidar import LASER_MODELS, LaserSetup, grid_frame
@@ -271,21 +271,11 @@ class Amcl:
         pose : array_like, shape (3,)
             base_link in map: x [m], y [m], yaw [rad].
         cov : array_like, shape (3, 3)
-            Symmetric positive semi-definite covariance of (x, y, yaw).
+            Symmetric positive semi-definite covariance of (x, y, yaw)
+            (:func:`tagloc.filters.resampling.sample_gaussian_poses`).
         """
-        mean = _finite_pose(pose, "pose")
-        c = np.asarray(cov, dtype=np.float64)
-        if c.shape != (3, 3) or not np.isfinite(c).all():
-            raise InputError(f"cov must be a finite 3x3 matrix, got shape {c.shape}")
-        if not np.allclose(c, c.T, atol=1e-12):
-            raise InputError("cov must be symmetric")
-        vals, vecs = np.linalg.eigh(c)
-        if vals.min() < -1e-12 * max(1.0, abs(vals.max())):
-            raise InputError(f"cov must be positive semi-definite, has eigenvalue {vals.min():.3g}")
         n = self.cfg.max_particles
-        z = self.rng.standard_normal((n, 3)) * np.sqrt(np.clip(vals, 0.0, None))
-        self._parts[:n] = mean + z @ vecs.T
-        self._parts[:n, 2] = (self._parts[:n, 2] + math.pi) % (2.0 * math.pi) - math.pi
+        self._parts[:n] = sample_gaussian_poses(_finite_pose(pose, "pose"), cov, n, self.rng)
         self._n = n
         self._restart()
 

@@ -1,4 +1,6 @@
-"""Low-variance (systematic) resampling, with KLD-sampling and random-pose injection.
+"""Particle sampling: low-variance (systematic) resampling, with KLD-sampling and random-pose
+injection, and Gaussian pose draws. The one resampler and the one pose sampler of tagloc, used
+by :mod:`tagloc.filters.amcl` and :mod:`tagloc.correction.policies` alike.
 
 Probabilistic Robotics, Table 4.4. ROS amcl draws i.i.d. (multinomial) samples because, as
 ``pf.c`` notes, the low-variance sampler is hard to combine with KLD's unknown sample count.
@@ -20,18 +22,74 @@ import math
 import numba
 import numpy as np
 
+from tagloc.errors import InputError
 from tagloc.filters.kld import bin_key, bin_of, find_or_insert
 
 
-def systematic_resample(weights, n_out: int, rng: np.random.Generator) -> np.ndarray:
-    """Indices of ``n_out`` systematic (low-variance) draws from normalised ``weights`` (N,).
+@numba.njit(cache=True, nogil=True)
+def systematic_indices(weights, n_src, n_out, u, out):
+    """Systematic (low-variance) draws: ``out[m]`` (m < n_out) is the index i < n_src whose
+    cumulative-weight interval holds ``(u + m) / n_out · Σw``; ``u`` in [0, 1). Sorted."""
+    total = 0.0
+    for i in range(n_src):
+        total += weights[i]
+    step = total / n_out
+    acc = weights[0]
+    i = 0
+    for m in range(n_out):
+        target = (u + m) * step
+        while acc <= target and i < n_src - 1:
+            i += 1
+            acc += weights[i]
+        out[m] = i
 
-    One uniform offset ``u ~ U[0, 1/n_out)``; draw m picks the particle whose cumulative
-    weight interval contains ``u + m/n_out``. Returns sorted int64 indices.
+
+def systematic_resample(weights, n_out: int, rng: np.random.Generator) -> np.ndarray:
+    """Indices (n_out,) int64, sorted, of ``n_out`` systematic draws from ``weights`` (N,) ≥ 0.
+
+    One uniform offset ``u ~ U[0, 1)``; draw m picks the particle whose cumulative weight
+    interval holds ``(u + m) / n_out`` of the total (Probabilistic Robotics, Table 4.4).
     """
-    cum = np.cumsum(weights)
-    positions = (rng.random() + np.arange(n_out)) / n_out * cum[-1]
-    return np.minimum(np.searchsorted(cum, positions, side="right"), len(weights) - 1)
+    w = np.ascontiguousarray(weights, dtype=np.float64)
+    out = np.empty(n_out, dtype=np.int64)
+    systematic_indices(w, w.size, n_out, rng.random(), out)
+    return out
+
+
+def checked_cov(cov, name: str = "cov") -> np.ndarray:
+    """``cov`` as a float64 (3, 3) array; InputError unless it is finite and symmetric."""
+    c = np.array(cov, dtype=np.float64)
+    if c.shape != (3, 3) or not np.isfinite(c).all():
+        raise InputError(f"{name} must be a finite 3x3 matrix, got shape {c.shape}")
+    if not np.allclose(c, c.T, atol=1e-12):
+        raise InputError(f"{name} must be symmetric")
+    return c
+
+
+def sample_gaussian_poses(pose, cov, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` poses (n, 3) drawn from N(pose, cov), yaw wrapped to [−π, π).
+
+    Parameters
+    ----------
+    pose : array_like, shape (3,)
+        Mean, base_link in map: x [m], y [m], yaw [rad] (finite).
+    cov : array_like, shape (3, 3)
+        Symmetric positive semi-definite covariance of (x, y, yaw) [m², m·rad, rad²];
+        eigenvalues down to ``−1e-12 · max(1, |largest|)`` count as 0 (rank-deficient is fine).
+    rng : numpy.random.Generator
+
+    Draws ``pose + V · (√λ ⊙ z)`` with ``cov = V diag(λ) Vᵀ`` and z standard normal.
+    """
+    mean = np.asarray(pose, dtype=np.float64)
+    if mean.shape != (3,) or not np.isfinite(mean).all():
+        raise InputError(f"pose must be 3 finite numbers (x, y, yaw), got {np.asarray(pose).tolist()}")
+    vals, vecs = np.linalg.eigh(checked_cov(cov))
+    if vals.min() < -1e-12 * max(1.0, abs(vals.max())):
+        raise InputError(f"cov must be positive semi-definite, has eigenvalue {vals.min():.3g}")
+    z = rng.standard_normal((n, 3)) * np.sqrt(np.clip(vals, 0.0, None))
+    out = mean + z @ vecs.T
+    out[:, 2] = (out[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
+    return out
 
 
 @numba.njit(cache=True, inline="always")
@@ -60,16 +118,7 @@ def kld_resample(src, weights, n_src, dst, min_n, max_n, limits, w_diff, free_ce
     ``pool`` (max_n,) int64 is scratch space; ``keys/stamps/values/gen`` a cleared
     :class:`tagloc.filters.kld.BinTable`.
     """
-    u = rng.random()
-    acc = weights[0]
-    i = 0
-    step = 1.0 / max_n
-    for m in range(max_n):
-        target = (u + m) * step
-        while acc <= target and i < n_src - 1:
-            i += 1
-            acc += weights[i]
-        pool[m] = i
+    systematic_indices(weights, n_src, max_n, rng.random(), pool)
     fixed = min_n == max_n
     count = 0
     k = 0
