@@ -1,5 +1,7 @@
 """Correction policies, consistency check and triggers on a real Amcl holding a known particle set."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -7,12 +9,15 @@ from tagloc.correction.consistency import ConsistencyConfig, ConsistencyMonitor
 from tagloc.correction.policies import (
     PolicyConfig,
     apply_policy,
+    floored_cov,
     mahalanobis2,
     marker_log_likelihood,
 )
 from tagloc.correction.triggers import TRIGGERS, CorrectorConfig, MarkerCorrector
 from tagloc.errors import InputError
-from tagloc.markers.localize import MarkerFix
+from tagloc.markers.database import Marker
+from tagloc.markers.detection import Detection
+from tagloc.markers.localize import MarkerFix, MarkerObservation
 from tests.correction.particles import particle_filter
 
 TRUTH = np.array([3.0, 1.0, 0.5])
@@ -127,3 +132,71 @@ def test_each_trigger_with_each_policy(trigger, policy):
         corr.on_waypoint()
         assert corr.on_frame(f, fix).action != "none"
 
+
+
+FLOORS = np.array([0.02, 0.02, 0.01])  # PolicyConfig's min_std_xy, min_std_xy, min_std_yaw
+BAD_COVS = {
+    "rank-0": np.zeros((3, 3)),
+    "rank-1": np.outer([1.0, 1.0, 0.0], [1.0, 1.0, 0.0]) * 0.01,  # all along x = y: singular
+    "indefinite": np.array([[0.01, 0.02, 0.0], [0.02, 0.01, 0.0], [0.0, 0.0, 1e-3]]),  # eigenvalue −0.01
+}
+
+
+def _whitened_eigs(cov):
+    return np.linalg.eigvalsh(cov / np.outer(FLOORS, FLOORS))
+
+
+def test_floored_cov_floors_the_eigenvalues_in_the_floors_units():
+    # a diagonal covariance: each variance raised to its squared floor, as the old diagonal rule
+    np.testing.assert_allclose(floored_cov(np.diag([1e-6, 0.01, 1e-8]), 0.02, 0.01), np.diag([4e-4, 0.01, 1e-4]),
+                               rtol=1e-12, atol=1e-18)
+    # a PSD covariance already above the floors in every direction is unchanged
+    big = np.array([[0.04, 0.01, 0.002], [0.01, 0.03, 0.0], [0.002, 0.0, 0.01]])
+    np.testing.assert_allclose(floored_cov(big, 0.02, 0.01), big, rtol=1e-12, atol=1e-15)
+    # a thin ellipse along x = y: the 0.001 m wide direction is raised to 0.02 m, the long one kept
+    u, v = np.array([1.0, 1.0, 0.0]) / np.sqrt(2), np.array([1.0, -1.0, 0.0]) / np.sqrt(2)
+    thin = np.outer(u, u) * 0.1**2 + np.outer(v, v) * 0.001**2
+    thin[2, 2] = 0.05**2
+    out = floored_cov(thin, 0.02, 0.01)
+    assert np.sqrt(u @ out @ u) == pytest.approx(0.1, rel=1e-12)
+    assert np.sqrt(v @ out @ v) == pytest.approx(0.02, rel=1e-12)
+    # the diagonal rule would have left that direction 0.001 m wide: both axes' variances are already 0.005
+    for cov in (*BAD_COVS.values(), thin, big):
+        out = floored_cov(cov, 0.02, 0.01)
+        np.testing.assert_array_equal(out, out.T)
+        assert _whitened_eigs(out).min() >= 1.0 - 1e-9  # ⪰ F²: no direction sharper than the floors
+        if np.linalg.eigvalsh(cov).min() >= 0:
+            assert np.linalg.eigvalsh(out - cov).min() >= -1e-12  # ⪰ cov
+
+
+@pytest.mark.parametrize("cov,match", [(np.triu(np.full((3, 3), 0.01)), "symmetric"),
+                                       (np.diag([0.01, np.nan, 0.01]), "finite"), (np.eye(2), "3x3")])
+def test_floored_cov_rejects_non_symmetric_or_non_finite(cov, match):
+    with pytest.raises(InputError, match=match):
+        floored_cov(cov, 0.02, 0.01)
+    f = _filter(TRUTH, 0.1, 100, 16)
+    with pytest.raises(InputError, match=match):
+        apply_policy(f, TRUTH, cov, PolicyConfig(), np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("name", list(BAD_COVS))
+@pytest.mark.parametrize("policy", ["reset", "fuse", "fuse+inject"])
+def test_rank_deficient_or_indefinite_fix_covariance_is_floored_not_an_error(name, policy):
+    f = _filter(TRUTH, np.array([0.05, 0.05, 0.02]), 1000, 17)
+    res = apply_policy(f, TRUTH + [0.01, 0.0, 0.0], BAD_COVS[name], PolicyConfig(policy=policy),
+                       np.random.default_rng(18))
+    assert res.action in ("reset", "fuse") and np.isfinite(res.mahalanobis2) and 0 < res.likelihood <= 1
+    est = f.estimate()
+    assert np.isfinite(est.pose).all() and np.linalg.norm(est.pose[:2] - TRUTH[:2]) < 0.05
+
+
+@pytest.mark.parametrize("name", list(BAD_COVS))
+def test_screen_takes_rank_deficient_or_indefinite_marker_covariances(name):
+    f = _filter(TRUTH, np.array([0.02, 0.02, 0.01]), 1000, 19)
+    corr = MarkerCorrector(CorrectorConfig(), np.random.default_rng(20))
+    det = Detection(4, np.zeros((4, 2)), 50.0, 100.0, 0.1)
+    near = MarkerObservation(det, Marker(4, 1.0, 1.0, 2.5), True, "", base_in_map=TRUTH + [0.01, 0.0, 0.0],
+                             cov=BAD_COVS[name])
+    far = dataclasses.replace(near, base_in_map=TRUTH + [1.0, 0.0, 0.0])
+    assert corr.screen(f, [near, far]) == [near, far]  # without a scan both are kept...
+    assert corr.monitor.records[4].checks == 2 and corr.monitor.records[4].disagreements == 1  # ...the far one counted

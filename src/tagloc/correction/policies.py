@@ -23,7 +23,7 @@ import numpy as np
 
 from tagloc.config import check_range
 from tagloc.errors import InputError
-from tagloc.filters.resampling import sample_gaussian_poses, systematic_resample
+from tagloc.filters.resampling import checked_cov, sample_gaussian_poses, systematic_resample
 from tagloc.geometry import wrap_angle
 
 POLICIES = ("reset", "fuse", "fuse+inject")
@@ -38,8 +38,8 @@ class PolicyConfig:
     policy : str
         ``reset``, ``fuse`` or ``fuse+inject``.
     min_std_xy, min_std_yaw : float
-        Floors [m], [rad] on the marker's standard deviations before use, so that a very sharp
-        fix does not collapse the particle set onto one particle.
+        Floors [m], [rad] (> 0) on the marker's standard deviations before use, so that a very
+        sharp fix does not collapse the particle set onto one particle (:func:`floored_cov`).
     resample_neff_ratio : float
         After fusing, resample when N_eff < ratio · N.
     mahalanobis_threshold : float
@@ -63,8 +63,10 @@ class PolicyConfig:
     def __post_init__(self):
         if self.policy not in POLICIES:
             raise ValueError(f"policy={self.policy!r} is not one of {', '.join(POLICIES)}")
-        check_range("min_std_xy", self.min_std_xy, 0.0)
-        check_range("min_std_yaw", self.min_std_yaw, 0.0)
+        for name in ("min_std_xy", "min_std_yaw"):
+            check_range(name, getattr(self, name), 0.0)
+            if getattr(self, name) <= 0.0:
+                raise ValueError(f"{name}={getattr(self, name)} must be > 0")
         check_range("resample_neff_ratio", self.resample_neff_ratio, 0.0, 1.0)
         check_range("mahalanobis_threshold", self.mahalanobis_threshold, 0.0)
         check_range("collapse_likelihood", self.collapse_likelihood, 0.0, 1.0)
@@ -87,22 +89,30 @@ class PolicyResult:
     likelihood: float
 
 
-def _check_fix(pose, cov) -> tuple[np.ndarray, np.ndarray]:
+def _check_pose(pose) -> np.ndarray:
     p = np.asarray(pose, float)
-    c = np.asarray(cov, float)
     if p.shape != (3,) or not np.all(np.isfinite(p)):
         raise InputError(f"marker pose must be 3 finite numbers, got {pose!r}")
-    if c.shape != (3, 3) or not np.all(np.isfinite(c)):
-        raise InputError(f"marker covariance must be a finite 3x3 matrix, got shape {c.shape}")
-    return p, c
+    return p
 
 
 def floored_cov(cov, min_std_xy: float, min_std_yaw: float) -> np.ndarray:
-    """``cov`` (3, 3) with its diagonal raised to at least the squared floors."""
-    c = np.array(cov, float)
-    floor = np.array([min_std_xy, min_std_xy, min_std_yaw]) ** 2
-    d = np.diag(c)
-    return c + np.diag(np.maximum(floor - d, 0.0))
+    """``cov`` (3, 3) of (x, y, yaw) with no direction's standard deviation below the floors.
+
+    The eigenvalues are floored in the units of the floors, ``F = diag(min_std_xy,
+    min_std_xy, min_std_yaw)`` (> 0): with ``F⁻¹ cov F⁻¹ = V diag(λ) Vᵀ`` the result is
+    ``F V diag(max(λ, 1)) Vᵀ F``. So it is ⪰ F² (as sharp as the floors at most, in every
+    direction, not only along the axes), it is ⪰ ``cov`` for a PSD ``cov`` and equals it when
+    ``cov`` ⪰ F² already, and for a diagonal ``cov`` it raises each variance to its squared
+    floor. A rank-deficient or indefinite (symmetric) ``cov`` from outside comes out positive
+    definite. InputError unless ``cov`` is a finite, symmetric 3 × 3 matrix.
+    """
+    c = checked_cov(cov, "marker covariance")
+    floors = np.array([min_std_xy, min_std_xy, min_std_yaw])
+    scale = np.outer(floors, floors)
+    vals, vecs = np.linalg.eigh(c / scale)
+    out = (vecs * np.maximum(vals, 1.0)) @ vecs.T * scale
+    return 0.5 * (out + out.T)
 
 
 def pose_residuals(particles, pose) -> np.ndarray:
@@ -146,7 +156,7 @@ def _fuse(filt, particles, weights, log_l, config, rng, force_resample=False) ->
 
 def apply_policy(filt, pose, cov, config: PolicyConfig, rng: np.random.Generator) -> PolicyResult:
     """Correct ``filt`` with one marker fix ``pose`` (3,) [m, m, rad] and ``cov`` (3, 3) in map."""
-    pose, cov = _check_fix(pose, cov)
+    pose = _check_pose(pose)
     cov = floored_cov(cov, config.min_std_xy, config.min_std_yaw)
     est = filt.estimate()
     maha = mahalanobis2(est.pose, est.cov, pose, cov)
