@@ -10,8 +10,6 @@ from tagloc.correction.policies import (
     PolicyConfig,
     apply_policy,
     floored_cov,
-    mahalanobis2,
-    marker_log_likelihood,
 )
 from tagloc.correction.triggers import TRIGGERS, CorrectorConfig, MarkerCorrector
 from tagloc.errors import InputError
@@ -27,15 +25,6 @@ FIX_COV = np.diag([0.03**2, 0.03**2, 0.02**2])
 def _filter(center, std, n, seed):
     rng = np.random.default_rng(seed)
     return particle_filter(center + rng.standard_normal((n, 3)) * std, rng=rng)
-
-
-def test_likelihood_is_a_wrapped_gaussian():
-    cov = np.diag([0.1**2, 0.2**2, 0.05**2])
-    pose = np.array([1.0, 2.0, np.pi - 0.01])
-    near_wrap = np.array([[1.0, 2.0, -np.pi + 0.04]])  # 0.05 rad away across the ±pi seam
-    expected = -0.5 * 1.0 - 0.5 * np.log((2 * np.pi) ** 3 * 0.1**2 * 0.2**2 * 0.05**2)
-    assert marker_log_likelihood(near_wrap, pose, cov)[0] == pytest.approx(expected, abs=1e-9)
-    assert mahalanobis2(near_wrap[0], np.zeros((3, 3)), pose, cov) == pytest.approx(1.0, abs=1e-9)
 
 
 def test_reset_puts_the_mean_at_the_fix():

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tagloc.config import check_range
-from tagloc.correction.policies import mahalanobis2, pose_residuals
+from tagloc.models.marker import mahalanobis2, pose_residuals
 
 
 @dataclass(frozen=True)

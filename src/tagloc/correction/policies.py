@@ -24,7 +24,7 @@ import numpy as np
 from tagloc.config import check_range
 from tagloc.errors import InputError
 from tagloc.filters.resampling import checked_cov, sample_gaussian_poses, systematic_resample
-from tagloc.geometry import wrap_angle
+from tagloc.models.marker import gaussian_log_peak, mahalanobis2, marker_log_likelihood
 
 POLICIES = ("reset", "fuse", "fuse+inject")
 
@@ -115,28 +115,6 @@ def floored_cov(cov, min_std_xy: float, min_std_yaw: float) -> np.ndarray:
     return 0.5 * (out + out.T)
 
 
-def pose_residuals(particles, pose) -> np.ndarray:
-    """``particles - pose`` (N, 3) with the yaw difference wrapped to [-pi, pi)."""
-    d = np.asarray(particles, float) - np.asarray(pose, float)
-    d[:, 2] = wrap_angle(d[:, 2])
-    return d
-
-
-def marker_log_likelihood(particles, pose, cov) -> np.ndarray:
-    """log p(z | x_i) (N,) of a marker fix N(pose, cov) for each particle, yaw wrapped."""
-    d = pose_residuals(particles, pose)
-    info = np.linalg.inv(cov)
-    maha = np.einsum("ni,ij,nj->n", d, info, d)
-    return -0.5 * maha - 0.5 * math.log(np.linalg.det(2.0 * math.pi * np.asarray(cov)))
-
-
-def mahalanobis2(estimate_pose, estimate_cov, pose, cov) -> float:
-    """Squared Mahalanobis distance between two SE(2) Gaussians (covariances summed), yaw wrapped."""
-    d = pose_residuals(np.asarray(estimate_pose, float)[None, :], pose)[0]
-    s = np.asarray(estimate_cov, float) + np.asarray(cov, float)
-    return float(d @ np.linalg.solve(s, d))
-
-
 def effective_sample_size(weights) -> float:
     """``1 / Σ w²`` of normalised weights."""
     w = np.asarray(weights, float)
@@ -163,7 +141,7 @@ def apply_policy(filt, pose, cov, config: PolicyConfig, rng: np.random.Generator
     particles = np.array(filt.particles, float)
     weights = np.array(filt.weights, float)
     log_l = marker_log_likelihood(particles, pose, cov)
-    log_peak = -0.5 * math.log(np.linalg.det(2.0 * math.pi * cov))
+    log_peak = gaussian_log_peak(cov)
     like = float(np.exp(log_l.max() - log_peak))
     if config.policy == "reset":
         filt.reset(pose, cov)

@@ -1,4 +1,4 @@
-"""Motion and laser models of ROS amcl."""
+"""Motion and laser models of ROS amcl, and the marker sensor model."""
 
 from tagloc.models.beam import BeamModel
 from tagloc.models.lidar import LASER_MODELS, LaserSetup
