@@ -1,5 +1,6 @@
 """The AMCL filter on a synthetic room: convergence, KLD, gates, clusters, recovery, errors."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -233,3 +234,62 @@ def test_restart_zeroes_the_resample_count_and_converged_like_pf_init(room, rest
     f.force_update()
     f.update([0, 0, 0], scan)
     assert np.ptp(f.weights) == 0
+
+
+# ROS 1 amcl's parameter defaults, read one by one from amcl_node.cpp (AmclNode::AmclNode's
+# private_nh_.param calls and updatePoseFromServer's init_pose_/init_cov_). The wiki lists the
+# recovery alphas as 0.0 (disabled); the code's defaults are 0.001 and 0.1, and we follow the code.
+ROS_AMCL_DEFAULTS = {
+    "min_particles": 100,
+    "max_particles": 5000,
+    "kld_err": 0.01,
+    "kld_z": 0.99,
+    "update_min_d": 0.2,
+    "update_min_a": math.pi / 6.0,
+    "resample_interval": 2,
+    "recovery_alpha_slow": 0.001,
+    "recovery_alpha_fast": 0.1,
+    "selective_resampling": False,
+    "initial_pose_x": 0.0,
+    "initial_pose_y": 0.0,
+    "initial_pose_a": 0.0,
+    "initial_cov_xx": 0.5 * 0.5,
+    "initial_cov_yy": 0.5 * 0.5,
+    "initial_cov_aa": (math.pi / 12.0) * (math.pi / 12.0),
+    "laser_model_type": "likelihood_field",
+    "laser_min_range": -1.0,
+    "laser_max_range": -1.0,
+    "laser_max_beams": 30,
+    "laser_z_hit": 0.95,
+    "laser_z_short": 0.1,
+    "laser_z_max": 0.05,
+    "laser_z_rand": 0.05,
+    "laser_sigma_hit": 0.2,
+    "laser_lambda_short": 0.1,
+    "laser_likelihood_max_dist": 2.0,
+    "do_beamskip": False,
+    "beam_skip_distance": 0.5,
+    "beam_skip_threshold": 0.3,
+    "beam_skip_error_threshold": 0.9,
+    "odom_model_type": "diff",
+    "odom_alpha1": 0.2,
+    "odom_alpha2": 0.2,
+    "odom_alpha3": 0.2,
+    "odom_alpha4": 0.2,
+    "odom_alpha5": 0.2,
+}
+TAGLOC_ADDITIONS = {"laser_likelihood_surface": False}  # off = ROS's likelihood field
+
+
+@pytest.mark.parametrize("name", sorted(ROS_AMCL_DEFAULTS))
+def test_amcl_config_default_is_ros_amcl_default(name):
+    value = getattr(AmclConfig(), name)
+    expected = ROS_AMCL_DEFAULTS[name]
+    assert type(value) is type(expected) and value == expected
+
+
+def test_amcl_config_has_only_ros_parameters_and_the_documented_additions():
+    cfg = AmclConfig()
+    names = {f.name for f in dataclasses.fields(cfg)}
+    assert names == set(ROS_AMCL_DEFAULTS) | set(TAGLOC_ADDITIONS)
+    assert all(getattr(cfg, k) == v for k, v in TAGLOC_ADDITIONS.items())
