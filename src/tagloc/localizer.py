@@ -569,7 +569,8 @@ class Localizer:
         self._amcl.reset(_check_pose(pose, "pose"), cov)
         if odom is not None:
             self._amcl.anchor(odom)
-        self._stamp = self._odom.latest_stamp if stamp is None else float(stamp)
+        latest = self._odom.latest_stamp
+        self._stamp = float(stamp) if stamp is not None else math.nan if latest is None else latest
         self._publish()
 
     def global_localization(self) -> None:
@@ -600,8 +601,9 @@ class Localizer:
         leaves the old file whole.
         """
         est = self._amcl.estimate()
-        state: dict[str, Any] = {"format": STATE_FORMAT, "version": 1, "stamp": _json_float(self._stamp),
-                                 "pose": est.pose.tolist(), "cov": est.cov.tolist()}
+        stamp = self._stamp if math.isfinite(self._stamp) else None
+        state: dict[str, Any] = {"format": STATE_FORMAT, "version": 1, "stamp": stamp, "pose": est.pose.tolist(),
+                                 "cov": est.cov.tolist()}
         if particles:
             state["particles"] = self._amcl.particles.tolist()
             state["weights"] = self._amcl.weights.tolist()
@@ -647,10 +649,6 @@ def preset_path(name: str) -> Path:
         known = ", ".join(sorted(p.stem for p in folder.glob("*.yaml")))
         raise ConfigError(f"unknown localizer preset {name!r} (known: {known})")
     return path
-
-
-def _json_float(x: float):
-    return x if math.isfinite(x) else None
 
 
 def write_atomic(path, text: str) -> None:
