@@ -65,6 +65,7 @@ except ModuleNotFoundError as _exc:
         raise
 else:
     BENCH_REGISTRARS.append(_markers.register_bench)
+BENCH_REGISTRARS.append(importlib.import_module("tagloc.cli.bench_localizer").register_bench)
 
 
 def register(subparsers) -> None:
