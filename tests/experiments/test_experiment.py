@@ -49,6 +49,16 @@ def test_markers_beat_amcl_only(short_run):
     assert by["S2+"]["err_max_m"] < 0.10
 
 
+def test_marker_runs_update_the_lidar_as_often_as_amcl_alone(short_run):
+    """Frames never move the update gate: S2 and S2+ weigh about as many scans as S1 (issue 9)."""
+    _, results = short_run
+    runs = {r["scenario"]: r for r in results["runs"]}
+    assert runs["S1"]["fixes_applied"] == 0 and runs["S1"]["laser_updates"] > 40
+    for name in ("S2", "S2+"):
+        assert runs[name]["fixes_applied"] > 0
+        assert runs[name]["laser_updates"] >= 0.8 * runs["S1"]["laser_updates"]
+
+
 def test_same_seed_same_results(short_run, tmp_path):
     _, first = short_run
     again = run_experiment([SCENARIOS["S2+"]], [1], 1, tmp_path / "again", jobs=1, waypoints=4, progress=False)

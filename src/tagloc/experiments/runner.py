@@ -176,11 +176,14 @@ def run_one(spec: RunSpec) -> tuple[dict, dict]:
     for ev in sim.run():
         if isinstance(ev, GroundTruth):
             run.on_truth(ev)
+        elif isinstance(ev, Odometry):
+            # The simulator emits odometry right after ground truth of the same tick: score and
+            # render here, so that the estimate and the frame see this tick's odometry.
+            loc.on_odom(ev.stamp, ev.base_in_odom)
+            run.sample(ev.stamp)
             if scn.uses_markers and ev.stamp + 1e-9 >= run.next_frame:
                 run.next_frame += 1.0 / SAMPLE_RATE_HZ
                 run.on_frame(ev.stamp, waypoint=False)
-        elif isinstance(ev, Odometry):
-            loc.on_odom(ev.stamp, ev.base_in_odom)
         elif isinstance(ev, Scan):
             if loc.on_scan(ev.stamp, ev.ranges, base_in_odom=ev.base_in_odom):
                 sim.set_estimate(loc.base_in_map(ev.base_in_odom))
@@ -245,7 +248,7 @@ class _Run:
         self.teleport = np.zeros((0, 2))
 
     def on_truth(self, ev) -> None:
-        """Ground truth: distance, the kidnapping, and the 10 Hz scoring sample."""
+        """Ground truth: distance travelled, and the kidnapping."""
         sim = self.sim
         self.travelled += float(np.hypot(*(ev.base_in_map[:2] - self.gt_now[:2])))
         self.gt_now = ev.base_in_map
@@ -257,9 +260,12 @@ class _Run:
                 sim.teleport([target[0], target[1], gt[2]])
                 self.gt_now = sim.base_in_map
                 self.kidnapped, self.kidnap_t = True, ev.stamp
-        if ev.stamp + 1e-9 >= self.next_sample:
+
+    def sample(self, stamp: float) -> None:
+        """The 10 Hz scoring sample: the Localizer's pose now against ground truth."""
+        if stamp + 1e-9 >= self.next_sample:
             self.next_sample += 1.0 / SAMPLE_RATE_HZ
-            for key, value in (("t", ev.stamp), ("est", self.loc.base_in_map()), ("gt", self.gt_now.copy()),
+            for key, value in (("t", stamp), ("est", self.loc.base_in_map()), ("gt", self.gt_now.copy()),
                                ("distance", self.travelled), ("cov", self.loc.estimate().cov),
                                ("fixed", self.fixed_since_sample)):
                 self.samples[key].append(value)
