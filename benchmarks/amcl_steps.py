@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from tagloc.filters.benchmark import TRACKING_SIGMA, bench_config, load_log, log_grid, make_filter
+from tagloc.bench.amcl import TRACKING_SIGMA, bench_config, load_log, log_grid, make_filter
 
 STEPS = ("predict", "weigh", "resample", "estimate")
 

@@ -13,7 +13,7 @@ import timeit
 import cv2
 import numpy as np
 
-from tagloc.markers.benchmark import bench_database
+from tagloc.bench.markers import bench_database
 from tagloc.markers.detection import DetectorConfig, MarkerDetector
 from tagloc.markers.localize import MarkerLocalizer, MarkerLocalizerConfig
 from tagloc.sim.camera import CeilingCamera, CeilingCameraConfig

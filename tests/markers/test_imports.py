@@ -13,7 +13,7 @@ MODULES = [
     "tagloc.markers.pose",
     "tagloc.markers.localize",
     "tagloc.markers.files",
-    "tagloc.markers.benchmark",
+    "tagloc.bench.markers",
     "tagloc.correction.policies",
     "tagloc.correction.consistency",
     "tagloc.correction.triggers",

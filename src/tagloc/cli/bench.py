@@ -94,7 +94,7 @@ def amcl_bench(args) -> dict:
 
     from tqdm import tqdm
 
-    from tagloc.filters.benchmark import TABLE_NOTES, format_table, load_peer_summary, run_benchmark
+    from tagloc.bench.amcl import TABLE_NOTES, format_table, load_peer_summary, run_benchmark
     from tagloc.models.lidar import LASER_MODELS
 
     models = _str_list(args.model)

@@ -24,7 +24,7 @@ def register_bench(bench_subparsers) -> None:
 def _bench(args) -> int:
     import numpy as np
 
-    from tagloc.markers.benchmark import BenchConfig, run_benchmark
+    from tagloc.bench.markers import BenchConfig, run_benchmark
 
     out = Path(args.json)
     if out.exists() and not args.force:

@@ -5,8 +5,8 @@ import importlib.util
 import numpy as np
 import pytest
 
+from tagloc.bench.amcl import aggregate, bench_config, load_log, replay, score_run
 from tagloc.errors import FormatError, InputError
-from tagloc.filters.benchmark import aggregate, bench_config, load_log, replay, score_run
 from tests.conftest import shared_path
 
 

@@ -1,0 +1,1 @@
+"""Benchmark harnesses behind ``tagloc bench``: the AMCL log replay and the marker detection timings."""
