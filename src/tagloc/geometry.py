@@ -1,8 +1,11 @@
-"""SE(2) and angle helpers over numpy arrays.
+"""SE(2) and SE(3) helpers over numpy arrays: planar poses, angle wrapping, 4×4 transforms, roll-pitch-yaw.
 
-Poses are ``[x, y, yaw]`` in metres and radians. A name says its frames: ``base_in_map`` is
+Planar poses are ``[x, y, yaw]`` in metres and radians; the SE(2) functions broadcast over leading
+axes. Poses in space are 4×4 homogeneous transforms. A name says its frames: ``base_in_map`` is
 the pose of base_link in map, which is also the transform taking base_link points to map, so
-``base_in_map = compose(odom_in_map, base_in_odom)``. Functions broadcast over leading axes.
+``base_in_map = compose(odom_in_map, base_in_odom)`` in the plane and ``c_in_b = a_in_b @ c_in_a``
+in space. Angles follow REP-103: ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)`` (fixed axes x, y, z, the
+order of ROS ``tf`` ``quaternionFromRPY``).
 """
 
 from __future__ import annotations
@@ -60,3 +63,116 @@ def pose_from_matrix(m):
     """Inverse of :func:`se2_matrix`."""
     m = np.asarray(m, float)
     return np.array([m[0, 2], m[1, 2], np.arctan2(m[1, 0], m[0, 0])])
+
+
+def rot_x(a: float) -> np.ndarray:
+    """Rotation matrix (3, 3) about x by ``a`` [rad]."""
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(a: float) -> np.ndarray:
+    """Rotation matrix (3, 3) about y by ``a`` [rad]."""
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(a: float) -> np.ndarray:
+    """Rotation matrix (3, 3) about z by ``a`` [rad]."""
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def matrix_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """``Rz(yaw) @ Ry(pitch) @ Rx(roll)``, shape (3, 3)."""
+    return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
+
+
+def rpy_from_matrix(r) -> np.ndarray:
+    """Inverse of :func:`matrix_from_rpy`: ``[roll, pitch, yaw]`` [rad], pitch in [-pi/2, pi/2]."""
+    r = np.asarray(r, float)
+    pitch = np.arctan2(-r[2, 0], np.hypot(r[0, 0], r[1, 0]))
+    if np.hypot(r[0, 0], r[1, 0]) < 1e-9:
+        return np.array([np.arctan2(-r[1, 2], r[1, 1]), pitch, 0.0])
+    return np.array([np.arctan2(r[2, 1], r[2, 2]), pitch, np.arctan2(r[1, 0], r[0, 0])])
+
+
+def transform(rotation, translation) -> np.ndarray:
+    """Homogeneous 4×4 transform from a rotation (3, 3) and a translation (3,) [m]."""
+    t = np.eye(4)
+    t[:3, :3] = rotation
+    t[:3, 3] = translation
+    return t
+
+
+def transform_from_xyzrpy(x: float, y: float, z: float, roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """4×4 transform of a pose given as position [m] and roll-pitch-yaw [rad]."""
+    return transform(matrix_from_rpy(roll, pitch, yaw), (x, y, z))
+
+
+def xyzrpy_from_transform(t) -> np.ndarray:
+    """``[x, y, z, roll, pitch, yaw]`` of a 4×4 transform."""
+    t = np.asarray(t, float)
+    return np.concatenate([t[:3, 3], rpy_from_matrix(t[:3, :3])])
+
+
+def invert(t) -> np.ndarray:
+    """Inverse of a rigid 4×4 transform (``b_in_a`` from ``a_in_b``)."""
+    t = np.asarray(t, float)
+    out = np.eye(4)
+    out[:3, :3] = t[:3, :3].T
+    out[:3, 3] = -t[:3, :3].T @ t[:3, 3]
+    return out
+
+
+def transform_from_rvec(rvec, tvec) -> np.ndarray:
+    """4×4 transform from an OpenCV rotation vector (Rodrigues, 3,) and translation (3,)."""
+    return transform(rotation_from_rvec(rvec), np.ravel(tvec))
+
+
+def rotation_from_rvec(rvec) -> np.ndarray:
+    """Rotation matrix (3, 3) of a rotation vector (axis × angle [rad]), Rodrigues' formula."""
+    w = np.ravel(np.asarray(rvec, float))
+    angle = np.linalg.norm(w)
+    if angle < 1e-15:
+        return np.eye(3)
+    k = w / angle
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + np.sin(angle) * kx + (1.0 - np.cos(angle)) * (kx @ kx)
+
+
+def rvec_from_rotation(r) -> np.ndarray:
+    """Rotation vector (3,) of a rotation matrix (3, 3); angle in [0, pi]."""
+    r = np.asarray(r, float)
+    cos_a = np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0)
+    angle = np.arccos(cos_a)
+    if angle < 1e-12:
+        return np.zeros(3)
+    if np.pi - angle < 1e-6:
+        # Near pi the skew part vanishes: take the axis from the symmetric part.
+        b = (r + np.eye(3)) / 2.0
+        axis = b[:, int(np.argmax(np.diag(b)))]
+        return axis / np.linalg.norm(axis) * angle
+    axis = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]) / (2.0 * np.sin(angle))
+    return axis * angle
+
+
+def rotation_angle(r) -> float:
+    """Angle [rad] of a rotation matrix, in [0, pi]."""
+    return float(np.arccos(np.clip((np.trace(np.asarray(r, float)) - 1.0) / 2.0, -1.0, 1.0)))
+
+
+def se2_from_transform(t) -> np.ndarray:
+    """Project a 4×4 transform to SE(2): ``[x, y, yaw]``, yaw = heading of the frame's x axis.
+
+    The heading is taken from the rotated x axis projected on the xy plane, which is exact for a
+    rotation about z and the usual floor projection for a small roll/pitch.
+    """
+    t = np.asarray(t, float)
+    return np.array([t[0, 3], t[1, 3], np.arctan2(t[1, 0], t[0, 0])])
+
+
+def transform_from_se2(pose, z: float = 0.0) -> np.ndarray:
+    """4×4 transform of a planar pose ``[x, y, yaw]`` at height ``z`` [m]."""
+    x, y, yaw = np.asarray(pose, float)
+    return transform(rot_z(yaw), (x, y, z))

@@ -6,13 +6,12 @@ import numpy as np
 import pytest
 
 from tagloc.errors import InputError
-from tagloc.geometry import wrap_angle
+from tagloc.geometry import invert, se2_from_transform, transform_from_se2, transform_from_xyzrpy, wrap_angle
 from tagloc.markers.camera import camera_preset
 from tagloc.markers.database import Marker, MarkerDatabase, load_marker_db
 from tagloc.markers.detection import Detection, DetectorConfig, MarkerDetector
 from tagloc.markers.localize import MarkerLocalizer, MarkerLocalizerConfig, viewing_geometry
 from tagloc.markers.pose import base_from_marker, solve_ippe, solve_planar
-from tagloc.markers.se3 import invert, se2_from_transform, transform_from_se2, transform_from_xyzrpy
 from tagloc.sim.camera import CeilingCamera, CeilingCameraConfig
 
 CAM = camera_preset("d435i_480")

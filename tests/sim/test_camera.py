@@ -8,9 +8,9 @@ import pytest
 
 from tagloc.config import config_from_mapping
 from tagloc.errors import ConfigError
+from tagloc.geometry import invert, transform_from_rvec
 from tagloc.markers.camera import CameraModel, save_camera_info
 from tagloc.markers.database import Marker, MarkerDatabase, load_marker_db
-from tagloc.markers.se3 import invert, transform_from_rvec
 from tagloc.sim.camera import CeilingCamera, CeilingCameraConfig
 
 

@@ -35,8 +35,8 @@ import numpy as np
 import yaml
 
 from tagloc.errors import FormatError, InputError
+from tagloc.geometry import matrix_from_rpy, rot_x, transform
 from tagloc.markers.dictionaries import DEFAULT_DICTIONARY, check_dictionary, dictionary_length
-from tagloc.markers.se3 import matrix_from_rpy, rot_x, transform
 from tagloc.yamlio import parse_yaml, read_yaml
 
 BUILTIN_DATABASES = ("cedri",)

@@ -33,12 +33,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from tagloc.config import check_range
-from tagloc.geometry import wrap_angle
+from tagloc.geometry import invert, se2_from_transform, transform_from_se2, transform_from_xyzrpy, wrap_angle
 from tagloc.markers.camera import CameraModel
 from tagloc.markers.database import Marker, MarkerDatabase
 from tagloc.markers.detection import Detection, MarkerDetector
 from tagloc.markers.pose import MarkerPose, base_from_marker, solve_ippe, solve_planar
-from tagloc.markers.se3 import invert, se2_from_transform, transform_from_se2, transform_from_xyzrpy
 
 #: Camera looking straight up, 0.30 m above base_link: x, y, z [m], roll, pitch, yaw [rad].
 DEFAULT_CAMERA_IN_BASE = (0.0, 0.0, 0.30, 0.0, 0.0, 0.0)

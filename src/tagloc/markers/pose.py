@@ -12,10 +12,9 @@ import cv2
 import numpy as np
 
 from tagloc.errors import InputError
-from tagloc.geometry import wrap_angle
+from tagloc.geometry import invert, rotation_angle, transform_from_rvec, wrap_angle
 from tagloc.markers.camera import CameraModel
 from tagloc.markers.database import square_corners
-from tagloc.markers.se3 import invert, rotation_angle, transform_from_rvec
 
 
 @dataclass(frozen=True)
