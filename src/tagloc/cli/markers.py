@@ -126,11 +126,11 @@ def write_marker_sheets(db, out: Path, paper: str, dpi: int, force: bool) -> lis
 
 
 def _detect(args) -> int:
-    from tagloc.markers.camera import load_camera
+    from tagloc.markers.camera import DEFAULT_CAMERA_IN_BASE, load_camera
     from tagloc.markers.database import load_marker_db
     from tagloc.markers.dictionaries import check_dictionary
     from tagloc.markers.files import detect_files
-    from tagloc.markers.localize import DEFAULT_CAMERA_IN_BASE, MarkerLocalizerConfig
+    from tagloc.markers.localize import MarkerLocalizerConfig
 
     camera = load_camera(args.camera)
     db = load_marker_db(args.db) if args.db else None

@@ -22,6 +22,9 @@ from tagloc.errors import ConfigError, FormatError, InputError
 from tagloc.yamlio import read_yaml
 
 DISTORTION_MODELS = {"plumb_bob": 5, "rational_polynomial": 8}
+#: Default mount of the camera's optical frame in base_link, looking straight up 0.30 m above it:
+#: x, y, z [m], roll, pitch, yaw [rad]. Shared by the simulated camera and the marker localizer.
+DEFAULT_CAMERA_IN_BASE = (0.0, 0.0, 0.30, 0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)

@@ -9,10 +9,10 @@ import numpy as np
 
 from tagloc.errors import InputError
 from tagloc.geometry import rpy_from_matrix
-from tagloc.markers.camera import CameraModel
+from tagloc.markers.camera import DEFAULT_CAMERA_IN_BASE, CameraModel
 from tagloc.markers.database import MarkerDatabase
 from tagloc.markers.detection import DetectorConfig, MarkerDetector
-from tagloc.markers.localize import DEFAULT_CAMERA_IN_BASE, MarkerLocalizer, MarkerLocalizerConfig
+from tagloc.markers.localize import MarkerLocalizer, MarkerLocalizerConfig
 from tagloc.markers.pose import solve_ippe
 
 

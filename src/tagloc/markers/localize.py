@@ -39,8 +39,6 @@ from tagloc.markers.database import Marker, MarkerDatabase
 from tagloc.markers.detection import Detection, MarkerDetector
 from tagloc.markers.pose import MarkerPose, base_from_marker, solve_ippe, solve_planar
 
-#: Camera looking straight up, 0.30 m above base_link: x, y, z [m], roll, pitch, yaw [rad].
-DEFAULT_CAMERA_IN_BASE = (0.0, 0.0, 0.30, 0.0, 0.0, 0.0)
 SOLVERS = ("planar", "ippe")
 COMBINE = ("fused", "closest")
 #: Rejection reasons, in the order they are checked.

@@ -32,10 +32,9 @@ import numpy as np
 from tagloc.config import check_range
 from tagloc.errors import ConfigError
 from tagloc.geometry import invert, matrix_from_rpy, transform, transform_from_se2, transform_from_xyzrpy
-from tagloc.markers.camera import CameraModel, load_camera
+from tagloc.markers.camera import DEFAULT_CAMERA_IN_BASE, CameraModel, load_camera
 from tagloc.markers.database import MarkerDatabase, square_corners
 from tagloc.markers.dictionaries import DEFAULT_DICTIONARY, check_dictionary, get_dictionary, marker_cells
-from tagloc.markers.localize import DEFAULT_CAMERA_IN_BASE
 
 _MIN_DEPTH = 0.05
 _TILE_TEXELS = 64
