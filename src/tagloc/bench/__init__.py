@@ -1,1 +1,1 @@
-"""Benchmark harnesses behind ``tagloc bench``: the AMCL log replay and the marker detection timings."""
+"""Benchmark harnesses behind ``tagloc bench``: they time the core and save JSON (study layer)."""
