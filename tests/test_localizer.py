@@ -233,6 +233,7 @@ def test_config_yaml_round_trip_and_errors(tmp_path):
     cfg = LocalizerConfig.from_yaml(preset_path("cedri_tracking"))
     assert cfg.amcl.max_particles == 3000 and cfg.amcl.odom_model_type == "diff-corrected"
     assert LocalizerConfig.from_yaml(preset_path("cedri_global")).amcl.max_particles == 10000
+    assert LocalizerConfig.from_yaml(preset_path("hallway_bench")).amcl.odom_alpha4 == 0.08
     assert LocalizerConfig.from_mapping(cfg.to_mapping()) == cfg
     # a ROS amcl params file is a valid localizer config
     ros = tmp_path / "amcl.yaml"

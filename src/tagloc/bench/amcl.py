@@ -44,15 +44,17 @@ import numpy as np
 
 from tagloc.errors import ConfigError, FormatError, InputError
 from tagloc.filters.amcl import Amcl, AmclConfig
+from tagloc.localizer import preset_path
 from tagloc.maps import OccupancyGrid
+from tagloc.yamlio import read_yaml
 
 MODES = ("tracking", "global")
 TRACKING_SIGMA = (0.1, 0.1, 0.1)
 CONVERGE_TOL_M = 0.3
 WINDOW = 40
 GLOBAL_MIN_PARTICLES = 500
-BENCH_PARAMS = dict(laser_likelihood_surface=True, odom_model_type="diff-corrected", odom_alpha1=0.08,
-                    odom_alpha2=0.08, odom_alpha3=0.08, odom_alpha4=0.08)
+#: The tuned parameters, from ``tagloc/data/localizer/hallway_bench.yaml``.
+BENCH_PARAMS = read_yaml(preset_path("hallway_bench"), "bench parameters")
 _LOG_KEYS = ("map", "resolution", "origin", "gt_poses", "odom_poses", "scans", "beam_angles", "range_max",
              "range_min", "laser_pose")
 
