@@ -1,0 +1,376 @@
+"""Dynamic-window local planner (Fox, Burgard & Thrun 1997), scored as ROS dwa_local_planner scores.
+
+Each control step samples ``vx_samples`` × ``vth_samples`` constant velocities inside the window
+the accelerations reach in one control period (``1 / controller_frequency``), rolls each out for
+``sim_time`` on exact arcs, and keeps the cheapest trajectory that stays clear. With the end point
+``e`` of a trajectory and its forward point ``f`` (``forward_point_distance`` ahead of ``e``)::
+
+    cost = path_distance_bias · (d_path(e) + d_path(f)) + goal_distance_bias · (d_goal(e) + d_front(f))
+           + occdist_scale · max cost along the trajectory
+
+in metres and costmap cost units, as dwa_local_planner's path, alignment, goal, goal-front and
+obstacle critics with their scales (``bias × resolution`` per cell is ``bias`` per metre). The
+alignment (``d_path(f)``) term is dropped within ``forward_point_distance`` of the goal, as there.
+``d_path`` is the Euclidean distance to the local plan, ``d_goal`` to the local goal (the plan's
+last point inside the local costmap) and ``d_front`` to that goal pushed ``forward_point_distance``
+further along the line from the robot to it (so the nose is drawn past it); dwa_local_planner measures both by a wavefront over the
+costmap, which equals this where no obstacle is in between.
+
+A trajectory is invalid where the robot's centre comes within the inscribed radius of a lethal
+cell (costmap cost 253 or more), or on an unknown cell. Deviation: a robot already that close
+(a person walked up to it) may take trajectories that never get closer than it is, so it can
+back off instead of freezing. No valid trajectory means a zero command: the robot stops.
+
+Within ``xy_goal_tolerance`` of the goal the planner stops, then turns in place to the goal's yaw
+within ``yaw_goal_tolerance`` (LatchedStopRotateController). The oscillation critic of
+base_local_planner forbids turning in place the other way once the robot turned in place one way,
+until it has moved ``oscillation_reset_dist`` or turned ``oscillation_reset_angle``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from tagloc.config import check_range
+from tagloc.planning.costmap import LETHAL_OBSTACLE, NO_INFORMATION, LocalCostmap
+
+
+@dataclass(frozen=True)
+class DWAPlannerConfig:
+    """dwa_local_planner parameters (ROS names). Velocity and acceleration limits are the Magni's
+    of :class:`tagloc.sim.robot.RobotConfig`; ``vx_samples`` is 6 (ROS: 3); the rest are ROS defaults.
+
+    Attributes
+    ----------
+    max_vel_x, min_vel_x : float
+        Forward speed limits [m/s].
+    max_vel_theta, min_vel_theta : float
+        Turn rate limit, and the least rate of a turn in place [rad/s] (``max_rot_vel``, ``min_rot_vel``).
+    acc_lim_x, acc_lim_theta : float
+        Acceleration limits [m/s²], [rad/s²].
+    sim_time : float
+        Roll-out horizon [s].
+    sim_granularity, angular_sim_granularity : float
+        Roll-out step [m], [rad].
+    vx_samples, vth_samples : int
+        Velocity samples.
+    path_distance_bias, goal_distance_bias, occdist_scale : float
+        Critic weights (see the module docstring).
+    forward_point_distance : float
+        Forward point ahead of the end point [m].
+    xy_goal_tolerance, yaw_goal_tolerance : float
+        Goal tolerances [m], [rad].
+    oscillation_reset_dist, oscillation_reset_angle : float
+        Motion that lifts the oscillation ban [m], [rad].
+    controller_frequency : float
+        Control rate [Hz] (move_base's), which sets the dynamic window.
+    """
+
+    max_vel_x: float = 1.0
+    min_vel_x: float = 0.0
+    max_vel_theta: float = 1.0
+    min_vel_theta: float = 0.4
+    acc_lim_x: float = 1.0
+    acc_lim_theta: float = 2.0
+    sim_time: float = 1.7
+    sim_granularity: float = 0.025
+    angular_sim_granularity: float = 0.1
+    vx_samples: int = 6
+    vth_samples: int = 20
+    path_distance_bias: float = 32.0
+    goal_distance_bias: float = 24.0
+    occdist_scale: float = 0.01
+    forward_point_distance: float = 0.325
+    xy_goal_tolerance: float = 0.1
+    yaw_goal_tolerance: float = 0.05
+    oscillation_reset_dist: float = 0.05
+    oscillation_reset_angle: float = 0.2
+    controller_frequency: float = 20.0
+
+    def __post_init__(self):
+        check_range("max_vel_x", self.max_vel_x, 1e-3)
+        check_range("min_vel_x", self.min_vel_x, -self.max_vel_x, self.max_vel_x)
+        check_range("max_vel_theta", self.max_vel_theta, 1e-3)
+        check_range("min_vel_theta", self.min_vel_theta, 0.0, self.max_vel_theta)
+        for name in ("acc_lim_x", "acc_lim_theta", "sim_time", "sim_granularity", "angular_sim_granularity",
+                     "xy_goal_tolerance", "yaw_goal_tolerance", "controller_frequency"):
+            check_range(name, getattr(self, name), 1e-6)
+        check_range("vx_samples", self.vx_samples, 1, 100)
+        check_range("vth_samples", self.vth_samples, 1, 200)
+        for name in ("path_distance_bias", "goal_distance_bias", "occdist_scale", "forward_point_distance",
+                     "oscillation_reset_dist", "oscillation_reset_angle"):
+            check_range(name, getattr(self, name), 0.0)
+
+
+def rollout(pose, v, w, times) -> np.ndarray:
+    """Poses (S, T, 3) [map frame] after ``times`` (T,) [s] at constant (``v``, ``w``) (S,) from ``pose`` (3,)."""
+    x0, y0, th0 = (float(a) for a in pose)
+    v = np.asarray(v, float)[:, None]
+    w = np.asarray(w, float)[:, None]
+    t = np.asarray(times, float)[None, :]
+    th = th0 + w * t
+    turning = np.abs(w) > 1e-9
+    safe_w = np.where(turning, w, 1.0)
+    x = np.where(turning, x0 + v / safe_w * (np.sin(th) - math.sin(th0)), x0 + v * t * math.cos(th0))
+    y = np.where(turning, y0 - v / safe_w * (np.cos(th) - math.cos(th0)), y0 + v * t * math.sin(th0))
+    return np.stack([x, y, th], axis=-1)
+
+
+@numba.njit(cache=True, nogil=True)
+def _point_to_polyline(points, path, out):
+    for i in range(points.shape[0]):
+        px, py = points[i, 0], points[i, 1]
+        best = (px - path[0, 0]) ** 2 + (py - path[0, 1]) ** 2
+        for k in range(path.shape[0] - 1):
+            ax, ay = path[k, 0], path[k, 1]
+            bx, by = path[k + 1, 0] - ax, path[k + 1, 1] - ay
+            t = ((px - ax) * bx + (py - ay) * by) / max(bx * bx + by * by, 1e-12)
+            t = min(max(t, 0.0), 1.0)
+            d = (px - ax - t * bx) ** 2 + (py - ay - t * by) ** 2
+            best = min(best, d)
+        out[i] = math.sqrt(best)
+
+
+def point_to_polyline(points, path) -> np.ndarray:
+    """Distance [m] from each of ``points`` (N, 2) to the polyline ``path`` (K, 2) (a point when K = 1)."""
+    out = np.empty(len(points))
+    _point_to_polyline(np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(path, dtype=float), out)
+    return out
+
+
+class DWAPlannerConfig:
+    """dwa_local_planner parameters (ROS names). Velocity and acceleration limits are the Magni's
+    of :class:`tagloc.sim.robot.RobotConfig`; ``vx_samples`` is 6 (ROS: 3); the rest are ROS defaults.
+
+    Attributes
+    ----------
+    max_vel_x, min_vel_x : float
+        Forward speed limits [m/s].
+    max_vel_theta, min_vel_theta : float
+        Turn rate limit, and the least rate of a turn in place [rad/s] (``max_rot_vel``, ``min_rot_vel``).
+    acc_lim_x, acc_lim_theta : float
+        Acceleration limits [m/s²], [rad/s²].
+    sim_time : float
+        Roll-out horizon [s].
+    sim_granularity, angular_sim_granularity : float
+        Roll-out step [m], [rad].
+    vx_samples, vth_samples : int
+        Velocity samples.
+    path_distance_bias, goal_distance_bias, occdist_scale : float
+        Critic weights (see the module docstring).
+    forward_point_distance : float
+        Forward point ahead of the end point [m].
+    xy_goal_tolerance, yaw_goal_tolerance : float
+        Goal tolerances [m], [rad].
+    oscillation_reset_dist, oscillation_reset_angle : float
+        Motion that lifts the oscillation ban [m], [rad].
+    controller_frequency : float
+        Control rate [Hz] (move_base's), which sets the dynamic window.
+    """
+
+    max_vel_x: float = 1.0
+    min_vel_x: float = 0.0
+    max_vel_theta: float = 1.0
+    min_vel_theta: float = 0.4
+    acc_lim_x: float = 1.0
+    acc_lim_theta: float = 2.0
+    sim_time: float = 1.7
+    sim_granularity: float = 0.025
+    angular_sim_granularity: float = 0.1
+    vx_samples: int = 6
+    vth_samples: int = 20
+    path_distance_bias: float = 32.0
+    goal_distance_bias: float = 24.0
+    occdist_scale: float = 0.01
+    forward_point_distance: float = 0.325
+    xy_goal_tolerance: float = 0.1
+    yaw_goal_tolerance: float = 0.05
+    oscillation_reset_dist: float = 0.05
+    oscillation_reset_angle: float = 0.2
+    controller_frequency: float = 20.0
+
+    def __post_init__(self):
+        check_range("max_vel_x", self.max_vel_x, 1e-3)
+        check_range("min_vel_x", self.min_vel_x, -self.max_vel_x, self.max_vel_x)
+        check_range("max_vel_theta", self.max_vel_theta, 1e-3)
+        check_range("min_vel_theta", self.min_vel_theta, 0.0, self.max_vel_theta)
+        for name in ("acc_lim_x", "acc_lim_theta", "sim_time", "sim_granularity", "angular_sim_granularity",
+                     "xy_goal_tolerance", "yaw_goal_tolerance", "controller_frequency"):
+            check_range(name, getattr(self, name), 1e-6)
+        check_range("vx_samples", self.vx_samples, 1, 100)
+        check_range("vth_samples", self.vth_samples, 1, 200)
+        for name in ("path_distance_bias", "goal_distance_bias", "occdist_scale", "forward_point_distance",
+                     "oscillation_reset_dist", "oscillation_reset_angle"):
+            check_range(name, getattr(self, name), 0.0)
+
+
+def rollout(pose, v, w, times) -> np.ndarray:
+    """Poses (S, T, 3) [map frame] after ``times`` (T,) [s] at constant (``v``, ``w``) (S,) from ``pose`` (3,)."""
+    x0, y0, th0 = (float(a) for a in pose)
+    v = np.asarray(v, float)[:, None]
+    w = np.asarray(w, float)[:, None]
+    t = np.asarray(times, float)[None, :]
+    th = th0 + w * t
+    turning = np.abs(w) > 1e-9
+    safe_w = np.where(turning, w, 1.0)
+    x = np.where(turning, x0 + v / safe_w * (np.sin(th) - math.sin(th0)), x0 + v * t * math.cos(th0))
+    y = np.where(turning, y0 - v / safe_w * (np.cos(th) - math.cos(th0)), y0 + v * t * math.sin(th0))
+    return np.stack([x, y, th], axis=-1)
+
+
+def point_to_polyline(points, path) -> np.ndarray:
+    """Distance [m] from each of ``points`` (N, 2) to the polyline ``path`` (K, 2) (a point when K = 1)."""
+    p = np.asarray(points, float)[:, None, :]
+    if len(path) == 1:
+        return np.hypot(*(p[:, 0] - path[0]).T)
+    a, b = path[:-1][None], path[1:][None]
+    ab = b - a
+    t = np.clip(np.sum((p - a) * ab, -1) / np.maximum(np.sum(ab * ab, -1), 1e-12), 0.0, 1.0)
+    d = p - (a + t[..., None] * ab)
+    return np.sqrt(np.min(np.sum(d * d, -1), axis=1))
+
+
+class DWAPlanner:
+    """The local planner; :meth:`compute` is called once per control period.
+
+    Parameters
+    ----------
+    config : DWAPlannerConfig
+    inscribed_radius : float
+        The footprint's inscribed radius [m].
+    footprint : ndarray, shape (K, 2), optional
+        Polygon [m, base_link]; when given its vertices must also stay off lethal cells.
+    """
+
+    def __init__(self, config: DWAPlannerConfig = DWAPlannerConfig(), inscribed_radius: float = 0.25,
+                 footprint: np.ndarray | None = None):
+        self.config = config
+        self.inscribed_radius = float(inscribed_radius)
+        self.footprint = None if footprint is None else np.asarray(footprint, float).reshape(-1, 2)
+        self._osc_ban = 0.0
+        self._osc_pose = None
+        self._last_turn = 0.0
+        self.latched = False
+
+    def reset(self) -> None:
+        """Forget the goal latch and the oscillation flags (a new goal)."""
+        self._osc_ban, self._osc_pose, self._last_turn, self.latched = 0.0, None, 0.0, False
+
+    def _window(self, v0: float, w0: float):
+        cfg = self.config
+        dt = 1.0 / cfg.controller_frequency
+        vlo = max(cfg.min_vel_x, v0 - cfg.acc_lim_x * dt)
+        vhi = min(cfg.max_vel_x, v0 + cfg.acc_lim_x * dt)
+        wlo = max(-cfg.max_vel_theta, w0 - cfg.acc_lim_theta * dt)
+        whi = min(cfg.max_vel_theta, w0 + cfg.acc_lim_theta * dt)
+        vs = np.linspace(vlo, max(vlo, vhi), cfg.vx_samples)
+        ws = np.linspace(wlo, max(wlo, whi), cfg.vth_samples)
+        if wlo < 0.0 < whi:
+            ws = np.append(ws, 0.0)
+        v, w = np.meshgrid(vs, ws, indexing="ij")
+        return v.ravel(), w.ravel()
+
+    def _update_oscillation(self, pose, v: float, w: float) -> None:
+        cfg = self.config
+        if self._osc_pose is not None:
+            moved = math.hypot(pose[0] - self._osc_pose[0], pose[1] - self._osc_pose[1])
+            turned = abs((pose[2] - self._osc_pose[2] + math.pi) % (2 * math.pi) - math.pi)
+            if moved > cfg.oscillation_reset_dist or turned > cfg.oscillation_reset_angle:
+                self._osc_ban, self._osc_pose = 0.0, None
+        if abs(v) < 1e-3 and abs(w) > 1e-3:
+            if self._last_turn * w < 0.0 and self._osc_ban == 0.0:
+                self._osc_ban = -math.copysign(1.0, w)
+                self._osc_pose = np.array(pose, float)
+            self._last_turn = w
+
+    def compute(self, pose, twist, costmap: LocalCostmap, plan, goal) -> tuple[float, float, str]:
+        """The command for this control period.
+
+        Parameters
+        ----------
+        pose : array_like, shape (3,)
+            base_link in the map [m, rad] (the robot's estimate).
+        twist : tuple
+            Current (v [m/s], ω [rad/s]).
+        costmap : LocalCostmap
+        plan : ndarray, shape (K, 2)
+            The global plan from near the robot onwards [m, map frame].
+        goal : array_like, shape (3,)
+            The goal pose [m, rad].
+
+        Returns
+        -------
+        v, w : float
+            Command [m/s], [rad/s].
+        status : str
+            ``"moving"``, ``"rotating"`` (at the goal, turning to its yaw), ``"arrived"``, or
+            ``"blocked"`` (no valid trajectory; the command is zero).
+        """
+        cfg = self.config
+        pose = np.asarray(pose, float)
+        goal = np.asarray(goal, float)
+        v0, w0 = (float(a) for a in twist)
+        to_goal = math.hypot(goal[0] - pose[0], goal[1] - pose[1])
+        if to_goal <= cfg.xy_goal_tolerance:
+            self.latched = True
+        if self.latched:
+            return self._stop_rotate(pose, v0, w0, goal)
+        v, w = self._window(v0, w0)
+        if self._osc_ban:
+            ban = (np.abs(v) < 1e-3) & (np.sign(w) == -self._osc_ban) & (np.abs(w) > 1e-3)
+            v, w = v[~ban], w[~ban]
+        vmax = max(float(np.max(np.abs(v))), 1e-6)
+        wmax = max(float(np.max(np.abs(w))), 1e-6)
+        dt = min(cfg.sim_granularity / vmax, cfg.angular_sim_granularity / wmax, cfg.sim_time)
+        steps = max(1, int(math.ceil(cfg.sim_time / dt)))
+        times = np.linspace(cfg.sim_time / steps, cfg.sim_time, steps)
+        traj = rollout(pose, v, w, times)
+        cost, dist = costmap.lookup(traj[..., :2])
+        _, start_dist = costmap.lookup(pose[:2])
+        floor = min(self.inscribed_radius, float(start_dist) - 1e-6)
+        valid = ~np.any((cost == NO_INFORMATION) | (dist < floor), axis=1)
+        if self.footprint is not None and valid.any():
+            c, s = np.cos(traj[..., 2:3]), np.sin(traj[..., 2:3])
+            fx, fy = self.footprint[:, 0], self.footprint[:, 1]
+            corners = np.stack([traj[..., :1] + c * fx - s * fy, traj[..., 1:2] + s * fx + c * fy], axis=-1)
+            valid &= ~np.any(costmap.lookup(corners)[0] >= LETHAL_OBSTACLE, axis=(1, 2))
+        if not valid.any():
+            return 0.0, 0.0, "blocked"
+        end = traj[valid, -1]
+        occ = np.max(np.where(cost[valid] >= LETHAL_OBSTACLE, 253, cost[valid]), axis=1).astype(float)
+        plan = np.asarray(plan, float).reshape(-1, 2)
+        local_goal = plan[-1]
+        # The nose is drawn to the local goal pushed forward along the robot→goal line (dwa_planner.cpp).
+        heading = math.atan2(local_goal[1] - pose[1], local_goal[0] - pose[0])
+        front_goal = local_goal + cfg.forward_point_distance * np.array([math.cos(heading), math.sin(heading)])
+        fwd = end[:, :2] + cfg.forward_point_distance * np.stack([np.cos(end[:, 2]), np.sin(end[:, 2])], -1)
+        score = (cfg.path_distance_bias * point_to_polyline(end[:, :2], plan)
+                 + cfg.goal_distance_bias * np.hypot(*(end[:, :2] - local_goal).T)
+                 + cfg.goal_distance_bias * np.hypot(*(fwd - front_goal).T)
+                 + cfg.occdist_scale * occ)
+        if to_goal > cfg.forward_point_distance:
+            score = score + cfg.path_distance_bias * point_to_polyline(fwd, plan)
+        best = int(np.argmin(score))
+        bv, bw = float(v[valid][best]), float(w[valid][best])
+        self._update_oscillation(pose, bv, bw)
+        return bv, bw, "moving"
+
+    def _stop_rotate(self, pose, v0: float, w0: float, goal) -> tuple[float, float, str]:
+        cfg = self.config
+        dt = 1.0 / cfg.controller_frequency
+        err = (goal[2] - pose[2] + math.pi) % (2 * math.pi) - math.pi
+        if abs(v0) > 1e-3:
+            # Brake first (stopWithAccLimits).
+            v = math.copysign(max(0.0, abs(v0) - cfg.acc_lim_x * dt), v0)
+            w = math.copysign(max(0.0, abs(w0) - cfg.acc_lim_theta * dt), w0)
+            return v, w, "rotating"
+        if abs(err) <= cfg.yaw_goal_tolerance:
+            return 0.0, 0.0, "arrived" if abs(w0) < 1e-3 else "rotating"
+        # Turn at the rate that can still stop at the goal yaw (rotateToGoal).
+        rate = min(cfg.max_vel_theta, math.sqrt(2.0 * cfg.acc_lim_theta * abs(err)), abs(w0) + cfg.acc_lim_theta * dt)
+        rate = max(rate, cfg.min_vel_theta)
+        return 0.0, math.copysign(rate, err), "rotating"
