@@ -37,7 +37,7 @@ def _compute_cost(distance_cells, res, inscribed, inflation_radius, weight):
 
 
 def test_inflation_around_one_cell_matches_costmap_2d_formula():
-    cfg = CostmapConfig(robot_radius=0.25, inflation_radius=0.55, cost_scaling_factor=10.0)
+    cfg = CostmapConfig(robot_radius=0.25, footprint_padding=0.0, inflation_radius=0.55, cost_scaling_factor=10.0)
     cm = Costmap(_grid(occupied=[(20, 20)]), cfg)
     rows, cols = np.mgrid[0:41, 0:41]
     want = np.array([[_compute_cost(math.hypot(r - 20, c - 20), 0.1, 0.25, 0.55, 10.0) for c in range(41)]
@@ -60,9 +60,11 @@ def test_inflation_cost_function_vectorised_equals_scalar():
 
 
 def test_polygon_footprint_radii_and_inflation():
-    cfg = CostmapConfig(footprint=((0.3, 0.2), (-0.3, 0.2), (-0.3, -0.2), (0.3, -0.2)), inflation_radius=0.5)
+    cfg = CostmapConfig(footprint=((0.29, 0.19), (-0.29, 0.19), (-0.29, -0.19), (0.29, -0.19)),
+                        footprint_padding=0.01, inflation_radius=0.5)
     assert cfg.inscribed_radius == pytest.approx(0.2)
     assert cfg.circumscribed_radius == pytest.approx(math.hypot(0.3, 0.2))
+    assert CostmapConfig(robot_radius=0.2, footprint_padding=0.05).inscribed_radius == pytest.approx(0.25)
     cm = Costmap(_grid(occupied=[(20, 20)]), cfg)
     assert cm.static_costs[20, 22] == INSCRIBED_INFLATED_OBSTACLE  # 0.2 m
     assert cm.static_costs[20, 23] == int(252 * math.exp(-10.0 * 0.1))  # 0.3 m
@@ -97,7 +99,7 @@ def test_scan_marks_clears_and_decays():
 
 
 def test_local_window_agrees_with_global_costs_and_inflates_marks():
-    cfg = CostmapConfig(width=3.0, height=3.0)
+    cfg = CostmapConfig(footprint_padding=0.0, width=3.0, height=3.0)
     cm = Costmap(_grid(81, 81, 0.1, occupied=[(40, 70)]), cfg)
     cm.update_scan(0.0, (4.05, 4.05, 0.0), np.array([0.0]), np.array([1.0]), 0.06, 10.0)
     local = cm.local(0.0, (4.05, 4.05))

@@ -58,6 +58,9 @@ class CostmapConfig:
         Radius [m] of a circular footprint (used when ``footprint`` is empty).
     footprint : tuple of (x, y)
         Polygon [m] in base_link; empty for a circle of ``robot_radius``.
+    footprint_padding : float
+        Added to the footprint [m] (a circle's radius; each polygon vertex away from both axes, as
+        costmap_2d's ``padFootprint``).
     inflation_radius : float
         Inflation reaches this far from obstacles [m].
     cost_scaling_factor : float
@@ -74,6 +77,7 @@ class CostmapConfig:
 
     robot_radius: float = 0.25
     footprint: tuple = ()
+    footprint_padding: float = 0.01
     inflation_radius: float = 0.55
     cost_scaling_factor: float = 10.0
     obstacle_range: float = 2.5
@@ -84,6 +88,7 @@ class CostmapConfig:
 
     def __post_init__(self):
         check_range("robot_radius", self.robot_radius, 0.0)
+        check_range("footprint_padding", self.footprint_padding, 0.0)
         check_range("inflation_radius", self.inflation_radius, 0.0)
         check_range("cost_scaling_factor", self.cost_scaling_factor, 0.0)
         check_range("obstacle_range", self.obstacle_range, 0.0)
@@ -97,19 +102,20 @@ class CostmapConfig:
         object.__setattr__(self, "footprint", tuple(map(tuple, fp.tolist())))
 
     @property
-    def footprint_polygon(self) -> np.ndarray:
-        """Footprint vertices (K, 2) [m, base_link]; a 16-gon of ``robot_radius`` for a circle."""
-        if self.footprint:
-            return np.asarray(self.footprint, float)
-        a = np.linspace(0.0, 2 * math.pi, 16, endpoint=False)
-        return self.robot_radius * np.stack([np.cos(a), np.sin(a)], axis=-1)
+    def padded_footprint(self) -> np.ndarray | None:
+        """The padded polygon (K, 2) [m, base_link], None for a circle."""
+        if not self.footprint:
+            return None
+        p = np.asarray(self.footprint, float)
+        return p + np.sign(p) * self.footprint_padding
 
     @property
     def inscribed_radius(self) -> float:
-        """Largest circle about base_link inside the footprint [m] (costmap_2d ``calculateMinAndMaxDistances``)."""
+        """Largest circle about base_link inside the padded footprint [m] (costmap_2d
+        ``calculateMinAndMaxDistances``)."""
         if not self.footprint:
-            return self.robot_radius
-        p = np.asarray(self.footprint, float)
+            return self.robot_radius + self.footprint_padding
+        p = self.padded_footprint
         q = np.roll(p, -1, axis=0)
         seg = q - p
         t = np.clip(np.einsum("ij,ij->i", -p, seg) / np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-12), 0, 1)
@@ -117,10 +123,10 @@ class CostmapConfig:
 
     @property
     def circumscribed_radius(self) -> float:
-        """Smallest circle about base_link holding the footprint [m]."""
+        """Smallest circle about base_link holding the padded footprint [m]."""
         if not self.footprint:
-            return self.robot_radius
-        return float(np.max(np.hypot(*np.asarray(self.footprint, float).T)))
+            return self.robot_radius + self.footprint_padding
+        return float(np.max(np.hypot(*self.padded_footprint.T)))
 
 
 def inflation_cost(distance_cells, resolution: float, inscribed_radius: float, inflation_radius: float,

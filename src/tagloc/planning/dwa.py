@@ -48,6 +48,10 @@ class DWAPlannerConfig:
     ----------
     max_vel_x, min_vel_x : float
         Forward speed limits [m/s].
+    min_vel_trans : float
+        A sample slower than this [m/s] that also turns slower than ``min_vel_theta`` is not a motion
+        and is skipped, as base_local_planner's trajectory generator does (ROS 0.1; ours 0.05, the
+        speed one control period at ``acc_lim_x`` reaches from rest, so the robot can start).
     max_vel_theta, min_vel_theta : float
         Turn rate limit, and the least rate of a turn in place [rad/s] (``max_rot_vel``, ``min_rot_vel``).
     acc_lim_x, acc_lim_theta : float
@@ -72,6 +76,7 @@ class DWAPlannerConfig:
 
     max_vel_x: float = 1.0
     min_vel_x: float = 0.0
+    min_vel_trans: float = 0.05
     max_vel_theta: float = 1.0
     min_vel_theta: float = 0.4
     acc_lim_x: float = 1.0
@@ -94,6 +99,7 @@ class DWAPlannerConfig:
     def __post_init__(self):
         check_range("max_vel_x", self.max_vel_x, 1e-3)
         check_range("min_vel_x", self.min_vel_x, -self.max_vel_x, self.max_vel_x)
+        check_range("min_vel_trans", self.min_vel_trans, 0.0, self.max_vel_x)
         check_range("max_vel_theta", self.max_vel_theta, 1e-3)
         check_range("min_vel_theta", self.min_vel_theta, 0.0, self.max_vel_theta)
         for name in ("acc_lim_x", "acc_lim_theta", "sim_time", "sim_granularity", "angular_sim_granularity",
@@ -150,6 +156,10 @@ class DWAPlannerConfig:
     ----------
     max_vel_x, min_vel_x : float
         Forward speed limits [m/s].
+    min_vel_trans : float
+        A sample slower than this [m/s] that also turns slower than ``min_vel_theta`` is not a motion
+        and is skipped, as base_local_planner's trajectory generator does (ROS 0.1; ours 0.05, the
+        speed one control period at ``acc_lim_x`` reaches from rest, so the robot can start).
     max_vel_theta, min_vel_theta : float
         Turn rate limit, and the least rate of a turn in place [rad/s] (``max_rot_vel``, ``min_rot_vel``).
     acc_lim_x, acc_lim_theta : float
@@ -174,6 +184,7 @@ class DWAPlannerConfig:
 
     max_vel_x: float = 1.0
     min_vel_x: float = 0.0
+    min_vel_trans: float = 0.05
     max_vel_theta: float = 1.0
     min_vel_theta: float = 0.4
     acc_lim_x: float = 1.0
@@ -196,6 +207,7 @@ class DWAPlannerConfig:
     def __post_init__(self):
         check_range("max_vel_x", self.max_vel_x, 1e-3)
         check_range("min_vel_x", self.min_vel_x, -self.max_vel_x, self.max_vel_x)
+        check_range("min_vel_trans", self.min_vel_trans, 0.0, self.max_vel_x)
         check_range("max_vel_theta", self.max_vel_theta, 1e-3)
         check_range("min_vel_theta", self.min_vel_theta, 0.0, self.max_vel_theta)
         for name in ("acc_lim_x", "acc_lim_theta", "sim_time", "sim_granularity", "angular_sim_granularity",
@@ -272,7 +284,9 @@ class DWAPlanner:
         if wlo < 0.0 < whi:
             ws = np.append(ws, 0.0)
         v, w = np.meshgrid(vs, ws, indexing="ij")
-        return v.ravel(), w.ravel()
+        v, w = v.ravel(), w.ravel()
+        moves = (np.abs(v) + 1e-4 >= cfg.min_vel_trans) | (np.abs(w) + 1e-4 >= cfg.min_vel_theta)
+        return v[moves], w[moves]
 
     def _update_oscillation(self, pose, v: float, w: float) -> None:
         cfg = self.config
@@ -320,9 +334,13 @@ class DWAPlanner:
         if self.latched:
             return self._stop_rotate(pose, v0, w0, goal)
         v, w = self._window(v0, w0)
+        if not len(v):
+            return 0.0, 0.0, "blocked"
         if self._osc_ban:
             ban = (np.abs(v) < 1e-3) & (np.sign(w) == -self._osc_ban) & (np.abs(w) > 1e-3)
             v, w = v[~ban], w[~ban]
+            if not len(v):
+                return 0.0, 0.0, "blocked"
         vmax = max(float(np.max(np.abs(v))), 1e-6)
         wmax = max(float(np.max(np.abs(w))), 1e-6)
         dt = min(cfg.sim_granularity / vmax, cfg.angular_sim_granularity / wmax, cfg.sim_time)

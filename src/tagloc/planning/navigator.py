@@ -127,8 +127,7 @@ class Navigator:
         self.costmap = Costmap(grid, config.costmap)
         cm = config.costmap
         self.planner = GridPlanner(grid.resolution, grid.origin, cm.inscribed_radius, config.planner)
-        self.local_planner = DWAPlanner(config.dwa, cm.inscribed_radius,
-                                        np.asarray(cm.footprint, float) if cm.footprint else None)
+        self.local_planner = DWAPlanner(config.dwa, cm.inscribed_radius, cm.padded_footprint)
         self.laser_in_base = np.asarray(laser_in_base, float)
         self.goal = None
         self.via = np.zeros((0, 2))

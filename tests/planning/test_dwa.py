@@ -1,0 +1,88 @@
+"""DWA: exact roll-outs, stopping before a wall, reaching a goal pose within tolerance."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tagloc.maps.grid import OccupancyGrid
+from tagloc.planning.costmap import Costmap, CostmapConfig
+from tagloc.planning.dwa import DWAPlanner, DWAPlannerConfig, point_to_polyline, rollout
+from tagloc.sim.robot import DiffDriveRobot, RobotConfig
+
+
+def test_rollout_is_exact_on_lines_and_circles():
+    traj = rollout((1.0, 2.0, math.pi / 2), [0.5, 1.0], [0.0, 1.0], [1.0, math.pi])
+    assert traj[0, 0] == pytest.approx([1.0, 2.5, math.pi / 2])
+    # A unit circle turning left from heading +y: after half a turn, 2 m to the -x side.
+    assert traj[1, 1, :2] == pytest.approx([-1.0, 2.0], abs=1e-12)
+
+
+def test_point_to_polyline_distances():
+    path = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]])
+    pts = np.array([[1.0, 0.5], [3.0, 1.0], [-1.0, 0.0], [2.0, 3.0]])
+    assert point_to_polyline(pts, path) == pytest.approx([0.5, 1.0, 1.0, 1.0])
+    assert point_to_polyline(pts[:1], path[:1]) == pytest.approx([math.hypot(1.0, 0.5)])
+
+
+def _room(wall_x=None, size=(4.0, 8.0), res=0.05):
+    h, w = int(size[0] / res), int(size[1] / res)
+    data = np.zeros((h, w), np.int8)
+    data[[0, -1], :] = 100
+    data[:, [0, -1]] = 100
+    if wall_x is not None:
+        data[:, int(wall_x / res)] = 100
+    return OccupancyGrid(data, res)
+
+
+def _drive(planner, costmap, plan, goal, pose, seconds):
+    robot = DiffDriveRobot(RobotConfig(), pose)
+    rng = np.random.default_rng(0)
+    statuses = []
+    for k in range(int(seconds * 20)):
+        local = costmap.local(0.0, robot.base_in_world[:2])
+        v, w, status = planner.compute(robot.base_in_world, (robot.v, robot.w), local, plan, goal)
+        statuses.append(status)
+        for _ in range(10):
+            robot.step(v, w, 0.005, rng)
+        if status == "arrived":
+            break
+    return robot, statuses
+
+
+def test_dwa_stops_before_a_wall_across_the_path():
+    grid = _room(wall_x=4.0)
+    cm = Costmap(grid, CostmapConfig(width=4.0, height=4.0))
+    plan = np.stack([np.linspace(0.5, 7.5, 141), np.full(141, 2.0)], axis=-1)
+    planner = DWAPlanner(DWAPlannerConfig(), inscribed_radius=0.25)
+    robot, statuses = _drive(planner, cm, plan, np.array([7.5, 2.0, 0.0]), (0.5, 2.0, 0.0), 12.0)
+    # The wall's cells span x in [4.0, 4.05): the centre's cell keeps its centre 0.25 m off the wall
+    # cell's centre (4.025), so the robot's centre stays below 4.025 − 0.25 + half a cell.
+    assert robot.x < 4.025 - 0.25 + 0.025
+    assert robot.x > 3.0
+    assert statuses[-1] == "blocked" and abs(robot.v) < 1e-9
+    assert cm.local(0.0, robot.base_in_world[:2]).lookup(robot.base_in_world[:2])[1] >= 0.25
+
+
+def test_dwa_reaches_a_goal_pose_within_both_tolerances():
+    grid = _room()
+    cm = Costmap(grid, CostmapConfig(width=6.0, height=4.0))
+    plan = np.stack([np.linspace(1.0, 5.0, 81), np.full(81, 2.0)], axis=-1)
+    cfg = DWAPlannerConfig()
+    planner = DWAPlanner(cfg, inscribed_radius=0.25)
+    goal = np.array([5.0, 2.0, math.pi / 2])
+    robot, statuses = _drive(planner, cm, plan, goal, (1.0, 2.0, -math.pi / 2), 20.0)
+    assert statuses[-1] == "arrived"
+    assert math.hypot(robot.x - 5.0, robot.y - 2.0) <= cfg.xy_goal_tolerance + 0.05
+    assert abs((robot.yaw - goal[2] + math.pi) % (2 * math.pi) - math.pi) <= cfg.yaw_goal_tolerance
+
+
+def test_oscillation_ban_forbids_turning_back_in_place():
+    planner = DWAPlanner(DWAPlannerConfig(), 0.25)
+    planner._update_oscillation((0.0, 0.0, 0.0), 0.0, 0.5)
+    planner._update_oscillation((0.0, 0.0, 0.01), 0.0, -0.5)
+    assert planner._osc_ban == 1.0  # only positive turns in place until the robot moves or turns
+    planner._update_oscillation((0.1, 0.0, 0.01), 0.3, 0.0)  # moved 0.1 m > oscillation_reset_dist
+    assert planner._osc_ban == 0.0

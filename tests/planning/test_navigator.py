@@ -1,0 +1,93 @@
+"""The move_base-like Navigator: any free goal, re-planning around what a scan shows, recoveries."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tagloc.maps.grid import OccupancyGrid
+from tagloc.planning.costmap import CostmapConfig
+from tagloc.planning.grid_planner import path_length
+from tagloc.planning.navigator import RECOVERIES, MoveBaseConfig, NavConfig, Navigator
+from tagloc.sim.robot import DiffDriveRobot, RobotConfig
+
+RES = 0.05
+
+
+def _room(w=8.0, h=4.0):
+    data = np.zeros((int(h / RES), int(w / RES)), np.int8)
+    data[[0, -1], :] = 100
+    data[:, [0, -1]] = 100
+    return OccupancyGrid(data, RES)
+
+
+def _run(nav, pose, seconds, scan=None):
+    robot = DiffDriveRobot(RobotConfig(), pose)
+    rng = np.random.default_rng(1)
+    trace = []
+    for k in range(int(seconds * 20)):
+        t = k * 0.05
+        if scan is not None:
+            nav.on_scan(t, robot.base_in_world, *scan)
+        v, w, _ = nav.command(t, robot.base_in_world, (robot.v, robot.w))
+        for _ in range(10):
+            robot.step(v, w, 0.005, rng)
+        trace.append(robot.base_in_world)
+        if nav.done:
+            break
+    return robot, np.array(trace)
+
+
+def test_reaches_a_free_goal_pose_by_a_short_path():
+    nav = Navigator(_room())
+    goal = np.array([6.8, 1.3, math.pi])
+    nav.set_goal(goal)
+    robot, trace = _run(nav, (1.0, 2.5, 0.0), 30.0)
+    assert nav.state == "arrived"
+    dwa = nav.config.dwa
+    assert math.hypot(robot.x - goal[0], robot.y - goal[1]) <= dwa.xy_goal_tolerance + 0.05
+    assert abs((robot.yaw - math.pi + math.pi) % (2 * math.pi) - math.pi) <= dwa.yaw_goal_tolerance
+    driven = path_length(trace[:, :2])
+    assert driven <= 1.15 * math.hypot(5.8, 1.2)
+    assert nav.stats.recoveries == []
+
+
+def test_an_obstacle_seen_on_the_plan_is_planned_around():
+    grid = _room()
+    nav = Navigator(grid, NavConfig(costmap=CostmapConfig(obstacle_decay=0.0)))
+    nav.set_goal(np.array([7.0, 2.0, 0.0]))
+    robot = np.array([1.0, 2.0, 0.0])
+    nav.command(0.0, robot, (0.0, 0.0))
+    assert np.abs(nav.plan[:, 1] - 2.0).max() < 0.03  # straight along y = 2
+    # A box 2 m ahead (inside obstacle_range), seen by a fan of beams: its face is at x = 3.
+    angles = np.linspace(-0.12, 0.12, 25)
+    ranges = 2.0 / np.cos(angles)
+    nav.on_scan(0.05, robot, angles, ranges, 0.06, 10.0)
+    nav.command(0.1, robot, (0.0, 0.0))
+    assert nav.stats.blocked_replans == 1
+    marks = np.argwhere(nav.costmap.obstacles(0.1))
+    marks_xy = grid.cell_to_world(marks[:, 0], marks[:, 1])
+    gaps = np.min(np.hypot(*(nav.plan[:, None, :] - marks_xy[None]).transpose(2, 0, 1)), axis=1)
+    assert gaps.min() >= nav.config.costmap.inscribed_radius
+
+
+def test_recoveries_run_in_order_when_boxed_in_then_abort():
+    nav = Navigator(_room(), NavConfig(move_base=MoveBaseConfig(controller_patience=0.5),
+                                       costmap=CostmapConfig(obstacle_decay=0.0)))
+    nav.set_goal(np.array([7.0, 2.0, 0.0]))
+    # A ring of returns 0.35 m around the robot: nothing but turning in place is safe.
+    angles = np.linspace(-math.pi, math.pi, 720, endpoint=False)
+    nav.on_scan(0.0, (3.0, 2.0, 0.0), angles, np.full(720, 0.35), 0.06, 10.0)
+    robot, _ = _run(nav, (3.0, 2.0, 0.0), 60.0)
+    assert [name for _, name in nav.stats.recoveries] == list(RECOVERIES)
+    assert nav.state == "aborted"
+    assert math.hypot(robot.x - 3.0, robot.y - 2.0) < 0.1
+    assert nav.stats.recovery_counts() == {name: 1 for name in RECOVERIES}
+
+
+def test_goal_must_be_finite():
+    nav = Navigator(_room())
+    with pytest.raises(Exception, match="finite"):
+        nav.set_goal([1.0, math.nan, 0.0])
