@@ -41,7 +41,7 @@ def _drive(planner, costmap, plan, goal, pose, seconds):
     robot = DiffDriveRobot(RobotConfig(), pose)
     rng = np.random.default_rng(0)
     statuses = []
-    for k in range(int(seconds * 20)):
+    for _ in range(int(seconds * 20)):
         local = costmap.local(0.0, robot.base_in_world[:2])
         v, w, status = planner.compute(robot.base_in_world, (robot.v, robot.w), local, plan, goal)
         statuses.append(status)

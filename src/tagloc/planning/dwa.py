@@ -13,8 +13,8 @@ obstacle critics with their scales (``bias × resolution`` per cell is ``bias`` 
 alignment (``d_path(f)``) term is dropped within ``forward_point_distance`` of the goal, as there.
 ``d_path`` is the Euclidean distance to the local plan, ``d_goal`` to the local goal (the plan's
 last point inside the local costmap) and ``d_front`` to that goal pushed ``forward_point_distance``
-further along the line from the robot to it (so the nose is drawn past it); dwa_local_planner measures both by a wavefront over the
-costmap, which equals this where no obstacle is in between.
+further along the line from the robot to it (so the nose is drawn past it). dwa_local_planner
+measures these by a wavefront over the costmap, which equals ours where no obstacle is in between.
 
 A trajectory is invalid where the robot's centre comes within the inscribed radius of a lethal
 cell (costmap cost 253 or more), or on an unknown cell. Deviation: a robot already that close
@@ -146,104 +146,6 @@ def point_to_polyline(points, path) -> np.ndarray:
     out = np.empty(len(points))
     _point_to_polyline(np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(path, dtype=float), out)
     return out
-
-
-class DWAPlannerConfig:
-    """dwa_local_planner parameters (ROS names). Velocity and acceleration limits are the Magni's
-    of :class:`tagloc.sim.robot.RobotConfig`; ``vx_samples`` is 6 (ROS: 3); the rest are ROS defaults.
-
-    Attributes
-    ----------
-    max_vel_x, min_vel_x : float
-        Forward speed limits [m/s].
-    min_vel_trans : float
-        A sample slower than this [m/s] that also turns slower than ``min_vel_theta`` is not a motion
-        and is skipped, as base_local_planner's trajectory generator does (ROS 0.1; ours 0.05, the
-        speed one control period at ``acc_lim_x`` reaches from rest, so the robot can start).
-    max_vel_theta, min_vel_theta : float
-        Turn rate limit, and the least rate of a turn in place [rad/s] (``max_rot_vel``, ``min_rot_vel``).
-    acc_lim_x, acc_lim_theta : float
-        Acceleration limits [m/s²], [rad/s²].
-    sim_time : float
-        Roll-out horizon [s].
-    sim_granularity, angular_sim_granularity : float
-        Roll-out step [m], [rad].
-    vx_samples, vth_samples : int
-        Velocity samples.
-    path_distance_bias, goal_distance_bias, occdist_scale : float
-        Critic weights (see the module docstring).
-    forward_point_distance : float
-        Forward point ahead of the end point [m].
-    xy_goal_tolerance, yaw_goal_tolerance : float
-        Goal tolerances [m], [rad].
-    oscillation_reset_dist, oscillation_reset_angle : float
-        Motion that lifts the oscillation ban [m], [rad].
-    controller_frequency : float
-        Control rate [Hz] (move_base's), which sets the dynamic window.
-    """
-
-    max_vel_x: float = 1.0
-    min_vel_x: float = 0.0
-    min_vel_trans: float = 0.05
-    max_vel_theta: float = 1.0
-    min_vel_theta: float = 0.4
-    acc_lim_x: float = 1.0
-    acc_lim_theta: float = 2.0
-    sim_time: float = 1.7
-    sim_granularity: float = 0.025
-    angular_sim_granularity: float = 0.1
-    vx_samples: int = 6
-    vth_samples: int = 20
-    path_distance_bias: float = 32.0
-    goal_distance_bias: float = 24.0
-    occdist_scale: float = 0.01
-    forward_point_distance: float = 0.325
-    xy_goal_tolerance: float = 0.1
-    yaw_goal_tolerance: float = 0.05
-    oscillation_reset_dist: float = 0.05
-    oscillation_reset_angle: float = 0.2
-    controller_frequency: float = 20.0
-
-    def __post_init__(self):
-        check_range("max_vel_x", self.max_vel_x, 1e-3)
-        check_range("min_vel_x", self.min_vel_x, -self.max_vel_x, self.max_vel_x)
-        check_range("min_vel_trans", self.min_vel_trans, 0.0, self.max_vel_x)
-        check_range("max_vel_theta", self.max_vel_theta, 1e-3)
-        check_range("min_vel_theta", self.min_vel_theta, 0.0, self.max_vel_theta)
-        for name in ("acc_lim_x", "acc_lim_theta", "sim_time", "sim_granularity", "angular_sim_granularity",
-                     "xy_goal_tolerance", "yaw_goal_tolerance", "controller_frequency"):
-            check_range(name, getattr(self, name), 1e-6)
-        check_range("vx_samples", self.vx_samples, 1, 100)
-        check_range("vth_samples", self.vth_samples, 1, 200)
-        for name in ("path_distance_bias", "goal_distance_bias", "occdist_scale", "forward_point_distance",
-                     "oscillation_reset_dist", "oscillation_reset_angle"):
-            check_range(name, getattr(self, name), 0.0)
-
-
-def rollout(pose, v, w, times) -> np.ndarray:
-    """Poses (S, T, 3) [map frame] after ``times`` (T,) [s] at constant (``v``, ``w``) (S,) from ``pose`` (3,)."""
-    x0, y0, th0 = (float(a) for a in pose)
-    v = np.asarray(v, float)[:, None]
-    w = np.asarray(w, float)[:, None]
-    t = np.asarray(times, float)[None, :]
-    th = th0 + w * t
-    turning = np.abs(w) > 1e-9
-    safe_w = np.where(turning, w, 1.0)
-    x = np.where(turning, x0 + v / safe_w * (np.sin(th) - math.sin(th0)), x0 + v * t * math.cos(th0))
-    y = np.where(turning, y0 - v / safe_w * (np.cos(th) - math.cos(th0)), y0 + v * t * math.sin(th0))
-    return np.stack([x, y, th], axis=-1)
-
-
-def point_to_polyline(points, path) -> np.ndarray:
-    """Distance [m] from each of ``points`` (N, 2) to the polyline ``path`` (K, 2) (a point when K = 1)."""
-    p = np.asarray(points, float)[:, None, :]
-    if len(path) == 1:
-        return np.hypot(*(p[:, 0] - path[0]).T)
-    a, b = path[:-1][None], path[1:][None]
-    ab = b - a
-    t = np.clip(np.sum((p - a) * ab, -1) / np.maximum(np.sum(ab * ab, -1), 1e-12), 0.0, 1.0)
-    d = p - (a + t[..., None] * ab)
-    return np.sqrt(np.min(np.sum(d * d, -1), axis=1))
 
 
 class DWAPlanner:

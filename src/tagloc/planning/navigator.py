@@ -311,7 +311,8 @@ class Navigator:
             return None
         dwa, mb = self.config.dwa, self.config.move_base
         # A behaviour that cannot finish (the robot does not move) gives up after twice its nominal time.
-        nominal = 2 * math.pi / dwa.max_vel_theta if rec["name"] == "rotate_recovery" else mb.backup_dist / mb.backup_speed
+        rotating = rec["name"] == "rotate_recovery"
+        nominal = 2 * math.pi / dwa.max_vel_theta if rotating else mb.backup_dist / mb.backup_speed
         if stamp - rec["t"] > 2.0 * nominal + 1.0:
             self._recovery = None
             return None
