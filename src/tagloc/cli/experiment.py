@@ -17,8 +17,11 @@ def register(subparsers) -> None:
     p.add_argument("--scenarios", default="S1,S2,S3,S4,S2+,S4+", help="comma-separated scenario names")
     p.add_argument("--routes", default="1,2,3", help="comma-separated routes (1, 2, 3)")
     p.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 per scenario and route")
-    p.add_argument("--drive", choices=("estimate", "truth"), default="estimate",
-                   help="steer from the robot's own estimate (closed loop) or from ground truth")
+    p.add_argument("--drive", choices=("graph", "nav"), default="graph",
+                   help="what drives: 'graph' (pure pursuit along the route's waypoints, the dissertation's) or "
+                   "'nav' (the move_base-like stack: costmaps from the scans, A*, DWA, recoveries)")
+    p.add_argument("--steer-from", choices=("estimate", "truth"), default="estimate",
+                   help="the pose the robot steers from: its own estimate (closed loop) or ground truth")
     p.add_argument("--map", default="slam",
                    help="'slam' (build it from a simulated mapping run first, as the dissertation did), "
                    "'gt' (the world's ground-truth map) or a map_server YAML")
@@ -41,7 +44,7 @@ def register(subparsers) -> None:
     d.set_defaults(func=_demo)
 
 
-def _run(args, scenarios: str, routes: str, drive: str, map_arg: str, waypoints) -> int:
+def _run(args, scenarios: str, routes: str, drive: str, steer_from: str, map_arg: str, waypoints) -> int:
     from tagloc.experiments.experiment import run_experiment
     from tagloc.experiments.report import write_report
     from tagloc.experiments.scenarios import parse_routes, parse_scenarios
@@ -49,8 +52,8 @@ def _run(args, scenarios: str, routes: str, drive: str, map_arg: str, waypoints)
     scns = parse_scenarios(scenarios)
     rts = parse_routes(routes)
     map_path = None if map_arg == "gt" else map_arg
-    results = run_experiment(scns, rts, args.seeds, args.out, drive=drive, map_path=map_path, jobs=args.jobs,
-                             force=args.force, waypoints=waypoints)
+    results = run_experiment(scns, rts, args.seeds, args.out, drive=drive, steer_from=steer_from, map_path=map_path,
+                             jobs=args.jobs, force=args.force, waypoints=waypoints)
     report = write_report(results, args.out)
     print(report.read_text())
     print(f"results: {Path(args.out) / 'results.json'}\nreport:  {report}\nfigures: {Path(args.out) / 'figures'}/")
@@ -58,7 +61,7 @@ def _run(args, scenarios: str, routes: str, drive: str, map_arg: str, waypoints)
 
 
 def _experiment(args: argparse.Namespace) -> int:
-    return _run(args, args.scenarios, args.routes, args.drive, args.map, args.waypoints)
+    return _run(args, args.scenarios, args.routes, args.drive, args.steer_from, args.map, args.waypoints)
 
 
 def _fresh_dir(base: Path) -> Path:
@@ -77,4 +80,4 @@ def _demo(args: argparse.Namespace) -> int:
         args.out = str(_fresh_dir(Path("runs") / "demo"))
     print(f"tagloc demo: {', '.join(DEMO_SCENARIOS)} on routes 1-3, {args.seeds} seed(s), {args.jobs} job(s) "
           f"-> {args.out}", flush=True)
-    return _run(args, ",".join(DEMO_SCENARIOS), "1,2,3", "estimate", "slam", None)
+    return _run(args, ",".join(DEMO_SCENARIOS), "1,2,3", "graph", "estimate", "slam", None)

@@ -112,7 +112,8 @@ def run_experiment(
     seeds: int,
     out: str | Path,
     *,
-    drive: str = "estimate",
+    drive: str = "graph",
+    steer_from: str = "estimate",
     map_path: str | None = None,
     jobs: int = 1,
     force: bool = False,
@@ -147,7 +148,7 @@ def run_experiment(
     if map_quality is None:
         prepare_out(out, force)
     specs = [
-        RunSpec(s, r, seed, drive=drive, map_path=map_path, waypoints=waypoints)
+        RunSpec(s, r, seed, drive=drive, steer_from=steer_from, map_path=map_path, waypoints=waypoints)
         for r in routes
         for s in scenarios
         for seed in range(seeds)
@@ -189,6 +190,7 @@ def run_experiment(
             "routes": routes,
             "seeds": seeds,
             "drive": drive,
+            "steer_from": steer_from,
             "map": map_label,
             "map_quality": map_quality,
             "route_waypoints": waypoints,

@@ -168,7 +168,8 @@ def write_report(results: dict, out: str | Path) -> Path:
         "",
         f"Scenarios {', '.join(s['name'] for s in setup['scenarios'])} on routes "
         f"{', '.join(map(str, setup['routes']))}, {setup['seeds']} seed(s), driving from the "
-        f"{'estimate (closed loop)' if setup['drive'] == 'estimate' else 'ground truth (open loop)'}, "
+        f"{'estimate (closed loop)' if setup['steer_from'] == 'estimate' else 'ground truth (open loop)'}"
+        f" with {'the navigation stack' if setup['drive'] == 'nav' else 'pure pursuit on the waypoint graph'}, "
         f"map: {_map_name(setup)}.",
         "",
     ]

@@ -1,8 +1,11 @@
 """One experiment run: the simulated CeDRI robot driving a route, localized by AMCL and markers.
 
-The robot drives closed loop on its own estimate (``drive="estimate"``, as the real robot
+The robot steers closed loop from its own estimate (``steer_from="estimate"``, as the real robot
 did: a lost filter sends it the wrong way, and that counts) or from ground truth
-(``drive="truth"``, which isolates localization). Per run:
+(``steer_from="truth"``, which isolates localization). What drives it is ``drive``: ``graph``, pure
+pursuit along the route's waypoints (the dissertation's runs), or ``nav``, the move_base-like
+navigation stack of :mod:`tagloc.planning.navigator` on the localization map (costmaps from the
+scans, A* through the route's waypoints, DWA, recoveries). Per run:
 
 1. The simulator emits ground truth and odometry at 50 Hz and LiDAR scans at the preset's rate.
 2. Odometry and scans go to :class:`tagloc.localizer.Localizer`, which applies ROS amcl's gates.
@@ -48,7 +51,8 @@ GOAL_TOLERANCE = 0.5
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One run: scenario, route (1–3), seed, driving mode, map, and an optional route cut.
+    """One run: scenario, route (1–3), seed, what drives (``graph``, ``nav``), the pose it steers
+    from (``estimate``, ``truth``), map, and an optional route cut.
 
     ``waypoints`` keeps only the first K nodes of the route (a short segment for tests).
     ``map_path`` None means the ground-truth map rasterised from the world.
@@ -57,13 +61,16 @@ class RunSpec:
     scenario: Scenario
     route: int
     seed: int
-    drive: str = "estimate"
+    drive: str = "graph"
+    steer_from: str = "estimate"
     map_path: str | None = None
     waypoints: int | None = None
 
     def __post_init__(self):
-        if self.drive not in ("estimate", "truth"):
-            raise ConfigError(f"drive={self.drive!r} must be 'estimate' or 'truth'")
+        if self.drive not in ("graph", "nav"):
+            raise ConfigError(f"drive={self.drive!r} must be 'graph' or 'nav'")
+        if self.steer_from not in ("estimate", "truth"):
+            raise ConfigError(f"steer_from={self.steer_from!r} must be 'estimate' or 'truth'")
 
     @property
     def key(self) -> str:
@@ -217,10 +224,11 @@ class _Run:
         lidar_cfg = lidar_preset(scn.lidar)
         self.route_length = world.waypoints.path_length(nodes)
         max_duration = TIME_LIMIT_FACTOR * self.route_length / (0.5 * self.robot_cfg.max_vel_x) + 30.0
-        steer = "estimate" if spec.drive == "estimate" else "ground_truth"
+        steer = "estimate" if spec.steer_from == "estimate" else "ground_truth"
         self.sim = Simulation(world, nodes, robot=self.robot_cfg, lidar=lidar_cfg, camera=None,
                               people=PeopleConfig(count=scn.people), seed=_seed_for(spec),
-                              config=SimConfig(max_duration=max_duration, steer_from=steer))
+                              config=SimConfig(max_duration=max_duration, steer_from=steer, drive=spec.drive),
+                              nav_map=grid)
         rng_filter, rng_camera = (np.random.default_rng(s) for s in _filter_seed(spec).spawn(2))
         cam_cfg = _camera_config(scn)
         self.camera = CeilingCamera(cam_cfg, markers=world.marker_database(), ceiling_height=world.ceiling_height)
@@ -308,6 +316,7 @@ class _Run:
         else:
             start_idx = first_converged(np.asarray(s["cov"]).reshape(-1, 3, 3), fixed if scn.uses_markers else None)
         record = {"scenario": scn.name, "route": spec.route, "seed": spec.seed, "drive": spec.drive,
+                  "steer_from": spec.steer_from,
                   "map": "gt" if spec.map_path is None else spec.map_path,
                   **run_metrics(t, est_arr, gt_arr, start_idx, np.asarray(s["distance"]))}
         goal = world.waypoints.poses[world.waypoints.index(self.nodes[-1]), :2]
@@ -325,6 +334,9 @@ class _Run:
             "route_length_m": float(self.route_length),
             "collision": bool(sim.collision_ticks > 0),
             "min_clearance_m": float(sim.min_clearance),
+            "min_people_clearance_m": float(sim.min_people_clearance) if scn.people else None,
+            "person_contacts": int(sim.person_contacts),
+            "person_contacts_moving": int(sim.person_contacts_moving),
             "laser_updates": int(status.laser_updates),
             "fixes_applied": int(applied),
             "corrections_accepted": int(applied),
@@ -334,6 +346,8 @@ class _Run:
             "marker_vs_amcl_err_mean_m": float(np.mean(mva)) if mva else None,
             "marker_vs_amcl_err_max_m": float(np.max(mva)) if mva else None,
         })
+        if sim.navigator is not None:
+            record.update(_nav_metrics(sim.navigator))
         if scn.misplaced_marker is not None:
             record["misplaced_marker"] = scn.misplaced_marker
             record["misplaced_marker_flagged"] = bool(loc.corrector.monitor.is_flagged(scn.misplaced_marker))
@@ -343,6 +357,16 @@ class _Run:
         traces = {"t": t, "est": est_arr, "gt": gt_arr, "distance": np.asarray(s["distance"]),
                   "fixes": np.asarray(self.fixes).reshape(-1, 3), "teleport": self.teleport}
         return record, traces
+
+
+def _nav_metrics(nav) -> dict:
+    """The navigation stack's counters: plans, re-plans, recoveries and its CPU times [ms]."""
+    st = nav.stats
+    return {"nav_state": nav.state, "nav_plans": st.plans, "nav_blocked_replans": st.blocked_replans,
+            "recoveries": len(st.recoveries), "recovery_counts": st.recovery_counts(),
+            "local_step_ms_median": float(np.median(st.local_step_s) * 1e3) if st.local_step_s else None,
+            "costmap_update_ms_median": float(np.median(st.costmap_update_s) * 1e3) if st.costmap_update_s else None,
+            "nav_cpu_s": float(sum(st.local_step_s) + sum(st.costmap_update_s))}
 
 
 def _kidnap_metrics(t, err, kidnap_t, first_fix_t) -> dict:

@@ -5,8 +5,14 @@ at its own rate, at the first physics tick at or after its due time, and is stam
 that tick's time. :meth:`Simulation.step` returns the events of one tick; :meth:`Simulation.run`
 yields them until the goal is reached or ``max_duration`` passes. A caller that localizes
 the robot feeds its estimate back with :meth:`Simulation.set_estimate` and, with
-``steer_from="estimate"``, the path follower steers from that estimate carried forward by
+``steer_from="estimate"``, the robot steers from that estimate carried forward by
 odometry (as move_base steers from tf map→odom→base_link).
+
+Two things drive it (``drive``): ``graph``, pure pursuit along the route's waypoints (the
+dissertation's runs, blind to anything not in the map), or ``nav``, the move_base-like
+:class:`tagloc.planning.navigator.Navigator`: costmaps fed by the scans, A* to the route's last
+node through its waypoints, DWA and recoveries. ``nav`` needs the LiDAR and a map (the map the
+robot localizes on). Either steers from the pose ``steer_from`` says.
 
 The robot is a circle of ``footprint_radius``: a physics step that would push it further into a
 wall, door or obstacle is undone and the robot stops (a bump; the wheels stall, so odometry does
@@ -28,28 +34,49 @@ import numpy as np
 from tagloc.config import check_range
 from tagloc.errors import ConfigError
 from tagloc.geometry import compose, inverse
+from tagloc.maps.grid import OccupancyGrid
+from tagloc.planning.costmap import CostmapConfig
+from tagloc.planning.dwa import DWAPlannerConfig
+from tagloc.planning.navigator import NavConfig, Navigator
 from tagloc.planning.pursuit import PurePursuit, PurePursuitConfig
 from tagloc.sim.lidar import Lidar, LidarConfig
 from tagloc.sim.people import People, PeopleConfig
 from tagloc.sim.robot import DiffDriveRobot, RobotConfig
-from tagloc.sim.world import World
+from tagloc.sim.world import World, rasterize
 
 STEER_FROM = ("ground_truth", "estimate")
+DRIVES = ("graph", "nav")
+#: A contact with a person counts as the robot's doing when it moves faster than this [m/s].
+CONTACT_MOVING_SPEED = 0.05
 
 
 @dataclass(frozen=True)
 class SimConfig:
-    """Clock and run limits: physics rate [Hz], longest run [s], and the pose the follower uses."""
+    """Clock and run limits: physics rate [Hz], longest run [s], the pose the robot steers from,
+    and what drives it (``graph``: pure pursuit on the waypoints; ``nav``: the navigation stack)."""
 
     physics_rate_hz: float = 200.0
     max_duration: float = 900.0
     steer_from: str = "ground_truth"
+    drive: str = "graph"
 
     def __post_init__(self):
         check_range("physics_rate_hz", self.physics_rate_hz, 50.0)
         check_range("max_duration", self.max_duration, 1e-3)
         if self.steer_from not in STEER_FROM:
             raise ValueError(f"steer_from={self.steer_from!r} is not one of {', '.join(STEER_FROM)}")
+        if self.drive not in DRIVES:
+            raise ValueError(f"drive={self.drive!r} is not one of {', '.join(DRIVES)}")
+
+
+def nav_config_for(robot: RobotConfig) -> NavConfig:
+    """The navigation stack's config for ``robot``: its footprint radius and its velocity and
+    acceleration limits; everything else at the defaults of :mod:`tagloc.planning`."""
+    return NavConfig(
+        costmap=CostmapConfig(robot_radius=robot.footprint_radius),
+        dwa=DWAPlannerConfig(max_vel_x=robot.max_vel_x, max_vel_theta=robot.max_vel_theta,
+                             acc_lim_x=robot.acc_lim_x, acc_lim_theta=robot.acc_lim_theta),
+    )
 
 
 @dataclass(frozen=True)
@@ -155,7 +182,11 @@ class Simulation:
     seed : int
     config : SimConfig, optional
     follower : PurePursuitConfig or None
-        Defaults to the robot's velocity limits.
+        ``drive="graph"``: defaults to the robot's velocity limits.
+    nav : NavConfig or None
+        ``drive="nav"``: defaults to :func:`nav_config_for` the robot.
+    nav_map : OccupancyGrid or None
+        ``drive="nav"``: the map the robot navigates on (default: the world rasterised at 5 cm).
     """
 
     def __init__(
@@ -169,6 +200,8 @@ class Simulation:
         seed: int = 0,
         config: SimConfig | None = None,
         follower: PurePursuitConfig | None = None,
+        nav: NavConfig | None = None,
+        nav_map: OccupancyGrid | None = None,
     ):
         robot = robot or RobotConfig()
         people = people or PeopleConfig()
@@ -189,6 +222,16 @@ class Simulation:
         self.follower = PurePursuit(graph.poses[[graph.index(i) for i in self.route], :2], follower)
         self._first = 0
         self.lidar = Lidar(lidar, world) if lidar is not None else None
+        self.navigator = None
+        if config.drive == "nav":
+            if lidar is None:
+                raise ConfigError("drive=nav needs the LiDAR: its costmaps are built from the scans")
+            self.navigator = Navigator(nav_map if nav_map is not None else rasterize(world, 0.05),
+                                       nav or nav_config_for(robot), laser_in_base=lidar.laser_in_base)
+            self._set_nav_goal(self.route, first=1)
+            control_rate = self.navigator.config.dwa.controller_frequency
+        else:
+            control_rate = follower.controller_frequency
         self.camera = None
         if camera is not None:
             from tagloc.sim.camera import CeilingCamera
@@ -199,7 +242,7 @@ class Simulation:
         self.dt = 1.0 / config.physics_rate_hz
         self._clocks = {
             "odom": _Clock(robot.odom_rate_hz),
-            "control": _Clock(follower.controller_frequency),
+            "control": _Clock(control_rate),
             "lidar": _Clock(lidar.rate_hz) if lidar is not None else None,
             "camera": _Clock(camera.rate_hz) if camera is not None else None,
         }
@@ -211,6 +254,9 @@ class Simulation:
         self._clearance = world.clearance_at(self.robot.x, self.robot.y) - robot.footprint_radius
         self.min_clearance = self._clearance
         self.min_people_clearance = math.inf
+        self.person_contacts = 0
+        self.person_contacts_moving = 0
+        self._touching = False
         self.collision_ticks = 0
 
     @property
@@ -243,7 +289,18 @@ class Simulation:
         self.route = nodes
         self.follower = PurePursuit(np.vstack([self.steering_pose()[:2], points]), self.follower.config)
         self._first = 1
+        if self.navigator is not None:
+            self._set_nav_goal(nodes, first=0)
         self.done = self.goal_reached = False
+
+    def _set_nav_goal(self, nodes: list[int], first: int) -> None:
+        """Goal: the last node, facing along the last leg; via: the nodes from ``first`` before it."""
+        graph = self.world.waypoints
+        points = graph.poses[[graph.index(i) for i in nodes], :2]
+        before = points[-2] if len(points) > 1 else self.steering_pose()[:2]
+        yaw = math.atan2(points[-1][1] - before[1], points[-1][0] - before[0])
+        self._via_first = first
+        self.navigator.set_goal(np.array([*points[-1], yaw]), via=points[first:-1])
 
     def teleport(self, base_in_map) -> None:
         """Move the robot to ``base_in_map`` (3,) at once, at rest: a kidnapping. Odometry does not see it."""
@@ -258,10 +315,19 @@ class Simulation:
         return compose(self._odom_in_map, self.robot.base_in_odom)
 
     def _people_clearance(self, xy: np.ndarray) -> None:
+        """Closest approach to a person, and contacts: a contact starts when the footprint touches one
+        (``person_contacts``), and counts in ``person_contacts_moving`` too when the robot is moving then
+        (people walk their way and do not avoid the robot, so a person can walk into a robot at rest)."""
         circles = self.people.circles()
         if len(circles):
             gaps = np.hypot(*(circles[:, :2] - xy).T) - circles[:, 2] - self.robot.config.footprint_radius
-            self.min_people_clearance = min(self.min_people_clearance, float(gaps.min()))
+            gap = float(gaps.min())
+            self.min_people_clearance = min(self.min_people_clearance, gap)
+            if gap < 0.0 and not self._touching:
+                self.person_contacts += 1
+                if abs(self.robot.v) > CONTACT_MOVING_SPEED:
+                    self.person_contacts_moving += 1
+            self._touching = gap < 0.0
 
     def _move(self) -> None:
         """One physics step; a step that would push the robot's circle into a wall is undone (bump)."""
@@ -296,20 +362,33 @@ class Simulation:
         if self.lidar is not None and self._clocks["lidar"].due(t):
             ranges = self.lidar.scan(robot.base_in_world, self._rng_lidar, self.people.circles())
             events.append(Scan(t, ranges, robot.base_in_odom, robot.base_in_world))
+            if self.navigator is not None:
+                cfg = self.lidar.config
+                self.navigator.on_scan(t, self.steering_pose(), cfg.angles, ranges, cfg.range_min, cfg.range_max)
         if self.camera is not None and self._clocks["camera"].due(t):
             image = self.camera.render(
                 robot.base_in_world, self._rng_camera, turn_rate=robot.w, accel=(robot.accel, robot.v * robot.w)
             )
             events.append(CameraFrame(t, image, robot.base_in_odom, robot.base_in_world))
         if self._clocks["control"].due(t):
-            v, w, reached = self.follower.command(self.steering_pose())
+            if self.navigator is None:
+                v, w, reached = self.follower.command(self.steering_pose())
+                indices = [k - self._first for k in reached]
+            else:
+                v, w, reached = self.navigator.command(t, self.steering_pose(), robot.odom_twist)
+                indices = [j + self._via_first for j in reached]
+                if self.navigator.state == "arrived":
+                    indices.append(len(self.route) - 1)
             self._cmd = (v, w)
-            for k in reached:
-                i = k - self._first
+            for i in indices:
                 events.append(WaypointReached(t, i, self.route[i], robot.base_in_world))
-        if self.follower.done and abs(robot.v) < 1e-3 and abs(robot.w) < 1e-3:
+        finished = self.follower.done if self.navigator is None else self.navigator.state == "arrived"
+        if finished and abs(robot.v) < 1e-3 and abs(robot.w) < 1e-3:
             self.done = self.goal_reached = True
             events.append(GoalReached(t, robot.base_in_world))
+            return events
+        if self.navigator is not None and self.navigator.state == "aborted":
+            self.done = True
             return events
         if t >= self.config.max_duration:
             self.done = True
