@@ -20,6 +20,18 @@ def test_rollout_is_exact_on_lines_and_circles():
     assert traj[1, 1, :2] == pytest.approx([-1.0, 2.0], abs=1e-12)
 
 
+def test_ramped_rollout_brakes_at_the_acceleration_limit():
+    # From 1 m/s, braking to 0 at 1 m/s²: 0.5 m in 1 s, then at rest.
+    times = np.arange(1, 41) * 0.05
+    traj = rollout((0.0, 0.0, 0.0), [0.0], [0.0], times, twist=(1.0, 0.0), acc=(1.0, 2.0))
+    assert traj[0, 19, 0] == pytest.approx(0.5, abs=1e-12)
+    assert traj[0, -1, 0] == pytest.approx(0.5, abs=1e-12)
+    # Spinning up from rest to 1 rad/s at 2 rad/s²: 0.25 rad after 0.5 s, then 1 rad/s.
+    spin = rollout((0.0, 0.0, 0.0), [0.0], [1.0], times, twist=(0.0, 0.0), acc=(1.0, 2.0))
+    assert spin[0, 9, 2] == pytest.approx(0.25, abs=1e-12)
+    assert spin[0, 19, 2] == pytest.approx(0.75, abs=1e-12)
+
+
 def test_point_to_polyline_distances():
     path = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]])
     pts = np.array([[1.0, 0.5], [3.0, 1.0], [-1.0, 0.0], [2.0, 3.0]])
@@ -40,16 +52,17 @@ def _room(wall_x=None, size=(4.0, 8.0), res=0.05):
 def _drive(planner, costmap, plan, goal, pose, seconds):
     robot = DiffDriveRobot(RobotConfig(), pose)
     rng = np.random.default_rng(0)
-    statuses = []
+    statuses, xs = [], []
     for _ in range(int(seconds * 20)):
         local = costmap.local(0.0, robot.base_in_world[:2])
         v, w, status = planner.compute(robot.base_in_world, (robot.v, robot.w), local, plan, goal)
         statuses.append(status)
         for _ in range(10):
             robot.step(v, w, 0.005, rng)
+            xs.append(robot.x)
         if status == "arrived":
             break
-    return robot, statuses
+    return robot, statuses, np.array(xs)
 
 
 def test_dwa_stops_before_a_wall_across_the_path():
@@ -57,12 +70,14 @@ def test_dwa_stops_before_a_wall_across_the_path():
     cm = Costmap(grid, CostmapConfig(width=4.0, height=4.0))
     plan = np.stack([np.linspace(0.5, 7.5, 141), np.full(141, 2.0)], axis=-1)
     planner = DWAPlanner(DWAPlannerConfig(), inscribed_radius=0.25)
-    robot, statuses = _drive(planner, cm, plan, np.array([7.5, 2.0, 0.0]), (0.5, 2.0, 0.0), 12.0)
+    robot, statuses, xs = _drive(planner, cm, plan, np.array([7.5, 2.0, 0.0]), (0.5, 2.0, 0.0), 12.0)
     # The wall's cells span x in [4.0, 4.05): the centre's cell keeps its centre 0.25 m off the wall
-    # cell's centre (4.025), so the robot's centre stays below 4.025 − 0.25 + half a cell.
-    assert robot.x < 4.025 - 0.25 + 0.025
-    assert robot.x > 3.0
-    assert statuses[-1] == "blocked" and abs(robot.v) < 1e-9
+    # cell's centre (4.025), so the robot's centre stays below 4.025 − 0.25 + half a cell, all along.
+    assert xs.max() < 4.025 - 0.25 + 0.025
+    assert xs.max() > 3.0
+    # Blocked head-on, it ends creeping (at most min_vel_trans) along the wall, never toward it.
+    assert "blocked" in statuses or abs(robot.v) <= planner.config.min_vel_trans + 1e-9
+    assert abs(robot.v * math.cos(robot.yaw)) <= planner.config.min_vel_trans + 1e-9
     assert cm.local(0.0, robot.base_in_world[:2]).lookup(robot.base_in_world[:2])[1] >= 0.25
 
 
@@ -73,7 +88,7 @@ def test_dwa_reaches_a_goal_pose_within_both_tolerances():
     cfg = DWAPlannerConfig()
     planner = DWAPlanner(cfg, inscribed_radius=0.25)
     goal = np.array([5.0, 2.0, math.pi / 2])
-    robot, statuses = _drive(planner, cm, plan, goal, (1.0, 2.0, -math.pi / 2), 20.0)
+    robot, statuses, _ = _drive(planner, cm, plan, goal, (1.0, 2.0, -math.pi / 2), 20.0)
     assert statuses[-1] == "arrived"
     assert math.hypot(robot.x - 5.0, robot.y - 2.0) <= cfg.xy_goal_tolerance + 0.05
     assert abs((robot.yaw - goal[2] + math.pi) % (2 * math.pi) - math.pi) <= cfg.yaw_goal_tolerance

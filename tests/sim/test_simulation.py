@@ -228,3 +228,54 @@ def test_replanning_from_a_wrong_estimate_sends_the_robot_elsewhere(cedri):
     reached = [(e.index, e.node_id) for e in events if isinstance(e, WaypointReached)]
     assert reached == [(0, 0), (1, 1), (2, 3), (3, 5)]
     assert sim.goal_reached and np.hypot(*(sim.base_in_map[:2] - [8.5, 0.0])) < 0.16
+
+
+def test_nav_drive_reaches_every_waypoint_and_the_goal(cedri):
+    nodes = cedri.waypoints.route("1")
+    lidar = LidarConfig(angle_increment=math.radians(1.0))
+    sim = Simulation(cedri, nodes, lidar=lidar, config=SimConfig(physics_rate_hz=50.0, drive="nav"))
+    events = list(sim.run())
+    assert sim.goal_reached and isinstance(events[-1], GoalReached)
+    assert [e.node_id for e in events if isinstance(e, WaypointReached)] == nodes
+    assert sim.collision_ticks == 0 and sim.min_clearance > 0.0
+    goal = cedri.waypoints.poses[cedri.waypoints.index(nodes[-1]), :2]
+    assert np.hypot(*(sim.base_in_map[:2] - goal)) <= sim.navigator.config.dwa.xy_goal_tolerance + 0.05
+    assert sim.navigator.stats.recoveries == []
+
+
+def _with_box(world, centre, half):
+    """``world`` plus a square box (not in any map made before) centred at ``centre`` [m]."""
+    import dataclasses
+
+    from tagloc.sim.world import OBSTACLE, Obstacle, polyline_segments
+
+    (cx, cy), h = centre, half
+    box = np.array([[cx - h, cy - h], [cx + h, cy - h], [cx + h, cy + h], [cx - h, cy + h]])
+    segs = polyline_segments(box, closed=True)
+    return dataclasses.replace(
+        world,
+        segments=np.vstack([world.segments, segs]),
+        segment_kind=np.concatenate([world.segment_kind, np.full(len(segs), OBSTACLE, world.segment_kind.dtype)]),
+        segment_glass=np.concatenate([world.segment_glass, np.zeros(len(segs), bool)]),
+        obstacles=(*world.obstacles, Obstacle("box", "box", box)),
+    )
+
+
+@pytest.mark.parametrize("drive", ["graph", "nav"])
+def test_nav_drive_goes_around_a_box_the_map_lacks_and_pursuit_bumps_it(cedri, drive):
+    world = _with_box(cedri, (4.5, 0.0), 0.25)
+    nodes = cedri.waypoints.route("0:5")
+    sim = Simulation(world, nodes, lidar=LidarConfig(angle_increment=math.radians(1.0)),
+                     config=SimConfig(physics_rate_hz=50.0, drive=drive, max_duration=60.0),
+                     nav_map=rasterize(cedri, 0.05))
+    list(sim.run())
+    if drive == "nav":
+        assert sim.goal_reached and sim.collision_ticks == 0 and sim.min_clearance > 0.0
+        assert sim.navigator.stats.blocked_replans >= 1
+    else:
+        assert sim.collision_ticks > 0 and not sim.goal_reached
+
+
+def test_nav_drive_needs_the_lidar(cedri):
+    with pytest.raises(ConfigError, match="LiDAR"):
+        Simulation(cedri, cedri.waypoints.route("1"), lidar=None, config=SimConfig(drive="nav"))

@@ -1,8 +1,11 @@
 """Dynamic-window local planner (Fox, Burgard & Thrun 1997), scored as ROS dwa_local_planner scores.
 
-Each control step samples ``vx_samples`` × ``vth_samples`` constant velocities inside the window
-the accelerations reach in one control period (``1 / controller_frequency``), rolls each out for
-``sim_time`` on exact arcs, and keeps the cheapest trajectory that stays clear. With the end point
+Each control step samples ``vx_samples`` × ``vth_samples`` target velocities inside the window the
+accelerations reach within ``sim_time``, rolls each out for ``sim_time`` with the velocity ramping
+from the current twist to the target at the acceleration limits, and keeps the cheapest trajectory
+that stays clear. Deviation: this is base_local_planner's simulation (``use_dwa: false``);
+dwa_local_planner holds each sample constant within the window of one control period, which with
+the Magni's 1 m/s² leaves a robot at speed no braking trajectory (it stops only by failing). With the end point
 ``e`` of a trajectory and its forward point ``f`` (``forward_point_distance`` ahead of ``e``)::
 
     cost = path_distance_bias · (d_path(e) + d_path(f)) + goal_distance_bias · (d_goal(e) + d_front(f))
@@ -50,8 +53,7 @@ class DWAPlannerConfig:
         Forward speed limits [m/s].
     min_vel_trans : float
         A sample slower than this [m/s] that also turns slower than ``min_vel_theta`` is not a motion
-        and is skipped, as base_local_planner's trajectory generator does (ROS 0.1; ours 0.05, the
-        speed one control period at ``acc_lim_x`` reaches from rest, so the robot can start).
+        and is skipped, as base_local_planner's trajectory generator does.
     max_vel_theta, min_vel_theta : float
         Turn rate limit, and the least rate of a turn in place [rad/s] (``max_rot_vel``, ``min_rot_vel``).
     acc_lim_x, acc_lim_theta : float
@@ -71,12 +73,12 @@ class DWAPlannerConfig:
     oscillation_reset_dist, oscillation_reset_angle : float
         Motion that lifts the oscillation ban [m], [rad].
     controller_frequency : float
-        Control rate [Hz] (move_base's), which sets the dynamic window.
+        Control rate [Hz] (move_base's).
     """
 
     max_vel_x: float = 1.0
     min_vel_x: float = 0.0
-    min_vel_trans: float = 0.05
+    min_vel_trans: float = 0.1
     max_vel_theta: float = 1.0
     min_vel_theta: float = 0.4
     acc_lim_x: float = 1.0
@@ -112,18 +114,39 @@ class DWAPlannerConfig:
             check_range(name, getattr(self, name), 0.0)
 
 
-def rollout(pose, v, w, times) -> np.ndarray:
-    """Poses (S, T, 3) [map frame] after ``times`` (T,) [s] at constant (``v``, ``w``) (S,) from ``pose`` (3,)."""
-    x0, y0, th0 = (float(a) for a in pose)
+def rollout(pose, v, w, times, twist=None, acc=None) -> np.ndarray:
+    """Poses (S, T, 3) [map frame] at ``times`` (T,) [s, increasing from > 0] from ``pose`` (3,) under the
+    targets (``v``, ``w``) (S,).
+
+    Without ``twist`` the velocities are the targets throughout (exact arcs). With ``twist`` (v0, w0)
+    and ``acc`` (acc_x, acc_theta) they ramp from the twist to the targets at those accelerations
+    (as base_local_planner simulates), each step an exact arc at the step's mean velocity.
+    """
     v = np.asarray(v, float)[:, None]
     w = np.asarray(w, float)[:, None]
     t = np.asarray(times, float)[None, :]
-    th = th0 + w * t
-    turning = np.abs(w) > 1e-9
-    safe_w = np.where(turning, w, 1.0)
-    x = np.where(turning, x0 + v / safe_w * (np.sin(th) - math.sin(th0)), x0 + v * t * math.cos(th0))
-    y = np.where(turning, y0 - v / safe_w * (np.cos(th) - math.cos(th0)), y0 + v * t * math.sin(th0))
-    return np.stack([x, y, th], axis=-1)
+    if twist is None:
+        vt, wt = np.broadcast_to(v, (v.shape[0], t.shape[1])), np.broadcast_to(w, (w.shape[0], t.shape[1]))
+        dts = np.diff(np.concatenate([[0.0], t[0]]))[None, :]
+        vm, wm = vt, wt
+    else:
+        def ramp(start, target, a, tt):
+            return start + np.clip(target - start, -a * tt, a * tt)
+
+        t_all = np.concatenate([[0.0], t[0]])[None, :]
+        vs = ramp(twist[0], v, acc[0], t_all)
+        ws = ramp(twist[1], w, acc[1], t_all)
+        dts = np.diff(t_all)
+        # Trapezoid mean of each step (exact for a ramp that does not end mid-step).
+        vm, wm = 0.5 * (vs[:, 1:] + vs[:, :-1]), 0.5 * (ws[:, 1:] + ws[:, :-1])
+    dth = wm * dts
+    th_end = pose[2] + np.cumsum(dth, axis=1)
+    th_start = th_end - dth
+    turning = np.abs(wm) > 1e-9
+    safe_w = np.where(turning, wm, 1.0)
+    dx = np.where(turning, vm / safe_w * (np.sin(th_end) - np.sin(th_start)), vm * dts * np.cos(th_start))
+    dy = np.where(turning, -vm / safe_w * (np.cos(th_end) - np.cos(th_start)), vm * dts * np.sin(th_start))
+    return np.stack([pose[0] + np.cumsum(dx, axis=1), pose[1] + np.cumsum(dy, axis=1), th_end], axis=-1)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -176,7 +199,7 @@ class DWAPlanner:
 
     def _window(self, v0: float, w0: float):
         cfg = self.config
-        dt = 1.0 / cfg.controller_frequency
+        dt = cfg.sim_time
         vlo = max(cfg.min_vel_x, v0 - cfg.acc_lim_x * dt)
         vhi = min(cfg.max_vel_x, v0 + cfg.acc_lim_x * dt)
         wlo = max(-cfg.max_vel_theta, w0 - cfg.acc_lim_theta * dt)
@@ -248,7 +271,7 @@ class DWAPlanner:
         dt = min(cfg.sim_granularity / vmax, cfg.angular_sim_granularity / wmax, cfg.sim_time)
         steps = max(1, int(math.ceil(cfg.sim_time / dt)))
         times = np.linspace(cfg.sim_time / steps, cfg.sim_time, steps)
-        traj = rollout(pose, v, w, times)
+        traj = rollout(pose, v, w, times, twist=(v0, w0), acc=(cfg.acc_lim_x, cfg.acc_lim_theta))
         cost, dist = costmap.lookup(traj[..., :2])
         _, start_dist = costmap.lookup(pose[:2])
         floor = min(self.inscribed_radius, float(start_dist) - 1e-6)
