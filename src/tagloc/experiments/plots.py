@@ -227,3 +227,23 @@ def draw_error_curves(curves: list[tuple[str, object, object]], title: str, out:
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=dpi)
     plt.close(fig)
+
+
+def draw_drive_comparison(world, paths: dict[str, list], title: str, out: Path, dpi: int = 110) -> None:
+    """Ground-truth paths (K, 2) of runs per driving mode (``{"graph": [...], "nav": [...]}``) on the
+    floor plan, one colour per mode."""
+    import matplotlib.pyplot as plt
+
+    colours = {"graph": "#1f77b4", "nav": "#d62728"}
+    fig, ax = _figure_for_world(world)
+    draw_floor_plan(ax, world)
+    for drive, runs in paths.items():
+        for k, xy in enumerate(runs):
+            ax.plot(xy[:, 0], xy[:, 1], color=colours.get(drive, "black"), lw=1.0, alpha=0.7, zorder=10,
+                    label=f"--drive {drive}" if k == 0 else None)
+    ax.set_title(title)
+    ax.legend(loc="lower left", fontsize=8)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=dpi)
+    plt.close(fig)
