@@ -507,9 +507,8 @@ class Localizer:
             reasons = ",".join(sorted({o.reason for o in observations}))
             self._corrector.on_frame(self._amcl, None)
             return self._outcome(FixOutcome(t, "gated", reasons, estimate_before=before))
-        if self._amcl.odom_ref is None:
-            self._amcl.anchor(odom_f)
-        ref = self._amcl.odom_ref
+        # The particles' instant; before the first scan, the frame's own (anchored if the fix is applied).
+        ref = self._amcl.odom_ref if self._amcl.odom_ref is not None else odom_f
         delta = relative(odom_f, ref)
         kept = accepted
         if self.config.corrector.screen and self._corrector.wants_fix():
