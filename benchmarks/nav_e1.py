@@ -37,6 +37,8 @@ def summarise(runs: list[dict]) -> dict:
         "person_contacts": int(sum(r["person_contacts"] for r in runs)),
         "person_contacts_moving": int(sum(r["person_contacts_moving"] for r in runs)),
         "person_contact_rate": float(np.mean([r["person_contacts_moving"] > 0 for r in runs])),
+        "person_contacts_moving_per_min": float(60.0 * sum(r["person_contacts_moving"] for r in runs)
+                                                / sum(r["duration_s"] for r in runs)),
         "min_clearance_m": float(min(r["min_clearance_m"] for r in runs)),
         "min_clearance_median_m": med("min_clearance_m"),
         "min_people_clearance_median_m": med("min_people_clearance_m"),

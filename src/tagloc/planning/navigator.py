@@ -18,8 +18,10 @@ move_base's:
   ``backup_dist`` at ``backup_speed`` (only where the costmap behind is clear). A valid command resets
   the sequence; when it runs out the goal is aborted. Each recovery is counted and logged.
 
-A via point counts as reached within ``waypoint_tolerance`` of it, or once the robot is nearer the
-next one than that is; :meth:`command` returns the indices reached.
+A via point counts as reached within ``waypoint_tolerance`` of it, or once the robot has gone past
+it (beyond the line through it square to the leg leading to it, or nearer the next point than it
+is, within ``PASSED_DISTANCE``);
+:meth:`command` returns the indices reached.
 """
 
 from __future__ import annotations
@@ -40,6 +42,8 @@ from tagloc.planning.grid_planner import GlobalPlannerConfig, GridPlanner
 
 log = logging.getLogger(__name__)
 
+#: A via point the robot has gone past counts as reached within this distance of it [m].
+PASSED_DISTANCE = 2.0
 RECOVERIES = ("conservative_reset", "rotate_recovery", "aggressive_reset", "backup_recovery")
 
 
@@ -156,6 +160,7 @@ class Navigator:
         self._last_valid_control_t = None
         self._osc_pose, self._osc_t = None, None
         self._plan_index = 0
+        self._start_xy = None
         self.local_planner.reset()
 
     @property
@@ -218,9 +223,15 @@ class Navigator:
         tol = self.config.move_base.waypoint_tolerance
         while self.next_via < len(self.via):
             p = self.via[self.next_via]
-            nxt = self.via[self.next_via + 1] if self.next_via + 1 < len(self.via) else self.goal[:2]
+            prev = self.via[self.next_via - 1] if self.next_via > 0 else self._start_xy
             d = math.hypot(*(xy - p))
-            if d <= tol or math.hypot(*(xy - nxt)) < math.hypot(*(p - nxt)) - tol:
+            nxt = self.via[self.next_via + 1] if self.next_via + 1 < len(self.via) else self.goal[:2]
+            # Passed, not far from p (a detour around a person, or a cut corner, may keep the robot
+            # farther than the tolerance from it): beyond the line through p square to the leg that
+            # leads to it, or nearer the next point than p is.
+            beyond = float(np.dot(xy - p, p - prev)) >= 0.0 or math.hypot(*(xy - nxt)) < math.hypot(*(p - nxt))
+            passed = beyond and d <= PASSED_DISTANCE
+            if d <= tol or passed:
                 reached.append(self.next_via)
                 self.next_via += 1
             else:
@@ -236,6 +247,8 @@ class Navigator:
             return 0.0, 0.0, []
         mb = self.config.move_base
         pose = np.asarray(base_in_map, float)
+        if self._start_xy is None:
+            self._start_xy = pose[:2].copy()
         reached = self._reach_via(pose[:2])
         if self._last_valid_plan_t is None:
             self._last_valid_plan_t = stamp
