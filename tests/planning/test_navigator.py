@@ -91,3 +91,14 @@ def test_goal_must_be_finite():
     nav = Navigator(_room())
     with pytest.raises(Exception, match="finite"):
         nav.set_goal([1.0, math.nan, 0.0])
+
+
+def test_a_via_point_counts_as_reached_once_passed():
+    nav = Navigator(_room())
+    nav.set_goal(np.array([6.0, 1.0, 0.0]), via=[[4.0, 3.0], [4.0, 1.0]])
+    assert nav.command(0.0, np.array([1.0, 3.0, 0.0]), (0.0, 0.0))[2] == []
+    # 0.57 m from (4, 3), beyond the line x = 4 square to the leg leading to it; (4, 1) not yet.
+    assert nav.command(0.05, np.array([4.4, 2.6, 0.0]), (0.0, 0.0))[2] == [0]
+    # 0.67 m from (4, 1) and nearer the goal (6, 1) than (4, 1) is: passed too.
+    assert nav.command(0.1, np.array([4.6, 1.3, 0.0]), (0.0, 0.0))[2] == [1]
+    assert nav.next_via == 2
