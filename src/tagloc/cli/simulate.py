@@ -33,6 +33,8 @@ def register(subparsers) -> None:
     p.add_argument("--people", type=int, default=0, help="number of pedestrians [0]")
     p.add_argument("--people-speed", type=float, default=1.0, help="mean walking speed [m/s] [1.0]")
     p.add_argument("--see-through-glass", action="store_true", help="LiDAR beams pass glass door panes")
+    p.add_argument("--drive", choices=("graph", "nav"), default="graph",
+                   help="pure pursuit along the waypoints, or the navigation stack (needs the LiDAR) [graph]")
     p.add_argument("--physics-rate", type=float, default=200.0, help="physics integration rate [Hz] [200]")
     p.add_argument("--max-duration", type=float, default=900.0, help="stop after this simulated time [s] [900]")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -48,7 +50,8 @@ def _run(args: argparse.Namespace) -> int:
 
     people = config_from_mapping(PeopleConfig, {"count": args.people, "speed": args.people_speed}, "--people")
     sim_config = config_from_mapping(
-        SimConfig, {"physics_rate_hz": args.physics_rate, "max_duration": args.max_duration}, "--physics-rate"
+        SimConfig, {"physics_rate_hz": args.physics_rate, "max_duration": args.max_duration, "drive": args.drive},
+        "--physics-rate"
     )
     camera = None
     if args.camera != "none" or args.camera_config is not None:
