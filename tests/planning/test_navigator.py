@@ -102,3 +102,19 @@ def test_a_via_point_counts_as_reached_once_passed():
     # 0.67 m from (4, 1) and nearer the goal (6, 1) than (4, 1) is: passed too.
     assert nav.command(0.1, np.array([4.6, 1.3, 0.0]), (0.0, 0.0))[2] == [1]
     assert nav.next_via == 2
+
+
+def test_nav_config_from_yaml_sections_and_unknown_keys():
+    from tagloc.errors import ConfigError
+    from tagloc.planning.navigator import nav_config_from_mapping
+
+    cfg = nav_config_from_mapping({"costmap": {"inflation_radius": 0.8, "footprint": [[0.3, 0.2], [-0.3, 0.2],
+                                                                                      [-0.3, -0.2], [0.3, -0.2]]},
+                                   "dwa": {"max_vel_x": 0.5}})
+    assert cfg.costmap.inflation_radius == 0.8 and cfg.dwa.max_vel_x == 0.5
+    assert cfg.costmap.inscribed_radius == pytest.approx(0.21)
+    assert cfg.move_base == MoveBaseConfig()
+    with pytest.raises(ConfigError, match="unknown parameter.*inflation_radiuss"):
+        nav_config_from_mapping({"costmap": {"inflation_radiuss": 0.8}})
+    with pytest.raises(ConfigError, match="unknown section"):
+        nav_config_from_mapping({"local_costmap": {}})

@@ -26,15 +26,17 @@ is, within ``PASSED_DISTANCE``);
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from tagloc.config import check_range
-from tagloc.errors import InputError
+from tagloc.config import check_range, config_from_mapping
+from tagloc.errors import ConfigError, InputError
 from tagloc.maps.grid import OccupancyGrid
 from tagloc.planning.costmap import INSCRIBED_INFLATED_OBSTACLE, Costmap, CostmapConfig
 from tagloc.planning.dwa import DWAPlanner, DWAPlannerConfig
@@ -96,6 +98,28 @@ class NavConfig:
     costmap: CostmapConfig = field(default_factory=CostmapConfig)
     planner: GlobalPlannerConfig = field(default_factory=GlobalPlannerConfig)
     dwa: DWAPlannerConfig = field(default_factory=DWAPlannerConfig)
+
+
+def nav_config_from_mapping(values, source: str = "nav config", base: NavConfig | None = None) -> NavConfig:
+    """A :class:`NavConfig` from a mapping with the sections ``move_base``, ``costmap``, ``planner`` and
+    ``dwa`` (each optional, keys as the dataclass fields; ``footprint`` a list of [x, y]) over ``base``
+    (default: the defaults). Unknown sections or keys are ConfigErrors."""
+    base = base or NavConfig()
+    if not isinstance(values, Mapping):
+        raise ConfigError(f"{source}: expected a mapping of sections, got {type(values).__name__}")
+    unknown = sorted(set(values) - {f.name for f in dataclasses.fields(NavConfig)})
+    if unknown:
+        raise ConfigError(f"{source}: unknown section(s) {', '.join(map(str, unknown))} "
+                          "(known: move_base, costmap, planner, dwa)")
+    parts = {}
+    for name, section in values.items():
+        current = getattr(base, name)
+        section = dict(section or {})
+        if "footprint" in section:
+            section["footprint"] = tuple(map(tuple, section["footprint"] or ()))
+        parts[name] = config_from_mapping(type(current), {**dataclasses.asdict(current), **section},
+                                          f"{source}: {name}")
+    return dataclasses.replace(base, **parts)
 
 
 @dataclass
