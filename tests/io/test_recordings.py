@@ -1,0 +1,218 @@
+import math
+import shutil
+
+import numpy as np
+import pytest
+
+from tagloc.errors import FormatError, InputError
+from tagloc.io import read_carmen
+from tagloc.io.bagwriter import RecordingWriter, pose
+from tagloc.io.recordings import CameraInfo, Fixes, GroundTruth, Image, Odom, ReadStats, Recording, Scan
+from tagloc.markers.camera import CameraModel
+from tagloc.markers.se3 import transform_from_se2, transform_from_xyzrpy
+from tests.conftest import shared_path
+
+INTEL_BAG = ("datasets", "intel-lab", "intel.sort.bag")
+CLINIC_BAG = ("datasets", "fr-clinic", "fr-clinic_robotlaser.sort.bag")
+
+
+def test_intel_bag_scans_bit_identical_to_carmen_log():
+    log = read_carmen(shared_path("datasets", "intel-lab", "intel.clf.bz2"))
+    stamps, ranges, odom = [], [], 0
+    with Recording(shared_path(*INTEL_BAG)) as rec:
+        assert rec.streams == {"scan": "/scan", "odom": "/odom", "tf": "/tf", "tf_static": "/tf_static"}
+        np.testing.assert_array_equal(rec.laser_in_base("laser"), [0.0, 0.0, 0.0])
+        stats = ReadStats()
+        for e in rec.events(["scan", "odom"], stats=stats):
+            if isinstance(e, Scan):
+                stamps.append(e.stamp)
+                ranges.append(e.ranges)
+                assert e.frame_id == "laser" and len(e.ranges) == 180
+            else:
+                odom += 1
+    # PROVENANCE.md: the scan stamped t has the ranges of the FLASER line with ipc_timestamp t (float32 of the text)
+    assert len(stamps) == len(log) == 13631 and odom == 26915
+    assert np.max(np.abs(np.array(stamps) - log.scan_times)) < 2e-7
+    np.testing.assert_array_equal(np.array(ranges), log.ranges.astype(np.float32))
+    assert stats.reordered == 0 and stats.late == 0
+
+
+def test_intel_bag_angles_and_odometry_at_scans():
+    with Recording(shared_path(*INTEL_BAG)) as rec:
+        stats = ReadStats()
+        first = None
+        n = 0
+        for e in rec.replay(["scan"], stats=stats):
+            n += 1
+            first = first or e
+    # angle_increment = pi/179 in the bag, not the GMapping 1 degree (PROVENANCE.md)
+    np.testing.assert_allclose(first.angles[[0, -1]], [-math.pi / 2, math.pi / 2], atol=1e-6)
+    # the first scan is 0.25 ms after the first /odom, at pose (0, 0, -0.002458)
+    np.testing.assert_allclose(first.base_in_odom, [0.0, 0.0, -0.002458], atol=1e-6)
+    # only the last scan (976055548.633890, after the last /odom) lacks odometry after it ... or equal stamps
+    assert n + stats.scans_without_odom == 13631 and stats.scans_without_odom <= 1
+    assert stats.odom_jumps > 0  # the ipc clock's backward runs make /odom jump
+
+
+def test_fr_clinic_bag_beam_geometry_varies():
+    counts = {}
+    with Recording(shared_path(*CLINIC_BAG)) as rec:
+        np.testing.assert_allclose(rec.laser_in_base("laser"), [0.22, 0.0, 0.0], atol=1e-12)
+        for e in rec.replay(["scan"]):
+            key = (round(math.degrees(e.angle_min), 2), len(e.ranges))
+            counts[key] = counts.get(key, 0) + 1
+            np.testing.assert_allclose(e.angles[1] - e.angles[0], 0.017453, atol=1e-6)
+    # the table in PROVENANCE.md
+    assert counts == {(-90.0, 181): 1748, (-89.75, 180): 1709, (-89.5, 180): 1725, (-89.25, 180): 1735}
+
+
+def _write_everything(path, fmt):
+    """A short recording with one of each message kind tagloc reads; returns what was written."""
+    rng = np.random.default_rng(8380)
+    cam = CameraModel(width=64, height=48, K=[[50.0, 0, 32], [0, 50.0, 24], [0, 0, 1]], dist=[0.1, 0, 0, 0, 0])
+    laser_in_base = transform_from_se2([0.2, 0.0, 0.1], z=0.3)
+    camera_in_base = transform_from_xyzrpy(0.05, 0.0, 0.4, math.pi, 0.0, -math.pi / 2)
+    marker = transform_from_xyzrpy(0.1, -0.2, 2.1, 0.0, 0.0, 0.7)
+    gray = rng.integers(0, 255, (48, 64), dtype=np.uint8)
+    color = rng.integers(0, 255, (48, 64, 3), dtype=np.uint8)
+    ranges = rng.uniform(0.1, 5.0, (5, 90)).astype(np.float32)
+    poses = np.array([[0.1 * i, 0.0, 0.05 * i] for i in range(6)])
+    with RecordingWriter(path, fmt) as w:
+        w.tf(0.0, [("base_link", "laser", laser_in_base), ("base_link", "camera", camera_in_base)],
+             topic="/tf_static")
+        for i in range(6):
+            w.odom(1.0 + i, poses[i])
+            w.odom(1.0 + i, poses[i] + [1, 2, 0], topic="/base_pose_ground_truth", frame_id="map")
+        for i in range(5):
+            w.scan(1.5 + i, ranges[i], -1.5, 0.033, 0.05, 4.0)
+        w.camera_info(1.2, cam)
+        w.image(1.3, gray)
+        w.compressed_image(1.4, color)
+        w.fiducials(2.1, [(7, marker)])
+        w.alvar(2.2, [(3, marker)], topic="/ar_pose_marker")
+    return dict(cam=cam, laser_in_base=laser_in_base, camera_in_base=camera_in_base, marker=marker, gray=gray,
+                color=color, ranges=ranges, poses=poses)
+
+
+@pytest.mark.parametrize("fmt", ["ros1", "ros2-sqlite3", "ros2-mcap"])
+def test_every_kind_reads_back(tmp_path, fmt):
+    path = tmp_path / ("run.bag" if fmt == "ros1" else "run")
+    w = _write_everything(path, fmt)
+    _check_everything(Recording(path), w, alvar=False)
+    _check_everything(Recording(path, topics={"fiducials": "/ar_pose_marker",
+                                              "image": "/camera/image_raw/compressed"}), w, alvar=True)
+
+
+def test_bare_mcap_file_reads(tmp_path):
+    w = _write_everything(tmp_path / "run", "ros2-mcap")
+    (mcap,) = (tmp_path / "run").glob("*.mcap")
+    _check_everything(Recording(mcap, topics={"fiducials": "/fiducial_transforms"}), w, alvar=False)
+
+
+def _check_everything(rec, w, alvar):
+    with rec:
+        np.testing.assert_allclose(rec.laser_in_base("laser"), [0.2, 0.0, 0.1], atol=1e-12)
+        np.testing.assert_allclose(rec.frame_in_base("camera"), w["camera_in_base"], atol=1e-12)
+        events = list(rec.replay())
+    scans = [e for e in events if isinstance(e, Scan)]
+    assert [e.stamp for e in events] == sorted(e.stamp for e in events)
+    assert len(scans) == 5
+    for i, s in enumerate(scans):
+        np.testing.assert_array_equal(s.ranges, w["ranges"][i])
+        # half-way between odometry i and i + 1
+        np.testing.assert_allclose(s.base_in_odom, (w["poses"][i] + w["poses"][i + 1]) / 2, atol=1e-12)
+        assert s.angle_min == np.float32(-1.5) and s.angle_increment == np.float32(0.033)
+        assert s.valid.sum() == np.count_nonzero(w["ranges"][i] <= 4.0)
+    (info,) = [e for e in events if isinstance(e, CameraInfo)]
+    np.testing.assert_array_equal(info.camera.K, w["cam"].K)
+    np.testing.assert_array_equal(info.camera.dist, w["cam"].dist)
+    assert (info.camera.width, info.camera.height, info.frame_id) == (64, 48, "camera")
+    (image,) = [e for e in events if isinstance(e, Image)]  # image_raw unless the compressed one is chosen
+    np.testing.assert_array_equal(image.image, w["color"] if alvar else w["gray"])
+    (fix,) = [e for e in events if isinstance(e, Fixes)]
+    assert fix.stamp == (2.2 if alvar else 2.1)
+    assert fix.observations[0][0] == (3 if alvar else 7)
+    np.testing.assert_allclose(fix.observations[0][1], w["marker"], atol=1e-12)
+    truth = [e for e in events if isinstance(e, GroundTruth)]
+    assert len(truth) == 6
+    np.testing.assert_allclose(truth[2].base_in_map, w["poses"][2] + [1, 2, 0], atol=1e-12)
+    assert not any(isinstance(e, Odom) for e in events)
+
+
+def test_odometry_from_tf_chain(tmp_path):
+    path = tmp_path / "tf.bag"
+    with RecordingWriter(path, "ros1") as w:
+        w.tf(0.0, [("base_footprint", "base_link", transform_from_se2([0.0, 0.0, 0.5]))], topic="/tf_static")
+        for i in range(3):
+            w.tf(float(i), [("odom", "base_footprint", transform_from_se2([i, 0.0, 0.0]))])
+    with Recording(path) as rec:
+        odom = list(rec.events(["odom"]))
+    assert [o.stamp for o in odom] == [0.0, 1.0, 2.0]
+    np.testing.assert_allclose(odom[2].base_in_odom, [2.0, 0.0, 0.5], atol=1e-12)
+
+
+def test_out_of_order_stamps_sorted_within_window_late_dropped(tmp_path):
+    path = tmp_path / "shuffled.bag"
+    # 1.1 is put back in order within a 0.5 s window; 0.2 comes after 1.3 was handed out: dropped
+    stamps = [1.0, 1.2, 1.1, 1.3, 1.4, 1.6, 1.8, 0.2, 1.9]
+    with RecordingWriter(path, "ros1") as w:
+        for i, t in enumerate(stamps):
+            # the header stamp is out of order; the receive time (bag order) is not
+            w.write("/odom", "nav_msgs/msg/Odometry", 10.0 + i,
+                    {"header": {"stamp": {"sec": int(t), "nanosec": round((t % 1) * 1e9)}, "frame_id": "odom"},
+                     "pose": {"pose": pose([t, 0.0, 0.0])}})
+    stats = ReadStats()
+    with Recording(path) as rec, pytest.warns(UserWarning, match="1 messages more than 0.5 s out of order"):
+        out = [e.stamp for e in rec.events(["odom"], window=0.5, stats=stats)]
+    np.testing.assert_allclose(out, [1.0, 1.1, 1.2, 1.3, 1.4, 1.6, 1.8, 1.9])
+    assert (stats.reordered, stats.late) == (1, 1)
+
+
+def test_missing_topic_lists_the_topics(tmp_path):
+    path = tmp_path / "odom.bag"
+    with RecordingWriter(path, "ros1") as w:
+        w.odom(1.0, [0, 0, 0])
+    with Recording(path) as rec, pytest.raises(InputError, match=r"no .*LaserScan topic for scan; topics there: "
+                                               r"/odom \(nav_msgs/msg/Odometry, 1 msgs\)"):
+        rec.require("scan")
+    with pytest.raises(InputError, match=r"no topic '/laser' for scan; topics there: /odom"):
+        Recording(path, topics={"scan": "/laser"})
+    path = tmp_path / "two.bag"
+    with RecordingWriter(path, "ros1") as w:
+        w.scan(1.0, [1.0], 0.0, 0.1, 0.1, 5.0, topic="/front_laser")
+        w.scan(1.0, [2.0], 0.0, 0.1, 0.1, 5.0, topic="/rear_laser")
+    with pytest.raises(InputError, match=r"scan could be any of /front_laser, /rear_laser; choose one \(--scan-topic"):
+        Recording(path)
+    with Recording(path, topics={"scan": "/rear_laser"}) as rec:
+        assert [e.ranges[0] for e in rec.events(["scan"])] == [2.0]
+
+
+def test_truncated_bag_is_one_line_format_error(tmp_path):
+    src = shared_path(*INTEL_BAG)
+    path = tmp_path / "cut.bag"
+    with open(src, "rb") as fh:
+        path.write_bytes(fh.read(1_000_000))
+    with pytest.raises(FormatError, match=r"truncated: the bag header puts the index at byte 3\d{6} "
+                                          r"but the file ends at byte 1000000") as err:
+        Recording(path)
+    assert str(path) in str(err.value) and "\n" not in str(err.value)
+
+
+def test_corrupt_chunk_names_the_message(tmp_path):
+    path = tmp_path / "corrupt.bag"
+    shutil.copy(shared_path(*INTEL_BAG), path)
+    path.chmod(0o644)
+    with open(path, "r+b") as fh:  # overwrite bytes inside a bz2 chunk in the middle of the file
+        fh.seek(2_000_000)
+        fh.write(b"\x00" * 64)
+    with pytest.raises(FormatError, match=r"corrupt or truncated at message \d+ of the selected topics") as err:
+        with Recording(path) as rec:
+            list(rec.events(["scan", "odom"]))
+    assert "\n" not in str(err.value)
+
+
+def test_not_a_recording(tmp_path):
+    path = tmp_path / "x.bag"
+    path.write_bytes(b"this is not a bag\n")
+    with pytest.raises(FormatError, match=r"x.bag: not a readable recording"):
+        Recording(path)
