@@ -627,3 +627,83 @@ def fallback_typestore():
         types.update(get_types_from_msg(text, name))
     store.register(types)
     return store
+
+
+#: File suffixes read as recordings (a folder with ``metadata.yaml`` is a ROS 2 bag too).
+SUFFIXES = (".bag", ".mcap", ".db3")
+
+
+def is_recording(path: str | Path) -> bool:
+    """True for a ``.bag``/``.mcap``/``.db3`` file or a ROS 2 bag folder."""
+    path = Path(path)
+    return path.suffix in SUFFIXES or (path.is_dir() and (path / "metadata.yaml").is_file())
+
+
+@dataclass(frozen=True, eq=False)
+class LaserLog:
+    """The scans of a recording with the odometry at each, as arrays (what SLAM needs).
+
+    Attributes
+    ----------
+    path : Path
+    scan_times : ndarray, shape (N,)
+        Scan ``header.stamp`` [s], non-decreasing.
+    ranges : ndarray, shape (N, B)
+        Ranges [m] (float32 values as recorded); scans with fewer than B beams are padded with 0.
+    angles : ndarray, shape (N, B)
+        Beam angles of each scan [rad]: ``angle_min + i * angle_increment`` (padding continues the step).
+    valid : ndarray of bool, shape (N, B)
+        Readings within ``[range_min, range_max]``; padding is invalid.
+    odom_poses : ndarray, shape (N, 3)
+        base_link in odom at each scan (:meth:`Recording.replay`) [m, rad].
+    laser_in_base : ndarray, shape (3,)
+        From ``/tf_static`` [m, rad].
+    stats : ReadStats
+    """
+
+    path: Path
+    scan_times: np.ndarray
+    ranges: np.ndarray
+    angles: np.ndarray
+    valid: np.ndarray
+    odom_poses: np.ndarray
+    laser_in_base: np.ndarray
+    stats: ReadStats
+
+    @property
+    def duration(self) -> float:
+        """Time span of the scans [s]."""
+        return float(self.scan_times[-1] - self.scan_times[0]) if len(self.scan_times) > 1 else 0.0
+
+    def __len__(self) -> int:
+        return len(self.scan_times)
+
+
+def read_laser_log(path: str | Path, topics: Mapping[str, str] | None = None, **replay) -> LaserLog:
+    """Read a recording's scans, each with its odometry, into a :class:`LaserLog`.
+
+    ``replay`` goes to :meth:`Recording.replay` (``window``, ``max_speed``, ``max_turn``). Raises
+    InputError when the recording has no scan or odometry topic, or scans from two laser frames.
+    """
+    stats = ReadStats()
+    scans: list[Scan] = []
+    with Recording(path, topics) as rec:
+        rec.require("scan", "odom")
+        scans = [s for s in rec.replay(["scan"], stats=stats, **replay) if isinstance(s, Scan)]
+        if not scans:
+            raise InputError(f"{rec.path}: no scan with odometry around it on {rec.streams['scan']}")
+        frames = {s.frame_id for s in scans}
+        if len(frames) != 1:
+            raise InputError(f"{rec.path}: scans from several laser frames {sorted(frames)}")
+        laser_in_base = rec.laser_in_base(frames.pop())
+    width = max(len(s.ranges) for s in scans)
+    ranges = np.zeros((len(scans), width))
+    valid = np.zeros((len(scans), width), bool)
+    steps = np.arange(width)
+    angles = np.array([s.angle_min + s.angle_increment * steps for s in scans])
+    for k, s in enumerate(scans):
+        ranges[k, :len(s.ranges)] = s.ranges
+        valid[k, :len(s.ranges)] = s.valid
+    return LaserLog(path=Path(path), scan_times=np.array([s.stamp for s in scans]), ranges=ranges, angles=angles,
+                    valid=valid, odom_poses=np.array([s.base_in_odom for s in scans]), laser_in_base=laser_in_base,
+                    stats=stats)

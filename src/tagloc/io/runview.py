@@ -1,0 +1,251 @@
+"""A localization run as Foxglove channels: written to an MCAP file, served live over WebSocket, or both.
+
+Built on ``foxglove-sdk``: one SDK context carries the channels, and each sink (``open_mcap``,
+``start_server``) gets every message, so the file and the live view hold the same data. Messages use
+Foxglove's well-known schemas (protobuf), stamped with the recording's time (log time = stamp):
+
+========================  =====================  ==================================================
+topic                     schema                 content
+========================  =====================  ==================================================
+``/map``                  foxglove.Grid          the occupancy grid (int8, -1 unknown, 0…100), once
+``/scan``                 foxglove.PointCloud    the scan's returns in ``map`` at the estimate
+``/particles``            foxglove.PosesInFrame  the particles, evenly subsampled to ≤ ``max_particles``
+``/estimate``             foxglove.PoseInFrame   the estimate (base_link in map)
+``/estimate/covariance``  foxglove.SceneUpdate   its 2-σ position ellipse (a line loop)
+``/trajectory``           foxglove.PosesInFrame  the estimates so far, once per ``trajectory_period``
+``/ground_truth``         foxglove.PoseInFrame   ground truth, when known
+``/markers``              foxglove.SceneUpdate   the marker database (cubes with ids), once
+``/fixes``                foxglove.SceneUpdate   each fix at its pose, coloured by its fate
+``/tf``                   foxglove.FrameTransforms  map→odom and odom→base_link
+========================  =====================  ==================================================
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from tagloc.errors import InputError
+from tagloc.geometry import transform_points
+
+#: Colour (r, g, b) of a fix per fate.
+FATE_COLORS = {"applied": (0.1, 0.8, 0.1), "not_triggered": (0.2, 0.4, 1.0), "gated": (1.0, 0.6, 0.0),
+               "held": (0.8, 0.0, 0.8), "skipped": (0.6, 0.6, 0.6), "dropped": (1.0, 0.0, 0.0)}
+TOPICS = ("/map", "/scan", "/particles", "/estimate", "/estimate/covariance", "/trajectory", "/ground_truth",
+          "/markers", "/fixes", "/tf")
+
+
+def _ns(stamp: float) -> int:
+    return int(round(stamp * 1e9))
+
+
+class RunView:
+    """The channels of one run (module docstring), written to ``mcap_path`` and/or served on ``port``.
+
+    Parameters
+    ----------
+    mcap_path : str or Path, optional
+        MCAP file to write (a temp file beside it, renamed on :meth:`close`).
+    port : int, optional
+        Serve Foxglove's WebSocket protocol on ``host:port`` (0 picks a free port; see :attr:`port`).
+    host : str
+        Interface to serve on; 127.0.0.1 by default (this machine only).
+    max_particles : int
+        Particles sent per update at most (evenly strided).
+    trajectory_period : float
+        Data time [s] between two ``/trajectory`` messages.
+    """
+
+    def __init__(self, mcap_path: str | Path | None = None, port: int | None = None, host: str = "127.0.0.1",
+                 max_particles: int = 2000, trajectory_period: float = 1.0):
+        import foxglove
+        from foxglove import channels as ch
+
+        if mcap_path is None and port is None:
+            raise InputError("RunView needs an MCAP path, a port, or both")
+        self._fg = foxglove
+        self.context = foxglove.Context()
+        c = self.context
+        self._map = ch.GridChannel("/map", context=c)
+        self._scan = ch.PointCloudChannel("/scan", context=c)
+        self._particles = ch.PosesInFrameChannel("/particles", context=c)
+        self._estimate = ch.PoseInFrameChannel("/estimate", context=c)
+        self._covariance = ch.SceneUpdateChannel("/estimate/covariance", context=c)
+        self._trajectory = ch.PosesInFrameChannel("/trajectory", context=c)
+        self._truth = ch.PoseInFrameChannel("/ground_truth", context=c)
+        self._markers = ch.SceneUpdateChannel("/markers", context=c)
+        self._fixes = ch.SceneUpdateChannel("/fixes", context=c)
+        self._tf = ch.FrameTransformsChannel("/tf", context=c)
+        self.max_particles = max_particles
+        self.trajectory_period = trajectory_period
+        self._path: list[np.ndarray] = []
+        self._last_trajectory = -math.inf
+        self._n_fixes = 0
+        self.mcap_path = None if mcap_path is None else Path(mcap_path)
+        self._writer = None
+        if self.mcap_path is not None:
+            self._tmp = self.mcap_path.with_name(self.mcap_path.name + ".tmp")
+            self._writer = foxglove.open_mcap(self._tmp, allow_overwrite=True, context=c)
+        self._server = None
+        if port is not None:
+            self._server = foxglove.start_server(name="tagloc", host=host, port=port, context=c)
+
+    @property
+    def port(self) -> int | None:
+        """The port the live view listens on (None without one)."""
+        return None if self._server is None else self._server.port
+
+    def __enter__(self) -> RunView:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Send the final trajectory, finish the MCAP file (atomically) and stop the server."""
+        if self._path:
+            self._send_trajectory(self._path_stamp)
+        if self._writer is not None:
+            self._writer.close()
+            self._tmp.replace(self.mcap_path)
+            self._writer = None
+        if self._server is not None:
+            self._server.stop()
+            self._server = None
+
+    # --- message helpers ------------------------------------------------------------------------------
+
+    def _time(self, stamp: float):
+        ns = _ns(stamp)
+        return self._fg.messages.Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
+
+    def _parts(self, pose, z: float = 0.0):
+        m = self._fg.messages
+        x, y, yaw = (float(v) for v in pose)
+        return m.Vector3(x=x, y=y, z=z), m.Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
+
+    def _pose(self, pose, z: float = 0.0):
+        position, orientation = self._parts(pose, z)
+        return self._fg.messages.Pose(position=position, orientation=orientation)
+
+    # --- channels -------------------------------------------------------------------------------------
+
+    def map(self, stamp: float, grid) -> None:
+        """``/map``: the grid, row-major from its origin cell, one int8 per cell."""
+        m = self._fg.messages
+        self._map.log(m.Grid(
+            timestamp=self._time(stamp), frame_id="map", pose=self._pose(grid.origin),
+            column_count=int(grid.width), cell_size=m.Vector2(x=grid.resolution, y=grid.resolution),
+            row_stride=int(grid.width), cell_stride=1,
+            fields=[m.PackedElementField(name="occupancy", offset=0, type=m.PackedElementFieldNumericType.Int8)],
+            data=np.ascontiguousarray(grid.data, np.int8).tobytes()), log_time=_ns(stamp))
+
+    def markers(self, stamp: float, database) -> None:
+        """``/markers``: one cube (side = marker size, 1 cm thick) and one id label per marker."""
+        m = self._fg.messages
+        entities = []
+        for mk in database:
+            pose = self._pose((mk.x, mk.y, mk.yaw), z=mk.z)
+            entities.append(m.SceneEntity(
+                timestamp=self._time(stamp), frame_id="map", id=f"marker_{mk.id}",
+                cubes=[m.CubePrimitive(pose=pose, size=m.Vector3(x=mk.size, y=mk.size, z=0.01),
+                                       color=m.Color(r=0.1, g=0.1, b=0.1, a=1.0))],
+                texts=[m.TextPrimitive(pose=pose, billboard=True, font_size=14.0, scale_invariant=True,
+                                       color=m.Color(r=1.0, g=1.0, b=1.0, a=1.0), text=str(mk.id))]))
+        self._markers.log(m.SceneUpdate(entities=entities), log_time=_ns(stamp))
+
+    def update(self, stamp: float, base_in_map, cov, particles=None, scan_points=None,
+               odom_in_map=None, base_in_odom=None) -> None:
+        """One filter update: ``/estimate``, ``/estimate/covariance``, ``/particles``, ``/scan``, ``/tf``.
+
+        Parameters
+        ----------
+        base_in_map : (3,)
+            The estimate [m, rad]. ``cov`` (3, 3) its covariance.
+        particles : ndarray, shape (N, 3), optional
+            Particles in map.
+        scan_points : ndarray, shape (K, 2), optional
+            The scan's returns in base_link [m]; sent in map at the estimate.
+        odom_in_map, base_in_odom : (3,), optional
+            The transforms a node broadcasts.
+        """
+        m = self._fg.messages
+        t, ns = self._time(stamp), _ns(stamp)
+        self._estimate.log(m.PoseInFrame(timestamp=t, frame_id="map", pose=self._pose(base_in_map)), log_time=ns)
+        self._covariance.log(m.SceneUpdate(entities=[m.SceneEntity(
+            timestamp=t, frame_id="map", id="covariance",
+            lines=[m.LinePrimitive(type=m.LinePrimitiveLineType.LineLoop, thickness=2.0, scale_invariant=True,
+                                   points=[m.Point3(x=float(x), y=float(y), z=0.0)
+                                           for x, y in ellipse(base_in_map, cov)],
+                                   color=m.Color(r=1.0, g=0.2, b=0.2, a=1.0))])]), log_time=ns)
+        if particles is not None and len(particles):
+            step = max(1, math.ceil(len(particles) / self.max_particles))
+            self._particles.log(m.PosesInFrame(timestamp=t, frame_id="map",
+                                               poses=[self._pose(p) for p in particles[::step]]), log_time=ns)
+        if scan_points is not None:
+            pts = transform_points(base_in_map, np.asarray(scan_points, float).reshape(-1, 2))
+            xyz = np.column_stack([pts, np.zeros(len(pts))]).astype(np.float32)
+            f32 = m.PackedElementFieldNumericType.Float32
+            self._scan.log(m.PointCloud(
+                timestamp=t, frame_id="map", pose=self._pose((0.0, 0.0, 0.0)), point_stride=12,
+                fields=[m.PackedElementField(name=n, offset=4 * i, type=f32) for i, n in enumerate("xyz")],
+                data=xyz.tobytes()), log_time=ns)
+        if odom_in_map is not None and base_in_odom is not None:
+            self._tf.log(m.FrameTransforms(transforms=[
+                self._transform(t, "map", "odom", odom_in_map), self._transform(t, "odom", "base_link", base_in_odom),
+            ]), log_time=ns)
+        self._path.append(np.asarray(base_in_map, float).copy())
+        self._path_stamp = stamp
+        if stamp - self._last_trajectory >= self.trajectory_period:
+            self._send_trajectory(stamp)
+
+    def _transform(self, t, parent: str, child: str, pose):
+        translation, rotation = self._parts(pose)
+        return self._fg.messages.FrameTransform(timestamp=t, parent_frame_id=parent, child_frame_id=child,
+                                                translation=translation, rotation=rotation)
+
+    def _send_trajectory(self, stamp: float) -> None:
+        m = self._fg.messages
+        self._trajectory.log(m.PosesInFrame(timestamp=self._time(stamp), frame_id="map",
+                                            poses=[self._pose(p) for p in self._path]), log_time=_ns(stamp))
+        self._last_trajectory = stamp
+
+    def ground_truth(self, stamp: float, base_in_map) -> None:
+        """``/ground_truth``: base_link in map [m, rad]."""
+        m = self._fg.messages
+        self._truth.log(m.PoseInFrame(timestamp=self._time(stamp), frame_id="map", pose=self._pose(base_in_map)),
+                        log_time=_ns(stamp))
+
+    def fix(self, stamp: float, fate: str, base_in_map=None) -> None:
+        """``/fixes``: a sphere at the fix's pose (or at the estimate when it had none), coloured by ``fate``."""
+        if base_in_map is None:
+            return
+        m = self._fg.messages
+        r, g, b = FATE_COLORS[fate]
+        self._fixes.log(m.SceneUpdate(entities=[m.SceneEntity(
+            timestamp=self._time(stamp), frame_id="map", id=f"fix_{self._n_fixes}",
+            metadata=[m.KeyValuePair(key="fate", value=fate)],
+            spheres=[m.SpherePrimitive(pose=self._pose(base_in_map), size=m.Vector3(x=0.15, y=0.15, z=0.15),
+                                       color=m.Color(r=r, g=g, b=b, a=1.0))])]), log_time=_ns(stamp))
+        self._n_fixes += 1
+
+
+def ellipse(pose, cov, sigmas: float = 2.0, n: int = 36) -> np.ndarray:
+    """Points (n, 2) [m] of the ``sigmas``-σ ellipse of the (x, y) block of ``cov`` around ``pose``."""
+    c = np.asarray(cov, float)[:2, :2]
+    vals, vecs = np.linalg.eigh(0.5 * (c + c.T))
+    radii = sigmas * np.sqrt(np.clip(vals, 0.0, None))
+    a = np.linspace(0.0, 2.0 * math.pi, n, endpoint=False)
+    unit = np.column_stack([np.cos(a), np.sin(a)]) * radii
+    return np.asarray(pose, float)[:2] + unit @ vecs.T
+
+
+def scan_points_in_base(ranges, angles, valid, laser_in_base) -> np.ndarray:
+    """Returns (K, 2) [m] of a scan in base_link: the valid beams' end points."""
+    r = np.asarray(ranges, float)[valid]
+    a = np.asarray(angles, float)[valid]
+    laser = np.column_stack([r * np.cos(a), r * np.sin(a)])
+    return transform_points(laser_in_base, laser) if len(laser) else laser
+

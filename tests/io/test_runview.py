@@ -1,0 +1,158 @@
+import asyncio
+import json
+import math
+import struct
+
+import numpy as np
+import pytest
+
+from tagloc.io.runview import RunView, ellipse, scan_points_in_base
+from tagloc.maps import OccupancyGrid
+from tagloc.markers.database import Marker, MarkerDatabase
+
+
+def _grid():
+    data = np.full((4, 6), -1, np.int8)
+    data[1, 2] = 100
+    data[2, :] = 0
+    return OccupancyGrid(data, 0.5, (-1.0, -2.0, 0.0))
+
+
+def _write(view):
+    rng = np.random.default_rng(8380)
+    view.map(10.0, _grid())
+    view.markers(10.0, MarkerDatabase([Marker(0, 0.0, 0.0, 2.5), Marker(7, 3.0, 1.0, 2.5, yaw=0.5)]))
+    particles = rng.normal(size=(5000, 3))
+    for i in range(3):
+        view.update(10.0 + i, [i, 0.5, 0.1 * i], np.diag([0.04, 0.01, 0.001]), particles=particles,
+                    scan_points=[[1.0, 0.0], [0.0, 2.0]], odom_in_map=[0.1, 0.0, 0.0], base_in_odom=[i, 0.5, 0.0])
+    view.ground_truth(11.0, [1.0, 0.5, 0.1])
+    view.fix(11.5, "applied", [1.1, 0.5, 0.1])
+    view.fix(12.0, "gated", [2.0, 0.6, 0.2])
+
+
+def _read(path):
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    out = {}
+    with open(path, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
+            out.setdefault(channel.topic, []).append((schema.name, message.log_time, decoded))
+    return out
+
+
+def test_run_mcap_reads_back(tmp_path):
+    path = tmp_path / "run.mcap"
+    with RunView(path, trajectory_period=1.5) as view:
+        _write(view)
+    assert not (tmp_path / "run.mcap.tmp").exists()
+    got = _read(path)
+    counts = {t: len(v) for t, v in got.items()}
+    assert counts == {"/map": 1, "/markers": 1, "/estimate": 3, "/estimate/covariance": 3, "/particles": 3,
+                      "/scan": 3, "/tf": 3, "/trajectory": 3, "/ground_truth": 1, "/fixes": 2}
+    schemas = {t: v[0][0] for t, v in got.items()}
+    assert schemas["/map"] == "foxglove.Grid" and schemas["/scan"] == "foxglove.PointCloud"
+    assert schemas["/particles"] == "foxglove.PosesInFrame" and schemas["/tf"] == "foxglove.FrameTransforms"
+    assert schemas["/fixes"] == "foxglove.SceneUpdate" and schemas["/estimate"] == "foxglove.PoseInFrame"
+
+    _, t, grid = got["/map"][0]
+    assert t == 10_000_000_000 and grid.column_count == 6 and grid.cell_size.x == 0.5
+    cells = np.frombuffer(grid.data, np.int8).reshape(4, 6)
+    np.testing.assert_array_equal(cells, _grid().data)
+    assert (grid.pose.position.x, grid.pose.position.y) == (-1.0, -2.0)
+
+    _, t, est = got["/estimate"][2]
+    assert t == 12_000_000_000 and est.frame_id == "map"
+    assert est.pose.position.x == 2.0 and est.pose.orientation.z == pytest.approx(math.sin(0.1))
+    # 5000 particles strided by 3 -> 1667 <= 2000
+    assert len(got["/particles"][0][2].poses) == 1667
+    # scan end points in map at the estimate (2, 0.5, 0.2)
+    cloud = got["/scan"][2][2]
+    xyz = np.frombuffer(cloud.data, np.float32).reshape(-1, 3)
+    c, s = math.cos(0.2), math.sin(0.2)
+    np.testing.assert_allclose(xyz[:, :2], [[2 + c, 0.5 + s], [2 - 2 * s, 0.5 + 2 * c]], atol=1e-6)
+    # trajectory every 1.5 s of data (t = 10, 12) plus the final one at close
+    assert [len(m[2].poses) for m in got["/trajectory"]] == [1, 3, 3]
+    fix = got["/fixes"][1][2].entities[0]
+    assert fix.metadata[0].value == "gated" and (fix.spheres[0].color.r, fix.spheres[0].color.g) == (1.0, 0.6)
+    tf = got["/tf"][0][2].transforms
+    assert [(x.parent_frame_id, x.child_frame_id) for x in tf] == [("map", "odom"), ("odom", "base_link")]
+    markers = got["/markers"][0][2].entities
+    assert [e.texts[0].text for e in markers] == ["0", "7"] and markers[1].cubes[0].pose.position.z == 2.5
+    ring = got["/estimate/covariance"][0][2].entities[0].lines[0].points
+    assert max(math.hypot(p.x - 0.0, p.y - 0.5) for p in ring) == pytest.approx(0.4)  # 2 sigma of 0.2 m
+
+
+def test_ellipse_axes():
+    pts = ellipse([1.0, 2.0, 0.0], [[0.09, 0, 0], [0, 0.01, 0], [0, 0, 1]], sigmas=1.0, n=4)
+    np.testing.assert_allclose(sorted(np.hypot(*(pts - [1.0, 2.0]).T)), [0.1, 0.1, 0.3, 0.3])
+
+
+def test_scan_points_in_base():
+    pts = scan_points_in_base([1.0, 2.0, 9.0], [0.0, math.pi / 2, 0.0], np.array([True, True, False]),
+                              [0.5, 0.0, math.pi])
+    np.testing.assert_allclose(pts, [[-0.5, 0.0], [0.5, -2.0]], atol=1e-12)
+
+
+async def _subscribe(port, topic, want):
+    """A real Foxglove WebSocket client: wait for the channel's advertisement, subscribe, collect ``want`` messages."""
+    import websockets
+
+    async with websockets.connect(f"ws://127.0.0.1:{port}",
+                                  subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"]) as ws:
+        channels = {}
+        while topic not in channels:
+            msg = await asyncio.wait_for(ws.recv(), 10)
+            if isinstance(msg, str) and (msg := json.loads(msg)).get("op") == "advertise":
+                channels.update({c["topic"]: c for c in msg["channels"]})
+        chan = channels[topic]
+        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": chan["id"]}]}))
+        frames = []
+        while len(frames) < want:
+            data = await asyncio.wait_for(ws.recv(), 10)
+            if isinstance(data, bytes) and data[0] == 1:  # MessageData: opcode, subscription id, log time, payload
+                sub, log_time = struct.unpack_from("<IQ", data, 1)
+                frames.append((sub, log_time, data[13:]))
+        return chan, frames
+
+
+def test_live_view_serves_real_messages():
+    """Publish while a real WebSocket client is subscribed; decode what arrives with the advertised schema."""
+    import base64
+    import threading
+
+    from mcap.records import Schema
+    from mcap_protobuf.decoder import DecoderFactory
+
+    view = RunView(port=0)
+    try:
+        stop = threading.Event()
+
+        def publish():
+            i = 0
+            while not stop.is_set():
+                view.update(100.0 + i, [1.5, -0.5, 0.25], np.eye(3) * 0.01)
+                i += 1
+                stop.wait(0.05)
+
+        thread = threading.Thread(target=publish)
+        thread.start()
+        try:
+            chan, frames = asyncio.run(_subscribe(view.port, "/estimate", 3))
+        finally:
+            stop.set()
+            thread.join()
+    finally:
+        view.close()
+    assert chan["encoding"] == "protobuf" and chan["schemaName"] == "foxglove.PoseInFrame"
+    schema = Schema(id=1, name=chan["schemaName"], encoding="protobuf", data=base64.b64decode(chan["schema"]))
+    decode = DecoderFactory().decoder_for("protobuf", schema)
+    assert all(sub == 1 for sub, _, _ in frames)
+    times = [t for _, t, _ in frames]
+    assert times == sorted(times) and all(t % 1_000_000_000 == 0 and t >= 100_000_000_000 for t in times)
+    est = decode(frames[-1][2])
+    assert est.frame_id == "map" and (est.pose.position.x, est.pose.position.y) == (1.5, -0.5)
+    assert est.pose.orientation.z == pytest.approx(math.sin(0.125))
+    assert est.timestamp.seconds * 1_000_000_000 + est.timestamp.nanos == times[-1]
