@@ -54,12 +54,14 @@ class RunView:
         Interface to serve on; 127.0.0.1 by default (this machine only).
     max_particles : int
         Particles sent per update at most (evenly strided).
+    particle_period : float
+        Data time [s] between two ``/particles`` messages (each is up to ``max_particles`` poses).
     trajectory_period : float
         Data time [s] between two ``/trajectory`` messages.
     """
 
     def __init__(self, mcap_path: str | Path | None = None, port: int | None = None, host: str = "127.0.0.1",
-                 max_particles: int = 2000, trajectory_period: float = 1.0):
+                 max_particles: int = 2000, particle_period: float = 0.5, trajectory_period: float = 1.0):
         import foxglove
         from foxglove import channels as ch
 
@@ -79,6 +81,8 @@ class RunView:
         self._fixes = ch.SceneUpdateChannel("/fixes", context=c)
         self._tf = ch.FrameTransformsChannel("/tf", context=c)
         self.max_particles = max_particles
+        self.particle_period = particle_period
+        self._last_particles = -math.inf
         self.trajectory_period = trajectory_period
         self._path: list[np.ndarray] = []
         self._last_trajectory = -math.inf
@@ -180,7 +184,8 @@ class RunView:
                                    points=[m.Point3(x=float(x), y=float(y), z=0.0)
                                            for x, y in ellipse(base_in_map, cov)],
                                    color=m.Color(r=1.0, g=0.2, b=0.2, a=1.0))])]), log_time=ns)
-        if particles is not None and len(particles):
+        if particles is not None and len(particles) and stamp - self._last_particles >= self.particle_period:
+            self._last_particles = stamp
             step = max(1, math.ceil(len(particles) / self.max_particles))
             self._particles.log(m.PosesInFrame(timestamp=t, frame_id="map",
                                                poses=[self._pose(p) for p in particles[::step]]), log_time=ns)

@@ -1,0 +1,266 @@
+"""Replay a recording through :class:`tagloc.localizer.Localizer` as fast as the CPU allows.
+
+The loop is thin: each event of :meth:`tagloc.io.recordings.Recording.replay` becomes one
+Localizer call (a scan with its odometry → ``on_odom`` + ``on_scan``, an image → ``on_image``,
+detections made elsewhere → ``on_fix``), and what the Localizer says goes to a :class:`RunView`
+(``run.mcap``, optionally a live WebSocket view). Outputs in ``out_dir``:
+
+- ``trajectory.tum``: base_link in map at every scan (map→odom of the latest update composed with
+  the scan's odometry), TUM format for evo;
+- ``stats.json``: message rates, laser updates, fixes by fate, drops, CPU and wall time, real-time
+  factor (data duration / wall time), reader counters, and with ground truth ``err_mean_m``,
+  ``err_max_m``, ``err_p95_m``;
+- ``run.mcap``: the channels of :mod:`tagloc.io.runview`;
+- ``trajectory.png``: the map with the trajectory and the fixes.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from tagloc.errors import InputError
+from tagloc.geometry import compose
+from tagloc.io.recordings import CameraInfo, Fixes, GroundTruth, Image, ReadStats, Recording, Scan
+from tagloc.io.runview import RunView, scan_points_in_base
+from tagloc.io.tum import write_tum
+
+OUTPUTS = ("trajectory.tum", "stats.json", "run.mcap", "trajectory.png")
+
+
+@dataclass
+class ReplayResult:
+    """What a replay produced: the trajectory (base_link in map at every scan), the fixes and the stats."""
+
+    times: np.ndarray
+    poses: np.ndarray
+    fixes: list = field(default_factory=list)
+    stats: dict = field(default_factory=dict)
+
+
+def localize_recording(path, grid, out_dir, config=None, *, markers=None, camera=None, camera_in_base=None,
+                       topics=None,
+                       initial_pose=None, ground_truth=None, live_port: int | None = None, host: str = "127.0.0.1",
+                       seed: int = 0, progress: bool = False, force: bool = False) -> ReplayResult:
+    """Localize a recording on ``grid`` and write the outputs of the module docstring to ``out_dir``.
+
+    Parameters
+    ----------
+    path : path-like
+        A ROS 1 bag, ROS 2 bag or MCAP file (:class:`~tagloc.io.recordings.Recording`).
+    grid : OccupancyGrid
+    out_dir : path-like
+    config : LocalizerConfig, optional
+    markers : MarkerDatabase, optional
+        With markers, images (or detections on a fiducials topic) correct the filter.
+    camera : CameraModel, optional
+        Intrinsics; by default the recording's first CameraInfo when markers are given.
+    camera_in_base : (6,), optional
+        Optical frame in base_link (x, y, z [m], roll, pitch, yaw [rad]); by default from ``/tf_static``.
+    topics : mapping, optional
+        Topic overrides per kind.
+    initial_pose : (3,), optional
+        Start tracking at this pose (x, y [m], yaw [rad]) with the config's ``initial_cov_*``;
+        otherwise start with global localization.
+    ground_truth : tuple of (times (M,), poses (M, 3)), optional
+        Overrides a ground-truth topic in the recording.
+    live_port : int, optional
+        Also serve the run live on ``host:live_port`` (Foxglove WebSocket).
+    seed : int
+        Seed of the Localizer's ``numpy.random.Generator``.
+    """
+    from tagloc.localizer import LaserSpec, Localizer, LocalizerConfig
+
+    out_dir = Path(out_dir)
+    existing = [name for name in OUTPUTS if (out_dir / name).exists()]
+    if existing and not force:
+        raise InputError(f"{out_dir}: would overwrite {', '.join(existing)} (use --force)")
+    cfg = config or LocalizerConfig()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    read = ReadStats()
+    rec = Recording(path, topics)
+    with rec:
+        rec.require("scan", "odom")
+        first = next(e for e in rec.events(["scan"]) if isinstance(e, Scan))
+        laser = LaserSpec(first.angles, first.range_min, first.range_max,
+                          laser_in_base=tuple(rec.laser_in_base(first.frame_id)))
+        kinds = ["scan", "ground_truth"]
+        if markers is not None:
+            source = "fiducials" if "fiducials" in rec.streams else "image"
+            rec.require(source)
+            kinds.append(source)
+            if camera is None:
+                rec.require("camera_info")
+                camera = next(e for e in rec.events(["camera_info"]) if isinstance(e, CameraInfo)).camera
+            if camera_in_base is None:
+                camera_in_base = rec.camera_in_base(next(e for e in rec.events([source])).frame_id)
+        loc = Localizer(cfg, grid, laser, markers=markers, camera=camera if markers is not None else None,
+                        camera_in_base=camera_in_base, rng=np.random.default_rng(seed))
+        out_dir.mkdir(parents=True, exist_ok=True)
+        view = RunView(out_dir / "run.mcap", port=live_port, host=host)
+        view.map(first.stamp, grid)
+        if markers is not None:
+            view.markers(first.stamp, markers)
+        pending_pose = initial_pose
+        if pending_pose is None:
+            loc.global_localization()
+        bar = _progress(rec.counts[rec.streams["scan"]], progress)
+        times, poses, truth, fixes = [], [], [], []
+        geometry_drops = 0
+        try:
+            for event in rec.replay(kinds, stats=read):
+                if isinstance(event, Scan):
+                    bar.update(1)
+                    loc.on_odom(event.stamp, event.base_in_odom)
+                    if pending_pose is not None:  # /initialpose at the first scan's odometry
+                        a = cfg.amcl
+                        loc.set_pose(pending_pose, np.diag([a.initial_cov_xx, a.initial_cov_yy, a.initial_cov_aa]),
+                                     stamp=event.stamp)
+                        pending_pose = None
+                    if len(event.ranges) != len(laser.angles) or event.angle_min != first.angle_min:
+                        geometry_drops += 1
+                        continue
+                    updated = loc.on_scan(event.stamp, event.ranges, base_in_odom=event.base_in_odom)
+                    base_in_map = compose(loc.odom_in_map(), event.base_in_odom)
+                    times.append(event.stamp)
+                    poses.append(base_in_map)
+                    if updated:
+                        est = loc.estimate()
+                        view.update(event.stamp, base_in_map, est.cov, particles=loc.particles,
+                                    scan_points=scan_points_in_base(event.ranges, laser.angles, event.valid,
+                                                                    laser.laser_in_base),
+                                    odom_in_map=loc.odom_in_map(), base_in_odom=event.base_in_odom)
+                elif isinstance(event, GroundTruth):
+                    truth.append((event.stamp, event.base_in_map))
+                    view.ground_truth(event.stamp, event.base_in_map)
+                elif isinstance(event, (Image, Fixes)):
+                    outcome = (loc.on_image(event.stamp, event.image) if isinstance(event, Image)
+                               else loc.on_fix(event.stamp, event.observations))
+                    if outcome is not None:
+                        fixes.append(outcome)
+                        view.fix(outcome.stamp, outcome.fate, outcome.base_in_map)
+        finally:
+            bar.close()
+            view.close()
+    if not times:
+        raise InputError(f"{rec.path}: no scan could be localized (read: {read.as_dict()})")
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    times_a, poses_a = np.array(times), np.array(poses)
+    write_tum(out_dir / "trajectory.tum", times_a, poses_a,
+              header=f"base_link in map from tagloc localize {rec.path.name}; stamps = scan header stamps")
+    status = loc.status()
+    duration = float(times_a[-1] - times_a[0])
+    stats = {
+        "recording": str(rec.path),
+        "topics": dict(rec.streams),
+        "duration_s": duration,
+        "scans": len(times),
+        "scan_rate_hz": (len(times) - 1) / duration if duration > 0 else None,
+        "laser_updates": status.laser_updates,
+        "frames": status.frames,
+        "fixes": dict(status.fixes),
+        "fixes_applied": status.fixes_applied,
+        "drops": {**status.drops, **({"scan_geometry_changed": geometry_drops} if geometry_drops else {})},
+        "reader": read.as_dict(),
+        "wall_s": wall,
+        "cpu_s": cpu,
+        "realtime_factor": duration / wall if wall > 0 else None,
+        "start": "tracking" if initial_pose is not None else "global",
+        "seed": seed,
+    }
+    gt = ground_truth if ground_truth is not None else (
+        (np.array([t for t, _ in truth]), np.array([p for _, p in truth])) if truth else None)
+    if gt is not None:
+        stats.update(trajectory_errors(times_a, poses_a, *gt))
+    from tagloc.localizer import write_atomic
+
+    write_atomic(out_dir / "stats.json", json.dumps(stats, indent=2) + "\n")
+    draw_replay(grid, poses_a, fixes, out_dir / "trajectory.png", truth=None if gt is None else gt[1])
+    return ReplayResult(times=times_a, poses=poses_a, fixes=fixes, stats=stats)
+
+
+def trajectory_errors(times, poses, gt_times, gt_poses, tolerance: float = 0.05) -> dict:
+    """Position errors [m] of ``poses`` against ground truth interpolated at ``times``.
+
+    Trajectory stamps farther than ``tolerance`` [s] from any ground-truth stamp are not scored.
+    """
+    gt_times = np.asarray(gt_times, float)
+    gt_poses = np.asarray(gt_poses, float)
+    order = np.argsort(gt_times, kind="stable")
+    gt_times, gt_poses = gt_times[order], gt_poses[order]
+    i = np.clip(np.searchsorted(gt_times, times), 1, len(gt_times) - 1) if len(gt_times) > 1 else None
+    if i is None:
+        return {"err_scored": 0}
+    near = np.minimum(np.abs(gt_times[i] - times), np.abs(gt_times[i - 1] - times)) <= tolerance
+    inside = (times >= gt_times[0]) & (times <= gt_times[-1])
+    use = near & inside
+    if not use.any():
+        return {"err_scored": 0}
+    t0, t1 = gt_times[i - 1][use], gt_times[i][use]
+    f = np.where(t1 > t0, (times[use] - t0) / np.where(t1 > t0, t1 - t0, 1.0), 0.0)
+    xy = gt_poses[i - 1][use, :2] + f[:, None] * (gt_poses[i][use, :2] - gt_poses[i - 1][use, :2])
+    err = np.hypot(*(poses[use, :2] - xy).T)
+    return {"err_mean_m": float(err.mean()), "err_max_m": float(err.max()),
+            "err_p95_m": float(np.percentile(err, 95)), "err_scored": int(use.sum())}
+
+
+def draw_replay(grid, poses, fixes, out: Path, truth=None, dpi: int = 120) -> None:
+    """PNG of the map with the trajectory (and ground truth) and the fixes coloured by fate."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tagloc.io.runview import FATE_COLORS
+
+    img = np.where(grid.data < 0, 0.8, 1.0 - grid.data / 100.0)
+    xmin, xmax, ymin, ymax = grid.extent
+    aspect = (ymax - ymin) / max(xmax - xmin, 1e-9)
+    fig, ax = plt.subplots(figsize=(9.0, max(3.0, 9.0 * aspect)))
+    ax.imshow(img, cmap="gray", origin="lower", extent=grid.extent, vmin=0, vmax=1, interpolation="nearest")
+    if truth is not None and len(truth):
+        ax.plot(truth[:, 0], truth[:, 1], color="0.3", lw=1.0, ls="--", label="ground truth")
+    ax.plot(poses[:, 0], poses[:, 1], color="tab:blue", lw=1.0, label="estimate")
+    for fate, color in FATE_COLORS.items():
+        pts = np.array([f.base_in_map[:2] for f in fixes if f.fate == fate and f.base_in_map is not None])
+        if len(pts):
+            ax.scatter(pts[:, 0], pts[:, 1], s=12, color=color, label=f"fix {fate} ({len(pts)})", zorder=3)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal")
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    tmp = out.with_name(out.name + ".tmp.png")
+    fig.savefig(tmp, dpi=dpi)
+    plt.close(fig)
+    tmp.replace(out)
+
+
+class _NoBar:
+    def update(self, n: int) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _progress(total: int, show: bool):
+    if not show:
+        return _NoBar()
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="scan", desc="localize", mininterval=0.5)
+
+
+def summary(stats: dict) -> str:
+    """The one-line summary a replay prints at the end."""
+    fixes = ", ".join(f"{k} {v}" for k, v in sorted(stats["fixes"].items())) or "none"
+    err = f"; error mean {stats['err_mean_m']:.3f} m, max {stats['err_max_m']:.3f} m" if "err_mean_m" in stats else ""
+    rtf = stats["realtime_factor"]
+    return (f"{stats['scans']} scans, {stats['laser_updates']} laser updates, fixes: {fixes}; "
+            f"{stats['duration_s']:.1f} s of data in {stats['wall_s']:.1f} s "
+            f"(real-time factor {rtf or float('inf'):.1f}x){err}")
