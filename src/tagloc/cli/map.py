@@ -9,26 +9,36 @@ from pathlib import Path
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser("map", help="build a map from a laser log (graph SLAM)")
-    parser.add_argument("log", type=Path, help="CARMEN log (.clf, .clf.bz2, .clf.gz) or simulator run directory")
+    parser.add_argument("log", type=Path, help="CARMEN log (.clf, .clf.bz2, .clf.gz), simulator run directory, "
+                        "or a recording (ROS 1 .bag, ROS 2 bag folder, .db3, .mcap)")
     parser.add_argument("--out", type=Path, required=True,
                         help="output folder: map.yaml/.pgm, trajectory.tum, stats.json")
     parser.add_argument("--resolution", type=float, default=None, help="grid cell size [m] (overrides the preset)")
     parser.add_argument("--preset", default=None,
                         help="parameter preset from tagloc/data/slam (default: sim for a simulator run, else default)")
     parser.add_argument("--config", type=Path, default=None, help="YAML of SLAM parameters overriding the preset")
+    parser.add_argument("--scan-topic", help="recordings: LaserScan topic (default: found by type)")
+    parser.add_argument("--odom-topic", help="recordings: Odometry topic (default: found by type, else /tf)")
     parser.add_argument("--force", action="store_true", help="overwrite existing outputs in --out")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=_map)
 
 
 def _map(args: argparse.Namespace) -> int:
+    from tagloc.io.recordings import is_recording
     from tagloc.slam.pipeline import map_log, slam_config
     from tagloc.slam.simrun import is_sim_run
 
     overrides = {} if args.resolution is None else {"resolution": args.resolution}
     preset = args.preset or ("sim" if is_sim_run(args.log) else "default")
     cfg = slam_config(preset, args.config, overrides)
-    _, stats = map_log(args.log, args.out, cfg, force=args.force, progress=not args.quiet)
+    if is_recording(args.log):
+        from tagloc.io.bagmap import map_recording
+
+        topics = {k: v for k, v in (("scan", args.scan_topic), ("odom", args.odom_topic)) if v}
+        _, stats = map_recording(args.log, args.out, cfg, topics, force=args.force, progress=not args.quiet)
+    else:
+        _, stats = map_log(args.log, args.out, cfg, force=args.force, progress=not args.quiet)
     print(f"{stats['scans']} scans, {stats['nodes']} nodes, {stats['submaps']} submaps, "
           f"{stats['loop_closures']} loop closures", file=sys.stderr)
     print(f"wall {stats['wall_s']:.1f} s for {stats['duration_s']:.1f} s of data: "
