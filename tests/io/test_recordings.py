@@ -136,7 +136,8 @@ def _check_everything(rec, w, alvar):
     truth = [e for e in events if isinstance(e, GroundTruth)]
     assert len(truth) == 6
     np.testing.assert_allclose(truth[2].base_in_map, w["poses"][2] + [1, 2, 0], atol=1e-12)
-    assert not any(isinstance(e, Odom) for e in events)
+    odom = [e for e in events if isinstance(e, Odom)]
+    np.testing.assert_allclose([o.base_in_odom for o in odom], w["poses"], atol=1e-12)
 
 
 def test_odometry_from_tf_chain(tmp_path):

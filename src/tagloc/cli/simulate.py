@@ -35,6 +35,7 @@ def register(subparsers) -> None:
     p.add_argument("--see-through-glass", action="store_true", help="LiDAR beams pass glass door panes")
     p.add_argument("--physics-rate", type=float, default=200.0, help="physics integration rate [Hz] [200]")
     p.add_argument("--max-duration", type=float, default=900.0, help="stop after this simulated time [s] [900]")
+    p.add_argument("--bag", type=Path, help="also write the run as a ROS 1 bag (scan, odom, tf, camera, ground truth)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=_run)
 
@@ -89,6 +90,14 @@ def _run(args: argparse.Namespace) -> int:
         f"{c['waypoints']} waypoints; min clearance {summary.min_clearance:.2f} m, "
         f"{summary.collision_ticks} collision ticks"
     )
+    if args.bag is not None:
+        from tagloc.io.bagwriter import write_run_bag
+        from tagloc.sim.log import load_run
+
+        if args.bag.exists() and args.force:
+            args.bag.unlink()
+        counts = write_run_bag(load_run(args.out), args.bag)
+        print(f"{args.bag}: {sum(counts.values())} messages on {len(counts)} topics")
     if not summary.camera_rendered:
         print("note: camera frames were not rendered (no camera configured; see --camera)", file=sys.stderr)
     return 0 if summary.goal_reached else 1

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from tagloc.errors import InputError
-from tagloc.markers.se3 import quaternion_from_rotation, rot_z
+from tagloc.markers.se3 import quaternion_from_rotation, transform_from_se2
 
 FORMATS = ("ros1", "ros2-sqlite3", "ros2-mcap")
 
@@ -220,8 +220,55 @@ def pose_fields(m) -> dict:
 
 def pose(planar) -> dict:
     """``geometry_msgs/Pose`` values of a planar pose ``[x, y, yaw]``."""
-    x, y, yaw = (float(v) for v in planar)
-    m = np.eye(4)
-    m[:3, :3] = rot_z(yaw)
-    m[:3, 3] = (x, y, 0.0)
-    return pose_fields(m)
+    return pose_fields(transform_from_se2(planar))
+
+
+def write_run_bag(run, path: str | Path, fmt: str = "ros1") -> dict[str, int]:
+    """Write a simulator run (:class:`tagloc.sim.log.RunLog`) as a recording; returns the messages per topic.
+
+    Topics: ``/scan`` (no return = +inf, REP 117), ``/odom`` and ``/tf`` (odom → base_link),
+    ``/tf_static`` (base_link → laser, base_link → camera), ``/base_pose_ground_truth`` (map →
+    base_link), and with a camera ``/camera/image_raw`` (mono8) and ``/camera/camera_info``. The
+    messages are written in stamp order.
+    """
+    from tagloc.markers.camera import camera_preset
+    from tagloc.markers.se3 import transform_from_xyzrpy
+
+    items: list[tuple[float, int, str, int]] = []
+    for k, t in enumerate(run.odom["stamp"]):
+        items.append((float(t), 0, "odom", k))
+    for k, t in enumerate(run.ground_truth["stamp"]):
+        items.append((float(t), 1, "truth", k))
+    scans = run.scans
+    if scans is not None:
+        items += [(float(t), 2, "scan", k) for k, t in enumerate(scans["stamp"])]
+    cam = run.meta.get("camera") if run.camera is not None else None
+    if cam is not None:
+        model = camera_preset(cam["camera"])
+        items += [(float(t), 3, "image", k) for k, t in enumerate(run.camera["stamp"])]
+    items.sort()
+    if not items:
+        raise InputError(f"{run.path}: the run has no messages")
+    with RecordingWriter(path, fmt) as w:
+        static = []
+        if scans is not None:
+            static.append(("base_link", "laser", transform_from_se2(scans["laser_in_base"])))
+        if cam is not None:
+            static.append(("base_link", "camera", transform_from_xyzrpy(*cam["camera_in_base"])))
+        if static:
+            w.tf(items[0][0], static, topic="/tf_static")
+        for stamp, _, kind, k in items:
+            if kind == "odom":
+                pose_k = run.odom["base_in_odom"][k]
+                w.odom(stamp, pose_k)
+                w.tf(stamp, [("odom", "base_link", transform_from_se2(pose_k))])
+            elif kind == "truth":
+                w.odom(stamp, run.ground_truth["base_in_map"][k], topic="/base_pose_ground_truth", frame_id="map")
+            elif kind == "scan":
+                w.scan(stamp, scans["ranges"][k], float(scans["angle_min"]), float(scans["angle_increment"]),
+                       float(scans["range_min"]), float(scans["range_max"]))
+            else:
+                w.camera_info(stamp, model)
+                w.image(stamp, run.camera_frame(k))
+        return dict(w.counts)
+

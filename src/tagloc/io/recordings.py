@@ -506,7 +506,9 @@ class Recording:
 
     def replay(self, kinds: Iterable[str] = EVENT_KINDS, window: float = 1.0, max_speed: float = 2.0,
                max_turn: float = 2.0 * math.pi, stats: ReadStats | None = None) -> Iterator[Event]:
-        """Like :meth:`events`, but each :class:`Scan` carries ``base_in_odom`` at its stamp and odometry is consumed.
+        """Like :meth:`events`, but each :class:`Scan` carries ``base_in_odom`` at its stamp.
+
+        :class:`Odom` events come out too when ``kinds`` has ``odom``, each after the scans before it.
 
         Odometry at a scan stamp is interpolated between the two odometry messages around it, as a tf
         lookup does, unless the step between them is a jump (faster than ``max_speed`` [m/s] or
@@ -516,13 +518,19 @@ class Recording:
         """
         self.require("scan", "odom")
         stats = stats if stats is not None else ReadStats()
-        kinds = set(kinds) | {"scan", "odom"}
+        kinds = set(kinds)
+        keep_odom = "odom" in kinds
         prev: Odom | None = None
         pending: list[Event] = []
-        for event in self.events(kinds, window, stats):
+        for event in self.events(kinds | {"scan", "odom"}, window, stats):
             if isinstance(event, Odom):
-                for held in pending:
-                    if not isinstance(held, Scan):
+                # what is older than this odometry, then the odometry, then what has its stamp
+                before = [h for h in pending if h.stamp < event.stamp]
+                for held in before + [event] + pending[len(before):]:
+                    if held is event:
+                        if keep_odom:
+                            yield event
+                    elif not isinstance(held, Scan):
                         yield held
                     elif (out := self._at_odom(held, prev, event, max_speed, max_turn, stats)) is not None:
                         yield out

@@ -1,7 +1,7 @@
 """Replay a recording through :class:`tagloc.localizer.Localizer` as fast as the CPU allows.
 
 The loop is thin: each event of :meth:`tagloc.io.recordings.Recording.replay` becomes one
-Localizer call (a scan with its odometry → ``on_odom`` + ``on_scan``, an image → ``on_image``,
+Localizer call (odometry → ``on_odom``, a scan with its odometry → ``on_scan``, an image → ``on_image``,
 detections made elsewhere → ``on_fix``), and what the Localizer says goes to a :class:`RunView`
 (``run.mcap``, optionally a live WebSocket view). Outputs in ``out_dir``:
 
@@ -16,7 +16,9 @@ detections made elsewhere → ``on_fix``), and what the Localizer says goes to a
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +27,7 @@ import numpy as np
 
 from tagloc.errors import InputError
 from tagloc.geometry import compose
-from tagloc.io.recordings import CameraInfo, Fixes, GroundTruth, Image, ReadStats, Recording, Scan
+from tagloc.io.recordings import CameraInfo, Fixes, GroundTruth, Image, Odom, ReadStats, Recording, Scan
 from tagloc.io.runview import RunView, scan_points_in_base
 from tagloc.io.tum import write_tum
 
@@ -56,7 +58,8 @@ def localize_recording(path, grid, out_dir, config=None, *, markers=None, camera
     out_dir : path-like
     config : LocalizerConfig, optional
     markers : MarkerDatabase, optional
-        With markers, images (or detections on a fiducials topic) correct the filter.
+        With markers, images (or detections on a fiducials topic) correct the filter; the
+        detector looks for the database's dictionary when it has one.
     camera : CameraModel, optional
         Intrinsics; by default the recording's first CameraInfo when markers are given.
     camera_in_base : (6,), optional
@@ -80,6 +83,8 @@ def localize_recording(path, grid, out_dir, config=None, *, markers=None, camera
     if existing and not force:
         raise InputError(f"{out_dir}: would overwrite {', '.join(existing)} (use --force)")
     cfg = config or LocalizerConfig()
+    if markers is not None and len(markers.dictionaries) == 1 and cfg.detector.dictionary != markers.dictionaries[0]:
+        cfg = dataclasses.replace(cfg, detector=dataclasses.replace(cfg.detector, dictionary=markers.dictionaries[0]))
     wall0, cpu0 = time.perf_counter(), time.process_time()
     read = ReadStats()
     rec = Recording(path, topics)
@@ -88,7 +93,7 @@ def localize_recording(path, grid, out_dir, config=None, *, markers=None, camera
         first = next(e for e in rec.events(["scan"]) if isinstance(e, Scan))
         laser = LaserSpec(first.angles, first.range_min, first.range_max,
                           laser_in_base=tuple(rec.laser_in_base(first.frame_id)))
-        kinds = ["scan", "ground_truth"]
+        kinds = ["scan", "odom", "ground_truth"]
         if markers is not None:
             source = "fiducials" if "fiducials" in rec.streams else "image"
             rec.require(source)
@@ -102,6 +107,8 @@ def localize_recording(path, grid, out_dir, config=None, *, markers=None, camera
                         camera_in_base=camera_in_base, rng=np.random.default_rng(seed))
         out_dir.mkdir(parents=True, exist_ok=True)
         view = RunView(out_dir / "run.mcap", port=live_port, host=host)
+        if view.port is not None:
+            print(f"live view: Foxglove WebSocket on ws://{host}:{view.port}", file=sys.stderr)
         view.map(first.stamp, grid)
         if markers is not None:
             view.markers(first.stamp, markers)
@@ -113,14 +120,15 @@ def localize_recording(path, grid, out_dir, config=None, *, markers=None, camera
         geometry_drops = 0
         try:
             for event in rec.replay(kinds, stats=read):
-                if isinstance(event, Scan):
-                    bar.update(1)
+                if isinstance(event, Odom):
                     loc.on_odom(event.stamp, event.base_in_odom)
-                    if pending_pose is not None:  # /initialpose at the first scan's odometry
+                    if pending_pose is not None:  # /initialpose at the first odometry
                         a = cfg.amcl
                         loc.set_pose(pending_pose, np.diag([a.initial_cov_xx, a.initial_cov_yy, a.initial_cov_aa]),
                                      stamp=event.stamp)
                         pending_pose = None
+                elif isinstance(event, Scan):
+                    bar.update(1)
                     if len(event.ranges) != len(laser.angles) or event.angle_min != first.angle_min:
                         geometry_drops += 1
                         continue

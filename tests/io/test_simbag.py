@@ -1,0 +1,108 @@
+"""A simulator run written as a ROS 1 bag (``tagloc simulate --bag``), read back and localized with markers."""
+
+import math
+
+import numpy as np
+import pytest
+
+from tagloc.io.bagwriter import write_run_bag
+from tagloc.io.recordings import CameraInfo, GroundTruth, Image, Recording, Scan
+from tagloc.io.replay import localize_recording, trajectory_errors
+
+
+@pytest.fixture(scope="module")
+def sim_bag(tmp_path_factory):
+    from tagloc.sim.camera import CeilingCameraConfig
+    from tagloc.sim.log import load_run, simulate
+    from tagloc.sim.simulation import SimConfig
+
+    tmp = tmp_path_factory.mktemp("simbag")
+    simulate(tmp / "run", route="1", seed=3, camera=CeilingCameraConfig(camera="d435i_480", rate_hz=5.0),
+             sim_config=SimConfig(max_duration=8.0))
+    run = load_run(tmp / "run")
+    counts = write_run_bag(run, tmp / "run.bag")
+    return tmp, run, counts
+
+
+def test_run_bag_carries_the_run(sim_bag):
+    tmp, run, counts = sim_bag
+    n_odom, n_scans, n_frames = len(run.odom["stamp"]), len(run.scans["stamp"]), len(run.camera["stamp"])
+    assert counts == {"/tf_static": 1, "/odom": n_odom, "/tf": n_odom, "/base_pose_ground_truth": n_odom,
+                      "/scan": n_scans, "/camera/camera_info": n_frames, "/camera/image_raw": n_frames}
+    with Recording(tmp / "run.bag") as rec:
+        np.testing.assert_allclose(rec.laser_in_base("laser"), run.scans["laser_in_base"], atol=1e-12)
+        np.testing.assert_allclose(rec.camera_in_base("camera"), run.meta["camera"]["camera_in_base"], atol=1e-12)
+        events = list(rec.events())
+    scans = [e for e in events if isinstance(e, Scan)]
+    np.testing.assert_array_equal(np.array([s.ranges for s in scans]), run.scans["ranges"])  # inf kept
+    np.testing.assert_allclose([s.stamp for s in scans], run.scans["stamp"], atol=1e-9)
+    images = [e for e in events if isinstance(e, Image)]
+    np.testing.assert_array_equal(images[3].image, run.camera_frame(3))
+    info = next(e for e in events if isinstance(e, CameraInfo))
+    assert (info.camera.width, info.camera.height) == (640, 480)
+    truth = [e for e in events if isinstance(e, GroundTruth)]
+    np.testing.assert_allclose(truth[-1].base_in_map, run.ground_truth["base_in_map"][-1], atol=1e-12)
+
+
+def _in_process(run, grid, db, cfg, start, seed):
+    """The run's events fed straight to a Localizer (no bag): trajectory errors against ground truth."""
+    from tagloc.localizer import LaserSpec, Localizer
+    from tagloc.markers.camera import camera_preset
+
+    lz = run.scans
+    angles = float(lz["angle_min"]) + float(lz["angle_increment"]) * np.arange(lz["ranges"].shape[1])
+    loc = Localizer(cfg, grid, LaserSpec(angles, float(lz["range_min"]), float(lz["range_max"]),
+                                         tuple(lz["laser_in_base"])),
+                    markers=db, camera=camera_preset(run.meta["camera"]["camera"]),
+                    camera_in_base=run.meta["camera"]["camera_in_base"], rng=np.random.default_rng(seed))
+    events = sorted([(t, 0, k) for k, t in enumerate(run.odom["stamp"])]
+                    + [(t, 1, k) for k, t in enumerate(lz["stamp"])]
+                    + [(t, 2, k) for k, t in enumerate(run.camera["stamp"])])
+    times, poses, started = [], [], False
+    for t, kind, k in events:
+        if kind == 0:
+            loc.on_odom(t, run.odom["base_in_odom"][k])
+            if not started:
+                a = cfg.amcl
+                loc.set_pose(start, np.diag([a.initial_cov_xx, a.initial_cov_yy, a.initial_cov_aa]), stamp=t)
+                started = True
+        elif kind == 1:
+            loc.on_scan(t, lz["ranges"][k], base_in_odom=lz["base_in_odom"][k])
+            times.append(t)
+            poses.append(loc.base_in_map(lz["base_in_odom"][k]))
+        else:
+            loc.on_image(t, run.camera_frame(k))
+    err = trajectory_errors(np.array(times), np.array(poses), run.ground_truth["stamp"],
+                            run.ground_truth["base_in_map"])
+    return err["err_mean_m"], loc.status().fixes_applied
+
+
+def test_sim_bag_localizes_as_in_process(sim_bag):
+    """``tagloc localize`` on the bag: the error of the same run fed to a Localizer directly, within 10 %.
+
+    The bag's scans get their odometry by interpolation (as a tf lookup), the direct run the
+    simulator's exact value, so single runs differ by chance; the mean over seeds is compared.
+    """
+    from tagloc.localizer import LocalizerConfig, preset_path
+    from tagloc.markers.database import load_marker_db
+    from tagloc.sim.world import load_world, rasterize
+
+    tmp, run, _ = sim_bag
+    grid = rasterize(load_world("cedri"))
+    db = load_marker_db("cedri")
+    cfg = LocalizerConfig.from_yaml(preset_path("cedri_tracking"))
+    start = run.ground_truth["base_in_map"][0] + [0.15, -0.1, math.radians(4.0)]
+    bag_err, direct_err, fixes = [], [], []
+    for seed in (5, 6, 7, 8):
+        res = localize_recording(tmp / "run.bag", grid, tmp / f"out{seed}", cfg, markers=db, initial_pose=start,
+                                 seed=seed)
+        s = res.stats
+        assert s["frames"] == len(run.camera["stamp"]) and s["fixes_applied"] >= 1
+        assert s["err_scored"] == s["scans"] == len(run.scans["stamp"])
+        err, applied = _in_process(run, grid, db, cfg, start, seed)
+        bag_err.append(s["err_mean_m"])
+        direct_err.append(err)
+        fixes.append((s["fixes_applied"], applied))
+    assert np.mean(bag_err) == pytest.approx(np.mean(direct_err), rel=0.10)
+    bag_fixes, direct_fixes = np.sum(fixes, axis=0)
+    assert bag_fixes == pytest.approx(direct_fixes, rel=0.10)
