@@ -24,8 +24,8 @@ IMAGE_BYTES = 640 * 480
 
 
 def write_bag(path: Path, gb: float) -> int:
+    from tagloc.geometry import transform_from_se2
     from tagloc.io.bagwriter import RecordingWriter
-    from tagloc.markers.se3 import transform_from_se2
 
     rng = np.random.default_rng(8380)
     image = rng.integers(0, 255, (480, 640), dtype=np.uint8)

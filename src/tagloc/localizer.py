@@ -507,9 +507,8 @@ class Localizer:
             reasons = ",".join(sorted({o.reason for o in observations}))
             self._corrector.on_frame(self._amcl, None)
             return self._outcome(FixOutcome(t, "gated", reasons, estimate_before=before))
-        if self._amcl.odom_ref is None:
-            self._amcl.anchor(odom_f)
-        ref = self._amcl.odom_ref
+        # The particles' instant; before the first scan, the frame's own (anchored if the fix is applied).
+        ref = self._amcl.odom_ref if self._amcl.odom_ref is not None else odom_f
         delta = relative(odom_f, ref)
         kept = accepted
         if self.config.corrector.screen and self._corrector.wants_fix():
@@ -521,7 +520,7 @@ class Localizer:
             scan_fit = None
             if self._weighed_scan is not None:
                 scan = self._weighed_scan
-                scan_fit = lambda poses: self._amcl.scan_likelihood(poses, scan)  # noqa: E731
+                scan_fit = lambda poses: self._amcl.scan_log_likelihood(poses, scan)  # noqa: E731
             keep = {id(o) for o in self._corrector.screen(self._amcl, moved, scan_fit)}
             kept = [o for o, m in zip(accepted, moved, strict=True) if id(m) in keep]
             if not kept:
@@ -569,7 +568,8 @@ class Localizer:
         self._amcl.reset(_check_pose(pose, "pose"), cov)
         if odom is not None:
             self._amcl.anchor(odom)
-        self._stamp = self._odom.latest_stamp if stamp is None else float(stamp)
+        latest = self._odom.latest_stamp
+        self._stamp = float(stamp) if stamp is not None else math.nan if latest is None else latest
         self._publish()
 
     def global_localization(self) -> None:
@@ -600,8 +600,9 @@ class Localizer:
         leaves the old file whole.
         """
         est = self._amcl.estimate()
-        state: dict[str, Any] = {"format": STATE_FORMAT, "version": 1, "stamp": _json_float(self._stamp),
-                                 "pose": est.pose.tolist(), "cov": est.cov.tolist()}
+        stamp = self._stamp if math.isfinite(self._stamp) else None
+        state: dict[str, Any] = {"format": STATE_FORMAT, "version": 1, "stamp": stamp, "pose": est.pose.tolist(),
+                                 "cov": est.cov.tolist()}
         if particles:
             state["particles"] = self._amcl.particles.tolist()
             state["weights"] = self._amcl.weights.tolist()
@@ -647,10 +648,6 @@ def preset_path(name: str) -> Path:
         known = ", ".join(sorted(p.stem for p in folder.glob("*.yaml")))
         raise ConfigError(f"unknown localizer preset {name!r} (known: {known})")
     return path
-
-
-def _json_float(x: float):
-    return x if math.isfinite(x) else None
 
 
 def write_atomic(path, text: str) -> None:

@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 
 from tagloc.errors import FormatError, InputError
+from tagloc.geometry import transform_from_se2, transform_from_xyzrpy
 from tagloc.io import read_carmen
 from tagloc.io.bagwriter import RecordingWriter, pose
 from tagloc.io.recordings import CameraInfo, Fixes, GroundTruth, Image, Odom, ReadStats, Recording, Scan
 from tagloc.markers.camera import CameraModel
-from tagloc.markers.se3 import transform_from_se2, transform_from_xyzrpy
 from tests.conftest import shared_path
 
 INTEL_BAG = ("datasets", "intel-lab", "intel.sort.bag")
@@ -124,9 +124,9 @@ def _check_everything(rec, w, alvar):
         assert s.angle_min == np.float32(-1.5) and s.angle_increment == np.float32(0.033)
         assert s.valid.sum() == np.count_nonzero(w["ranges"][i] <= 4.0)
     (info,) = [e for e in events if isinstance(e, CameraInfo)]
-    np.testing.assert_array_equal(info.camera.K, w["cam"].K)
-    np.testing.assert_array_equal(info.camera.dist, w["cam"].dist)
-    assert (info.camera.width, info.camera.height, info.frame_id) == (64, 48, "camera")
+    np.testing.assert_array_equal(info.k, w["cam"].K)
+    np.testing.assert_array_equal(info.d, w["cam"].dist)
+    assert (info.width, info.height, info.frame_id, info.distortion_model) == (64, 48, "camera", "plumb_bob")
     (image,) = [e for e in events if isinstance(e, Image)]  # image_raw unless the compressed one is chosen
     np.testing.assert_array_equal(image.image, w["color"] if alvar else w["gray"])
     (fix,) = [e for e in events if isinstance(e, Fixes)]

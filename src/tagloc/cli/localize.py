@@ -46,7 +46,7 @@ def _pose(text: str) -> tuple[float, float, float]:
 
 
 def _localize(args: argparse.Namespace) -> int:
-    from tagloc.io.replay import localize_recording, summary
+    from tagloc.experiments.recordings import localize_recording, summary
     from tagloc.io.tum import read_tum
     from tagloc.localizer import LocalizerConfig
     from tagloc.maps import load_map

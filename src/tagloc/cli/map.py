@@ -33,7 +33,7 @@ def _map(args: argparse.Namespace) -> int:
     preset = args.preset or ("sim" if is_sim_run(args.log) else "default")
     cfg = slam_config(preset, args.config, overrides)
     if is_recording(args.log):
-        from tagloc.io.bagmap import map_recording
+        from tagloc.experiments.recordings import map_recording
 
         topics = {k: v for k, v in (("scan", args.scan_topic), ("odom", args.odom_topic)) if v}
         _, stats = map_recording(args.log, args.out, cfg, topics, force=args.force, progress=not args.quiet)

@@ -91,7 +91,7 @@ def _run(args: argparse.Namespace) -> int:
         f"{summary.collision_ticks} collision ticks"
     )
     if args.bag is not None:
-        from tagloc.io.bagwriter import write_run_bag
+        from tagloc.experiments.recordings import write_run_bag
         from tagloc.sim.log import load_run
 
         if args.bag.exists() and args.force:

@@ -32,9 +32,14 @@ from pathlib import Path
 import numpy as np
 
 from tagloc.errors import FormatError, InputError
-from tagloc.geometry import wrap_angle
-from tagloc.markers.camera import CameraModel
-from tagloc.markers.se3 import invert, rotation_from_quaternion, se2_from_transform, transform, xyzrpy_from_transform
+from tagloc.geometry import (
+    invert,
+    rotation_from_quaternion,
+    se2_from_transform,
+    transform,
+    wrap_angle,
+    xyzrpy_from_transform,
+)
 
 #: Accepted message types per stream kind (rosbags' ROS 2 style names, used for ROS 1 bags too).
 MSGTYPES: dict[str, tuple[str, ...]] = {
@@ -146,10 +151,15 @@ class Image:
 
 @dataclass(frozen=True, eq=False)
 class CameraInfo:
-    """One ``sensor_msgs/CameraInfo`` as a :class:`tagloc.markers.camera.CameraModel`."""
+    """One ``sensor_msgs/CameraInfo``: ``k`` (3, 3) camera matrix [px], ``d`` distortion coefficients of
+    ``distortion_model`` (zeros (5,) when the message has none), image ``width`` × ``height`` [px]."""
 
     stamp: float
-    camera: CameraModel
+    width: int
+    height: int
+    k: np.ndarray
+    d: np.ndarray
+    distortion_model: str
     frame_id: str
 
 
@@ -240,15 +250,14 @@ def _decode_image(msg, msgtype: str) -> np.ndarray:
     return np.ascontiguousarray(img)
 
 
-def _camera(msg) -> CameraModel:
+def _camera(msg, stamp: float) -> CameraInfo:
     # ROS 1 names the matrices K, D; ROS 2 k, d.
-    k = np.asarray(getattr(msg, "k", None) if hasattr(msg, "k") else msg.K, float).reshape(3, 3)
-    d = np.asarray(getattr(msg, "d", None) if hasattr(msg, "d") else msg.D, float)
-    model = msg.distortion_model or "plumb_bob"
-    if d.size == 0:
-        d = np.zeros(5)
-    return CameraModel(width=int(msg.width), height=int(msg.height), K=k, dist=d, distortion_model=model,
-                       name=msg.header.frame_id or "camera")
+    k = np.asarray(msg.k if hasattr(msg, "k") else msg.K, float).reshape(3, 3)
+    d = np.asarray(msg.d if hasattr(msg, "d") else msg.D, float)
+    if not (np.isfinite(k).all() and np.isfinite(d).all()):
+        raise ValueError("non-finite camera matrix or distortion")
+    return CameraInfo(stamp, int(msg.width), int(msg.height), k, d if d.size else np.zeros(5),
+                      msg.distortion_model or "plumb_bob", msg.header.frame_id.lstrip("/"))
 
 
 def _fixes(msg, msgtype: str) -> tuple:
@@ -499,7 +508,7 @@ class Recording:
             if kind == "image":
                 return Image(stamp, _decode_image(msg, msgtype), msg.header.frame_id.lstrip("/"))
             if kind == "camera_info":
-                return CameraInfo(stamp, _camera(msg), msg.header.frame_id.lstrip("/"))
+                return _camera(msg, stamp)
             return Fixes(stamp, _fixes(msg, msgtype), msg.header.frame_id.lstrip("/"))
         except ValueError as exc:
             raise FormatError(f"{self.path}: {self.streams[kind]} message at t={stamp:.6f}: {exc}") from None

@@ -30,30 +30,20 @@ import numpy as np
 from scipy import ndimage
 
 from tagloc.maps import distance_field
-from tagloc.models.lidar import LaserSetup, grid_frame
+from tagloc.models.lidar import LaserSetup, end_cell, grid_frame, pose_in_grid
 
 
 @numba.njit(cache=True, nogil=True, fastmath=True)
 def _weigh_sum(particles, n, weights, ex, ey, table, outside, frame):
     """weights[j] *= 1 + Σ_b table[cell of end point b]; returns Σ weights."""
-    ox, oy, c0, s0, oyaw, inv_res = frame
     h, w = table.shape
     nb = ex.shape[0]
     total = 0.0
     for j in range(n):
-        dx = particles[j, 0] - ox
-        dy = particles[j, 1] - oy
-        gx = (c0 * dx + s0 * dy) * inv_res
-        gy = (c0 * dy - s0 * dx) * inv_res
-        th = particles[j, 2] - oyaw
-        c = math.cos(th)
-        s = math.sin(th)
+        gx, gy, c, s = pose_in_grid(particles[j, 0], particles[j, 1], particles[j, 2], frame)
         p = 1.0
         for b in range(nb):
-            u = gx + c * ex[b] - s * ey[b]
-            v = gy + s * ex[b] + c * ey[b]
-            iu = int(math.floor(u))
-            iv = int(math.floor(v))
+            iu, iv = end_cell(gx, gy, c, s, ex[b], ey[b])
             if iu >= 0 and iv >= 0 and iu < w and iv < h:
                 p += table[iv, iu]
             else:
@@ -67,24 +57,14 @@ def _weigh_sum(particles, n, weights, ex, ey, table, outside, frame):
 def _log_terms(particles, n, ex, ey, table, outside, near, frame, logp, temp, count):
     """Σ_b log pz per particle into ``logp``; with ``temp`` (N, M) also keep every term and
     count in ``count[b]`` the particles whose end point b lies within beam_skip_distance."""
-    ox, oy, c0, s0, oyaw, inv_res = frame
     h, w = table.shape
     nb = ex.shape[0]
     keep = temp.shape[0] > 0
     for j in range(n):
-        dx = particles[j, 0] - ox
-        dy = particles[j, 1] - oy
-        gx = (c0 * dx + s0 * dy) * inv_res
-        gy = (c0 * dy - s0 * dx) * inv_res
-        th = particles[j, 2] - oyaw
-        c = math.cos(th)
-        s = math.sin(th)
+        gx, gy, c, s = pose_in_grid(particles[j, 0], particles[j, 1], particles[j, 2], frame)
         acc = 0.0
         for b in range(nb):
-            u = gx + c * ex[b] - s * ey[b]
-            v = gy + s * ex[b] + c * ey[b]
-            iu = int(math.floor(u))
-            iv = int(math.floor(v))
+            iu, iv = end_cell(gx, gy, c, s, ex[b], ey[b])
             if iu >= 0 and iv >= 0 and iu < w and iv < h:
                 t = table[iv, iu]
                 if keep and near[iv, iu]:
@@ -125,8 +105,10 @@ def surface_distance_field(grid, max_dist: float) -> np.ndarray:
 class _FieldBase:
     """Shared set-up: the distance field, the per-beam end points and the grid frame."""
 
-    def __init__(self, grid, laser: LaserSetup, *, z_hit, z_rand, sigma_hit, likelihood_max_dist, surface=False):
+    def __init__(self, grid, laser: LaserSetup, step: int, *, z_hit, z_rand, sigma_hit, likelihood_max_dist,
+                 surface=False):
         self.laser = laser
+        self.step = step
         if surface:
             self.dist = surface_distance_field(grid, likelihood_max_dist)
         else:
@@ -138,17 +120,17 @@ class _FieldBase:
         self.res = grid.resolution
 
     def _endpoints(self, ranges):
-        obs, bearings = self.laser.clean(ranges)
+        obs, bearings = self.laser.clean(ranges, self.step)
         keep = obs < self.laser.range_max
         ex, ey = self.laser.endpoints_in_base(obs[keep], bearings[keep])
         return np.ascontiguousarray(ex / self.res), np.ascontiguousarray(ey / self.res)
 
 
 class LikelihoodFieldModel(_FieldBase):
-    """ROS amcl ``likelihood_field``: ``weight *= 1 + Σ pz³``."""
+    """ROS amcl ``likelihood_field``: ``weight *= 1 + Σ pz³``, beams at :attr:`LaserSetup.step`."""
 
     def __init__(self, grid, laser, *, z_hit, z_rand, sigma_hit, likelihood_max_dist, surface=False):
-        super().__init__(grid, laser, z_hit=z_hit, z_rand=z_rand, sigma_hit=sigma_hit,
+        super().__init__(grid, laser, laser.step, z_hit=z_hit, z_rand=z_rand, sigma_hit=sigma_hit,
                          likelihood_max_dist=likelihood_max_dist, surface=surface)
         self.table = np.ascontiguousarray(self.pz**3)
         self.outside = self.pz_outside**3
@@ -163,15 +145,27 @@ class LikelihoodFieldModel(_FieldBase):
         _weigh_sum(particles, n, weights, ex, ey, self.table, self.outside, self.frame)
         return 0.0
 
+    def log_likelihood(self, poses, ranges) -> np.ndarray:
+        """``log(1 + Σ pz³)`` (K,) of one scan at each of ``poses`` (K, 3) [base_link in map]."""
+        w = np.ones(len(poses))
+        self.weigh(poses, len(poses), w, ranges)
+        return np.log(w)
+
 
 class LikelihoodFieldProbModel(_FieldBase):
-    """ROS amcl ``likelihood_field_prob``: ``weight *= Π pz``, with optional beam skipping.
+    """ROS amcl ``likelihood_field_prob``: ``weight *= Π pz`` over the beams at
+    :attr:`LaserSetup.prob_step`, with optional beam skipping.
 
     Beam skipping (``do_beamskip``, only once the filter has converged, as in ROS): a beam is
-    kept when more than ``beam_skip_threshold`` of the particles put its end point within
-    ``beam_skip_distance`` of an obstacle; if the skipped beams reach
-    ``beam_skip_error_threshold`` of all beams, every beam is used. Unlike ROS, beams that
-    were skipped as max-range or NaN count as skipped and never reuse stale values.
+    kept when more than ``beam_skip_threshold`` of the particles put its end point on the map
+    within ``beam_skip_distance`` of an obstacle. Skipped beams are counted as ROS counts them,
+    over ``laser_max_beams`` slots: the beams that fail that test, the max-range and NaN beams
+    (no particle counts for them) and the slots beyond the last used beam (with the ceil step,
+    ``laser_max_beams − ⌈B / step⌉`` of them: 3 of 60 for 1081 ranges) all count. When
+    ``skipped ≥ beam_skip_error_threshold · laser_max_beams`` every beam is used, meaning
+    every valid beam: ROS would also add ``log`` of stale or zero values for the max-range,
+    NaN and empty slots, from an earlier scan or from allocation.
+    ``last_skipped`` is that count when beams were skipped, 0 otherwise.
 
     The product is accumulated as a sum of logs and the weights are rescaled by the largest
     log-likelihood, so 180 beams cannot underflow to zero (ROS's ``exp(log_p)`` can).
@@ -179,7 +173,7 @@ class LikelihoodFieldProbModel(_FieldBase):
 
     def __init__(self, grid, laser, *, z_hit, z_rand, sigma_hit, likelihood_max_dist, do_beamskip,
                  beam_skip_distance, beam_skip_threshold, beam_skip_error_threshold, max_particles, surface=False):
-        super().__init__(grid, laser, z_hit=z_hit, z_rand=z_rand, sigma_hit=sigma_hit,
+        super().__init__(grid, laser, laser.prob_step, z_hit=z_hit, z_rand=z_rand, sigma_hit=sigma_hit,
                          likelihood_max_dist=likelihood_max_dist, surface=surface)
         self.table = np.ascontiguousarray(np.log(self.pz))
         self.outside = math.log(self.pz_outside)
@@ -188,28 +182,35 @@ class LikelihoodFieldProbModel(_FieldBase):
         self.threshold = beam_skip_threshold
         self.error_threshold = beam_skip_error_threshold
         self.logp = np.empty(max_particles)
-        n_used = laser.used.size
+        n_used = laser.used(self.step).size
         self.temp = np.empty((max_particles if do_beamskip else 0, n_used))
         self.count = np.zeros(n_used, dtype=np.int64)
         self.last_skipped = 0
 
-    def weigh(self, particles, n, weights, ranges, converged=False):
-        """Multiply ``weights[:n]`` by ``Π pz / exp(m)``; returns ``m``, the largest log-likelihood."""
+    def _log_likelihoods(self, particles, n, ranges, skip):
+        """Σ log pz (n,) per particle, and the skipped-beam count (0 when no beam was skipped)."""
         ex, ey = self._endpoints(ranges)
         nb = ex.size
-        skip = self.do_beamskip and converged
         temp = self.temp[:, :nb] if skip else self.temp[:0, :nb]
         count = self.count[:nb]
         count[:] = 0
-        logp = self.logp[:n]
+        logp = self.logp[:n] if n <= self.logp.size else np.empty(n)
         _log_terms(particles, n, ex, ey, self.table, self.outside, self.near, self.frame, logp, temp, count)
-        self.last_skipped = 0
         if skip and nb:
             mask = count / n > self.threshold
-            skipped = int(nb - mask.sum())
-            if skipped < nb * self.error_threshold:
-                self.last_skipped = skipped
+            skipped = self.laser.max_beams - int(mask.sum())
+            if skipped < self.laser.max_beams * self.error_threshold:
                 _masked_sums(temp, n, mask, logp)
+                return logp, skipped
+        return logp, 0
+
+    def weigh(self, particles, n, weights, ranges, converged=False):
+        """Multiply ``weights[:n]`` by ``Π pz / exp(m)``; returns ``m``, the largest log-likelihood."""
+        logp, self.last_skipped = self._log_likelihoods(particles, n, ranges, self.do_beamskip and converged)
         m = float(logp.max()) if n else 0.0
         weights[:n] *= np.exp(logp - m)
         return m
+
+    def log_likelihood(self, poses, ranges) -> np.ndarray:
+        """``Σ log pz`` (K,) of one scan at each of ``poses`` (K, 3), every beam (no skipping)."""
+        return self._log_likelihoods(poses, len(poses), ranges, False)[0].copy()

@@ -1,8 +1,10 @@
-"""Replay a recording through :class:`tagloc.localizer.Localizer` as fast as the CPU allows.
+"""Recordings through the core: ``tagloc localize`` (replay through the Localizer), ``tagloc map`` on a
+recording, and ``tagloc simulate --bag`` (a simulator run written as a bag).
 
-The loop is thin: each event of :meth:`tagloc.io.recordings.Recording.replay` becomes one
-Localizer call (odometry → ``on_odom``, a scan with its odometry → ``on_scan``, an image → ``on_image``,
-detections made elsewhere → ``on_fix``), and what the Localizer says goes to a :class:`RunView`
+**Replay.** :func:`localize_recording` is a thin loop: each event of
+:meth:`tagloc.io.recordings.Recording.replay` becomes one Localizer call (odometry → ``on_odom``, a
+scan with its odometry → ``on_scan``, an image → ``on_image``, detections made elsewhere →
+``on_fix``), and what the Localizer says goes to a :class:`tagloc.io.runview.RunView`
 (``run.mcap``, optionally a live WebSocket view). Outputs in ``out_dir``:
 
 - ``trajectory.tum``: base_link in map at every scan (map→odom of the latest update composed with
@@ -12,6 +14,10 @@ detections made elsewhere → ``on_fix``), and what the Localizer says goes to a
   ``err_max_m``, ``err_p95_m``;
 - ``run.mcap``: the channels of :mod:`tagloc.io.runview`;
 - ``trajectory.png``: the map with the trajectory and the fixes.
+
+**Mapping.** :func:`map_recording` writes what :func:`tagloc.slam.pipeline.map_log` writes for a
+CARMEN log (``map.yaml`` + ``map.pgm``, ``trajectory.tum`` stamped with the scans' header stamps,
+``stats.json``), plus the reader's counters under ``reader``.
 """
 
 from __future__ import annotations
@@ -25,13 +31,16 @@ from pathlib import Path
 
 import numpy as np
 
-from tagloc.errors import InputError
-from tagloc.geometry import compose
-from tagloc.io.recordings import CameraInfo, Fixes, GroundTruth, Image, Odom, ReadStats, Recording, Scan
-from tagloc.io.runview import RunView, scan_points_in_base
+from tagloc.errors import FormatError, InputError
+from tagloc.geometry import compose, transform_from_se2, transform_from_xyzrpy
+from tagloc.io.bagwriter import RecordingWriter
+from tagloc.io.recordings import CameraInfo, Fixes, GroundTruth, Image, Odom, ReadStats, Recording, Scan, read_laser_log
+from tagloc.io.runview import FATE_COLORS, RunView, scan_points_in_base
 from tagloc.io.tum import write_tum
+from tagloc.maps import save_map
 
-OUTPUTS = ("trajectory.tum", "stats.json", "run.mcap", "trajectory.png")
+REPLAY_OUTPUTS = ("trajectory.tum", "stats.json", "run.mcap", "trajectory.png")
+MAP_OUTPUTS = ("map.yaml", "map.pgm", "trajectory.tum", "stats.json")
 
 
 @dataclass
@@ -79,7 +88,7 @@ def localize_recording(path, grid, out_dir, config=None, *, markers=None, camera
     from tagloc.localizer import LaserSpec, Localizer, LocalizerConfig
 
     out_dir = Path(out_dir)
-    existing = [name for name in OUTPUTS if (out_dir / name).exists()]
+    existing = [name for name in REPLAY_OUTPUTS if (out_dir / name).exists()]
     if existing and not force:
         raise InputError(f"{out_dir}: would overwrite {', '.join(existing)} (use --force)")
     cfg = config or LocalizerConfig()
@@ -100,7 +109,7 @@ def localize_recording(path, grid, out_dir, config=None, *, markers=None, camera
             kinds.append(source)
             if camera is None:
                 rec.require("camera_info")
-                camera = next(e for e in rec.events(["camera_info"]) if isinstance(e, CameraInfo)).camera
+                camera = camera_model(next(e for e in rec.events(["camera_info"]) if isinstance(e, CameraInfo)))
             if camera_in_base is None:
                 camera_in_base = rec.camera_in_base(next(e for e in rec.events([source])).frame_id)
         loc = Localizer(cfg, grid, laser, markers=markers, camera=camera if markers is not None else None,
@@ -191,6 +200,14 @@ def localize_recording(path, grid, out_dir, config=None, *, markers=None, camera
     return ReplayResult(times=times_a, poses=poses_a, fixes=fixes, stats=stats)
 
 
+def camera_model(info: CameraInfo):
+    """The :class:`tagloc.markers.camera.CameraModel` of a recording's CameraInfo."""
+    from tagloc.markers.camera import CameraModel
+
+    return CameraModel(width=info.width, height=info.height, K=info.k, dist=info.d,
+                       distortion_model=info.distortion_model, name=info.frame_id or "camera")
+
+
 def trajectory_errors(times, poses, gt_times, gt_poses, tolerance: float = 0.05) -> dict:
     """Position errors [m] of ``poses`` against ground truth interpolated at ``times``.
 
@@ -223,7 +240,6 @@ def draw_replay(grid, poses, fixes, out: Path, truth=None, dpi: int = 120) -> No
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from tagloc.io.runview import FATE_COLORS
 
     img = np.where(grid.data < 0, 0.8, 1.0 - grid.data / 100.0)
     xmin, xmax, ymin, ymax = grid.extent
@@ -272,3 +288,81 @@ def summary(stats: dict) -> str:
     return (f"{stats['scans']} scans, {stats['laser_updates']} laser updates, fixes: {fixes}; "
             f"{stats['duration_s']:.1f} s of data in {stats['wall_s']:.1f} s "
             f"(real-time factor {rtf or float('inf'):.1f}x){err}")
+
+
+def map_recording(path: str | Path, out_dir: str | Path, config, topics=None, force: bool = False,
+                  progress: bool = False):
+    """Run SLAM (``config``: a :class:`tagloc.slam.config.SlamConfig`) on a recording; returns ``(result, stats)``."""
+    from tagloc.slam.mapper import run_slam
+
+    t0 = time.perf_counter()
+    path, out_dir = Path(path), Path(out_dir)
+    existing = [name for name in MAP_OUTPUTS if (out_dir / name).exists()]
+    if existing and not force:
+        raise InputError(f"{out_dir}: would overwrite {', '.join(existing)} (use --force)")
+    log = read_laser_log(path, topics)
+    if len(log) < 2:
+        raise FormatError(f"{path}: needs at least 2 scans with odometry, got {len(log)}")
+    same = bool((log.angles == log.angles[0]).all())
+    result = run_slam(log.scan_times, log.ranges, log.angles[0] if same else log.angles, log.valid,
+                      log.odom_poses, log.laser_in_base, config, progress=progress)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    save_map(result.grid, out_dir / "map.yaml")
+    write_tum(out_dir / "trajectory.tum", result.times, result.poses,
+              header=f"base_link in map from {path.name}; stamps = LaserScan header stamps")
+    wall = time.perf_counter() - t0
+    stats = {"log": str(path), "duration_s": log.duration, "wall_s": wall,
+             "realtime_factor": log.duration / wall if wall > 0 else float("inf"), **result.stats,
+             "reader": log.stats.as_dict(), "config": dict(config.__dict__)}
+    (out_dir / "stats.json").write_text(json.dumps(stats, indent=2) + "\n")
+    return result, stats
+
+
+def write_run_bag(run, path: str | Path, fmt: str = "ros1") -> dict[str, int]:
+    """Write a simulator run (:class:`tagloc.sim.log.RunLog`) as a recording; returns the messages per topic.
+
+    Topics: ``/scan`` (no return = +inf, REP 117), ``/odom`` and ``/tf`` (odom → base_link),
+    ``/tf_static`` (base_link → laser, base_link → camera), ``/base_pose_ground_truth`` (map →
+    base_link), and with a camera ``/camera/image_raw`` (mono8) and ``/camera/camera_info``. The
+    messages are written in stamp order.
+    """
+    from tagloc.markers.camera import camera_preset
+
+    items: list[tuple[float, int, str, int]] = []
+    for k, t in enumerate(run.odom["stamp"]):
+        items.append((float(t), 0, "odom", k))
+    for k, t in enumerate(run.ground_truth["stamp"]):
+        items.append((float(t), 1, "truth", k))
+    scans = run.scans
+    if scans is not None:
+        items += [(float(t), 2, "scan", k) for k, t in enumerate(scans["stamp"])]
+    cam = run.meta.get("camera") if run.camera is not None else None
+    if cam is not None:
+        model = camera_preset(cam["camera"])
+        items += [(float(t), 3, "image", k) for k, t in enumerate(run.camera["stamp"])]
+    items.sort()
+    if not items:
+        raise InputError(f"{run.path}: the run has no messages")
+    with RecordingWriter(path, fmt) as w:
+        static = []
+        if scans is not None:
+            static.append(("base_link", "laser", transform_from_se2(scans["laser_in_base"])))
+        if cam is not None:
+            static.append(("base_link", "camera", transform_from_xyzrpy(*cam["camera_in_base"])))
+        if static:
+            w.tf(items[0][0], static, topic="/tf_static")
+        for stamp, _, kind, k in items:
+            if kind == "odom":
+                pose_k = run.odom["base_in_odom"][k]
+                w.odom(stamp, pose_k)
+                w.tf(stamp, [("odom", "base_link", transform_from_se2(pose_k))])
+            elif kind == "truth":
+                w.odom(stamp, run.ground_truth["base_in_map"][k], topic="/base_pose_ground_truth", frame_id="map")
+            elif kind == "scan":
+                w.scan(stamp, scans["ranges"][k], float(scans["angle_min"]), float(scans["angle_increment"]),
+                       float(scans["range_min"]), float(scans["range_max"]))
+            else:
+                w.camera_info(stamp, model)
+                w.image(stamp, run.camera_frame(k))
+        return dict(w.counts)
+

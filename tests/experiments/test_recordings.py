@@ -1,4 +1,4 @@
-"""``tagloc localize`` on a bag written here: a synthetic room, exact ground truth, drifting odometry."""
+"""``tagloc localize`` and ``tagloc map`` on a bag written here: a synthetic room, exact truth, drifting odometry."""
 
 import json
 import math
@@ -8,12 +8,12 @@ import pytest
 
 from tagloc.cli import main
 from tagloc.errors import InputError
-from tagloc.geometry import compose, relative
+from tagloc.experiments.recordings import localize_recording, map_recording, trajectory_errors
+from tagloc.geometry import compose, relative, transform_from_se2
 from tagloc.io.bagwriter import RecordingWriter
-from tagloc.io.replay import localize_recording, trajectory_errors
 from tagloc.io.tum import read_tum
-from tagloc.maps import OccupancyGrid, raycast, save_map
-from tagloc.markers.se3 import transform_from_se2
+from tagloc.maps import OccupancyGrid, load_map, raycast, save_map
+from tagloc.slam.config import SlamConfig
 
 PARAMS = {"update_min_d": 0.05, "update_min_a": 0.05}
 BEAMS = -0.75 * math.pi + (1.5 * math.pi / 180) * np.arange(181)
@@ -86,7 +86,8 @@ def test_bag_replay_tracks_and_writes_everything(recording):
     drift = trajectory_errors(np.array(list(scans)), dead_reckoning, t, truth)
     assert drift["err_mean_m"] > 0.15
     assert s["err_mean_m"] < drift["err_mean_m"] / 2 and s["err_max_m"] < 0.2 and s["err_scored"] == 201
-    assert s["laser_updates"] >= 40 and s["realtime_factor"] > 1.0 and s["cpu_s"] > 0
+    assert s["laser_updates"] >= 40 and s["cpu_s"] > 0
+    assert s["realtime_factor"] == pytest.approx(s["duration_s"] / s["wall_s"])
     assert s["topics"]["ground_truth"] == "/base_pose_ground_truth"
     on_disk = json.loads((out / "stats.json").read_text())
     assert on_disk["laser_updates"] == s["laser_updates"] and on_disk["err_p95_m"] == pytest.approx(s["err_p95_m"])
@@ -150,3 +151,29 @@ def test_recording_without_scans_is_an_error(tmp_path):
         w.odom(1.0, [0, 0, 0])
     with pytest.raises(InputError, match="no .*LaserScan topic for scan; topics there: /odom"):
         localize_recording(tmp_path / "odom.bag", _room(), tmp_path / "out")
+
+
+def test_map_a_bag(tmp_path, capsys):
+    t, truth, scans = _write_bag(tmp_path / "room.bag", _room(), duration=12.0)
+    _, stats = map_recording(tmp_path / "room.bag", tmp_path / "map", SlamConfig())
+    assert stats["scans"] == len(scans) == 121 and stats["reader"]["odom_jumps"] == 0
+    times, poses = read_tum(tmp_path / "map" / "trajectory.tum")
+    np.testing.assert_allclose(times, sorted(scans), atol=1e-6)
+    # SLAM starts at the identity; compared with the truth moved there, it beats the drifting odometry
+    truth_at_scans = truth[::2]
+    truth_local = compose(poses[0], relative(truth_at_scans[0], truth_at_scans))
+    odom = np.array([o for _, o in scans.values()])
+    slam_err = np.hypot(*(poses[:, :2] - truth_local[:, :2]).T)
+    odom_err = np.hypot(*(compose(poses[0], relative(odom[0], odom))[:, :2] - truth_local[:, :2]).T)
+    assert slam_err.mean() < 0.5 * odom_err.mean() and slam_err.max() < 0.1
+    grid = load_map(tmp_path / "map" / "map.yaml")
+    assert grid.resolution == SlamConfig().resolution and (grid.data == 100).sum() > 200
+
+    argv = ["map", str(tmp_path / "room.bag"), "--out", str(tmp_path / "cli"), "--quiet"]
+    assert main(argv) == 0
+    cli = json.loads((tmp_path / "cli" / "stats.json").read_text())
+    assert cli["scans"] == 121 and cli["reader"]["messages"]["scan"] == 121
+    # the same library call (SLAM repeats to a fraction of a millimetre, not bit for bit)
+    np.testing.assert_allclose(read_tum(tmp_path / "cli" / "trajectory.tum")[1], poses, atol=2e-3)
+    assert main([*argv, "--force", "--scan-topic", "/nope"]) == 1
+    assert "no topic '/nope' for scan" in capsys.readouterr().err

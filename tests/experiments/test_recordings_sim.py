@@ -5,9 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from tagloc.io.bagwriter import write_run_bag
+from tagloc.experiments.recordings import localize_recording, trajectory_errors, write_run_bag
 from tagloc.io.recordings import CameraInfo, GroundTruth, Image, Recording, Scan
-from tagloc.io.replay import localize_recording, trajectory_errors
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +38,7 @@ def test_run_bag_carries_the_run(sim_bag):
     images = [e for e in events if isinstance(e, Image)]
     np.testing.assert_array_equal(images[3].image, run.camera_frame(3))
     info = next(e for e in events if isinstance(e, CameraInfo))
-    assert (info.camera.width, info.camera.height) == (640, 480)
+    assert (info.width, info.height) == (640, 480)
     truth = [e for e in events if isinstance(e, GroundTruth)]
     np.testing.assert_allclose(truth[-1].base_in_map, run.ground_truth["base_in_map"][-1], atol=1e-12)
 
