@@ -76,6 +76,21 @@ def _in_process(run, grid, db, cfg, start, seed):
     return err["err_mean_m"], loc.status().fixes_applied
 
 
+def _check_images(path, run):
+    """run.mcap holds one camera image per second of data, annotated with the markers detected in it."""
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    with open(path, "rb") as fh:
+        notes = [m for _, c, _, m in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+            topics=["/camera/annotations"])]
+    stamps = run.camera["stamp"]
+    assert len(notes) == int((stamps[-1] - stamps[0]) // 1.0) + 1
+    seen = [t.text for n in notes for t in n.texts]
+    assert seen and all(0 <= int(i) < 20 for i in seen)  # CeDRI's markers 0-19
+    assert all(len(p.points) == 4 for n in notes for p in n.points)
+
+
 def test_sim_bag_localizes_as_in_process(sim_bag):
     """``tagloc localize`` on the bag: the error of the same run fed to a Localizer directly, within 10 %.
 
@@ -98,6 +113,8 @@ def test_sim_bag_localizes_as_in_process(sim_bag):
         s = res.stats
         assert s["frames"] == len(run.camera["stamp"]) and s["fixes_applied"] >= 1
         assert s["err_scored"] == s["scans"] == len(run.scans["stamp"])
+        if seed == 5:
+            _check_images(tmp / f"out{seed}" / "run.mcap", run)
         err, applied = _in_process(run, grid, db, cfg, start, seed)
         bag_err.append(s["err_mean_m"])
         direct_err.append(err)

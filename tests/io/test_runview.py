@@ -10,6 +10,9 @@ from tagloc.io.runview import RunView, ellipse, scan_points_in_base
 from tagloc.maps import OccupancyGrid
 from tagloc.markers.database import Marker, MarkerDatabase
 
+IMAGE = np.tile(np.arange(64, dtype=np.uint8) * 4, (48, 1))
+CORNERS = np.array([[10.0, 5.0], [30.0, 5.5], [30.5, 25.0], [10.5, 24.5]])
+
 
 def _grid():
     data = np.full((4, 6), -1, np.int8)
@@ -29,6 +32,7 @@ def _write(view):
     view.ground_truth(11.0, [1.0, 0.5, 0.1])
     view.fix(11.5, "applied", [1.1, 0.5, 0.1])
     view.fix(12.0, "gated", [2.0, 0.6, 0.2])
+    view.image(12.5, IMAGE, [(7, CORNERS)])
 
 
 def _read(path):
@@ -51,7 +55,8 @@ def test_run_mcap_reads_back(tmp_path):
     got = _read(path)
     counts = {t: len(v) for t, v in got.items()}
     assert counts == {"/map": 1, "/markers": 1, "/estimate": 3, "/estimate/covariance": 3, "/particles": 3,
-                      "/scan": 3, "/tf": 3, "/trajectory": 3, "/ground_truth": 1, "/fixes": 2}
+                      "/scan": 3, "/tf": 3, "/trajectory": 3, "/ground_truth": 1, "/fixes": 2,
+                      "/camera/image": 1, "/camera/annotations": 1}
     schemas = {t: v[0][0] for t, v in got.items()}
     assert schemas["/map"] == "foxglove.Grid" and schemas["/scan"] == "foxglove.PointCloud"
     assert schemas["/particles"] == "foxglove.PosesInFrame" and schemas["/tf"] == "foxglove.FrameTransforms"
@@ -81,6 +86,15 @@ def test_run_mcap_reads_back(tmp_path):
     assert [(x.parent_frame_id, x.child_frame_id) for x in tf] == [("map", "odom"), ("odom", "base_link")]
     markers = got["/markers"][0][2].entities
     assert [e.texts[0].text for e in markers] == ["0", "7"] and markers[1].cubes[0].pose.position.z == 2.5
+    import cv2
+
+    img = got["/camera/image"][0][2]
+    assert img.format == "jpeg" and img.frame_id == "camera"
+    decoded = cv2.imdecode(np.frombuffer(img.data, np.uint8), cv2.IMREAD_GRAYSCALE)
+    assert np.abs(decoded.astype(int) - IMAGE).mean() < 3.0  # JPEG, quality 80
+    notes = got["/camera/annotations"][0][2]
+    np.testing.assert_array_equal([[p.x, p.y] for p in notes.points[0].points], CORNERS)
+    assert notes.texts[0].text == "7" and got["/camera/annotations"][0][0] == "foxglove.ImageAnnotations"
     ring = got["/estimate/covariance"][0][2].entities[0].lines[0].points
     assert max(math.hypot(p.x - 0.0, p.y - 0.5) for p in ring) == pytest.approx(0.4)  # 2 sigma of 0.2 m
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -56,7 +57,8 @@ class ReplayResult:
 def localize_recording(path, grid, out_dir, config=None, *, markers=None, camera=None, camera_in_base=None,
                        topics=None,
                        initial_pose=None, ground_truth=None, live_port: int | None = None, host: str = "127.0.0.1",
-                       seed: int = 0, progress: bool = False, force: bool = False) -> ReplayResult:
+                       seed: int = 0, image_period: float = 1.0, progress: bool = False,
+                       force: bool = False) -> ReplayResult:
     """Localize a recording on ``grid`` and write the outputs of the module docstring to ``out_dir``.
 
     Parameters
@@ -84,6 +86,8 @@ def localize_recording(path, grid, out_dir, config=None, *, markers=None, camera
         Also serve the run live on ``host:live_port`` (Foxglove WebSocket).
     seed : int
         Seed of the Localizer's ``numpy.random.Generator``.
+    image_period : float
+        Data time [s] between two camera images (with the detected corners) in ``run.mcap``.
     """
     from tagloc.localizer import LaserSpec, Localizer, LocalizerConfig
 
@@ -124,6 +128,11 @@ def localize_recording(path, grid, out_dir, config=None, *, markers=None, camera
         pending_pose = initial_pose
         if pending_pose is None:
             loc.global_localization()
+        if markers is not None:
+            from tagloc.markers.detection import MarkerDetector
+
+            detector = MarkerDetector(cfg.detector, camera)  # for the image channel only
+        last_image = -math.inf
         bar = _progress(rec.counts[rec.streams["scan"]], progress)
         times, poses, truth, fixes = [], [], [], []
         geometry_drops = 0
@@ -155,6 +164,9 @@ def localize_recording(path, grid, out_dir, config=None, *, markers=None, camera
                     truth.append((event.stamp, event.base_in_map))
                     view.ground_truth(event.stamp, event.base_in_map)
                 elif isinstance(event, (Image, Fixes)):
+                    if isinstance(event, Image) and event.stamp - last_image >= image_period:
+                        last_image = event.stamp
+                        view.image(event.stamp, event.image, [(d.id, d.corners) for d in detector.detect(event.image)])
                     outcome = (loc.on_image(event.stamp, event.image) if isinstance(event, Image)
                                else loc.on_fix(event.stamp, event.observations))
                     if outcome is not None:

@@ -17,6 +17,8 @@ topic                     schema                 content
 ``/markers``              foxglove.SceneUpdate   the marker database (cubes with ids), once
 ``/fixes``                foxglove.SceneUpdate   each fix at its pose, coloured by its fate
 ``/tf``                   foxglove.FrameTransforms  map→odom and odom→base_link
+``/camera/image``         foxglove.CompressedImage  camera frames (JPEG), as often as the caller sends them
+``/camera/annotations``   foxglove.ImageAnnotations  the detected markers' corners (line loops) and ids
 ========================  =====================  ==================================================
 """
 
@@ -34,7 +36,7 @@ from tagloc.geometry import transform_points
 FATE_COLORS = {"applied": (0.1, 0.8, 0.1), "not_triggered": (0.2, 0.4, 1.0), "gated": (1.0, 0.6, 0.0),
                "held": (0.8, 0.0, 0.8), "skipped": (0.6, 0.6, 0.6), "dropped": (1.0, 0.0, 0.0)}
 TOPICS = ("/map", "/scan", "/particles", "/estimate", "/estimate/covariance", "/trajectory", "/ground_truth",
-          "/markers", "/fixes", "/tf")
+          "/markers", "/fixes", "/tf", "/camera/image", "/camera/annotations")
 
 
 def _ns(stamp: float) -> int:
@@ -80,6 +82,8 @@ class RunView:
         self._markers = ch.SceneUpdateChannel("/markers", context=c)
         self._fixes = ch.SceneUpdateChannel("/fixes", context=c)
         self._tf = ch.FrameTransformsChannel("/tf", context=c)
+        self._image = ch.CompressedImageChannel("/camera/image", context=c)
+        self._annotations = ch.ImageAnnotationsChannel("/camera/annotations", context=c)
         self.max_particles = max_particles
         self.particle_period = particle_period
         self._last_particles = -math.inf
@@ -235,6 +239,27 @@ class RunView:
             spheres=[m.SpherePrimitive(pose=self._pose(base_in_map), size=m.Vector3(x=0.15, y=0.15, z=0.15),
                                        color=m.Color(r=r, g=g, b=b, a=1.0))])]), log_time=_ns(stamp))
         self._n_fixes += 1
+
+    def image(self, stamp: float, image, markers=()) -> None:
+        """``/camera/image`` (JPEG) and ``/camera/annotations``: ``markers`` are ``(id, corners (4, 2) [px])``."""
+        import cv2
+
+        m = self._fg.messages
+        t, ns = self._time(stamp), _ns(stamp)
+        ok, jpeg = cv2.imencode(".jpg", np.asarray(image, np.uint8), [cv2.IMWRITE_JPEG_QUALITY, 80])
+        if not ok:
+            raise InputError("cannot encode the camera image as JPEG")
+        self._image.log(m.CompressedImage(timestamp=t, frame_id="camera", data=jpeg.tobytes(), format="jpeg"),
+                        log_time=ns)
+        green = m.Color(r=0.1, g=0.9, b=0.1, a=1.0)
+        self._annotations.log(m.ImageAnnotations(
+            points=[m.PointsAnnotation(timestamp=t, type=m.PointsAnnotationType.LineLoop, thickness=2.0,
+                                       outline_color=green,
+                                       points=[m.Point2(x=float(x), y=float(y)) for x, y in np.asarray(c, float)])
+                    for _, c in markers],
+            texts=[m.TextAnnotation(timestamp=t, position=m.Point2(x=float(c[0][0]), y=float(c[0][1])),
+                                    text=str(i), font_size=14.0, text_color=green) for i, c in markers]),
+            log_time=ns)
 
 
 def ellipse(pose, cov, sigmas: float = 2.0, n: int = 36) -> np.ndarray:
