@@ -217,3 +217,18 @@ def test_not_a_recording(tmp_path):
     path.write_bytes(b"this is not a bag\n")
     with pytest.raises(FormatError, match=r"x.bag: not a readable recording"):
         Recording(path)
+
+
+def test_equal_stamps_odometry_first_whatever_the_topic_order(tmp_path):
+    path = tmp_path / "same.bag"
+    with RecordingWriter(path, "ros1") as w:  # the image and the scan are written before the odometry
+        w.image(1.0, np.zeros((4, 4), np.uint8))
+        w.scan(1.0, [1.0, 2.0], 0.0, 0.1, 0.1, 5.0)
+        w.odom(1.0, [0.5, 0.0, 0.0])
+        w.odom(2.0, [1.5, 0.0, 0.0])
+    with Recording(path) as rec:
+        kinds = [type(e).__name__ for e in rec.events(["image", "scan", "odom"])]
+        replayed = list(rec.replay({"image", "scan", "odom"}))
+    assert kinds == ["Odom", "Scan", "Image", "Odom"]
+    assert [type(e).__name__ for e in replayed] == ["Odom", "Scan", "Image", "Odom"]
+    np.testing.assert_array_equal(replayed[1].base_in_odom, [0.5, 0.0, 0.0])

@@ -27,6 +27,7 @@ import json
 import math
 import sys
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -193,6 +194,7 @@ def localize_recording(path, grid, out_dir, config=None, *, markers=None, camera
         "frames": status.frames,
         "fixes": dict(status.fixes),
         "fixes_applied": status.fixes_applied,
+        "fix_reasons": dict(sorted(Counter(f"{f.fate}: {f.reason}" for f in fixes if f.reason).items())),
         "drops": {**status.drops, **({"scan_geometry_changed": geometry_drops} if geometry_drops else {})},
         "reader": read.as_dict(),
         "wall_s": wall,

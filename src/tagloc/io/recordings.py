@@ -80,7 +80,7 @@ EXTRA_MSG_DEFINITIONS: dict[str, str] = {
 }
 
 #: Kinds whose messages become events (tf and tf_static are used internally).
-EVENT_KINDS = ("scan", "odom", "ground_truth", "image", "camera_info", "fiducials")
+EVENT_KINDS = ("odom", "ground_truth", "camera_info", "scan", "image", "fiducials")
 
 
 @dataclass(frozen=True, eq=False)
@@ -177,6 +177,9 @@ class Fixes:
 
 
 Event = Scan | Odom | GroundTruth | Image | CameraInfo | Fixes
+#: Events with equal stamps come out in this order (odometry first, so a scan or frame can be placed on it),
+#: whatever the order of the topics in the file.
+_RANK = {Odom: 0, GroundTruth: 1, CameraInfo: 2, Scan: 3, Image: 4, Fixes: 5}
 
 
 @dataclass
@@ -447,13 +450,13 @@ class Recording:
 
     def events(self, kinds: Iterable[str] = EVENT_KINDS, window: float = 1.0,
                stats: ReadStats | None = None) -> Iterator[Event]:
-        """Stream events of ``kinds``, sorted by stamp within ``window`` [s].
+        """Stream events of ``kinds``, sorted by stamp within ``window`` [s], equal stamps in :data:`_RANK` order.
 
         ``odom`` comes from the odom topic, or else from the ``odom_frame_id → base_frame_id`` chain in
         ``/tf`` (one event per tf message that moves it). Messages that cannot be converted (a NaN
         pose, an unsupported image encoding) raise FormatError naming the topic and stamp.
         """
-        kinds = [k for k in kinds if k in EVENT_KINDS]
+        kinds = [k for k in EVENT_KINDS if k in set(kinds)]
         stats = stats if stats is not None else ReadStats()
         read = [k for k in kinds if k in self.streams]
         tf_odom = "odom" in kinds and "odom" not in self.streams and "tf" in self.streams
@@ -478,13 +481,13 @@ class Recording:
             if event.stamp < newest:
                 stats.reordered += 1
             newest = max(newest, event.stamp)
-            heapq.heappush(heap, (event.stamp, seq, event))
+            heapq.heappush(heap, (event.stamp, _RANK[type(event)], seq, event))
             seq += 1
             while heap and heap[0][0] <= newest - window:
-                last_out, _, out = heapq.heappop(heap)
+                last_out, _, _, out = heapq.heappop(heap)
                 yield out
         while heap:
-            last_out, _, out = heapq.heappop(heap)
+            last_out, _, _, out = heapq.heappop(heap)
             yield out
         if stats.late:
             warnings.warn(f"{self.path}: {stats.late} messages more than {window} s out of order were dropped",
