@@ -170,3 +170,12 @@ def test_live_view_serves_real_messages():
     assert est.frame_id == "map" and (est.pose.position.x, est.pose.position.y) == (1.5, -0.5)
     assert est.pose.orientation.z == pytest.approx(math.sin(0.125))
     assert est.timestamp.seconds * 1_000_000_000 + est.timestamp.nanos == times[-1]
+
+
+def test_trajectory_is_capped_keeping_first_and_last_pose(tmp_path):
+    with RunView(tmp_path / "t.mcap", max_trajectory=3, trajectory_period=100.0) as view:
+        for i in range(8):
+            view.update(float(i), [i, 0.0, 0.0], np.eye(3) * 0.01)
+    traj = _read(tmp_path / "t.mcap")["/trajectory"]
+    # one at the first update, one at close: 3 of the 8 poses, spread from the first to the last
+    assert [[p.position.x for p in m[2].poses] for m in traj] == [[0.0], [0.0, 4.0, 7.0]]

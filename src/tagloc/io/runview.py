@@ -9,10 +9,10 @@ topic                     schema                 content
 ========================  =====================  ==================================================
 ``/map``                  foxglove.Grid          the occupancy grid (int8, -1 unknown, 0…100), once
 ``/scan``                 foxglove.PointCloud    the scan's returns in ``map`` at the estimate
-``/particles``            foxglove.PosesInFrame  the particles, evenly subsampled to ≤ ``max_particles``
+``/particles``            foxglove.PosesInFrame  the particles, ≤ ``max_particles``, each ``particle_period``
 ``/estimate``             foxglove.PoseInFrame   the estimate (base_link in map)
 ``/estimate/covariance``  foxglove.SceneUpdate   its 2-σ position ellipse (a line loop)
-``/trajectory``           foxglove.PosesInFrame  the estimates so far, once per ``trajectory_period``
+``/trajectory``           foxglove.PosesInFrame  the estimates so far (≤ ``max_trajectory``), each ``trajectory_period``
 ``/ground_truth``         foxglove.PoseInFrame   ground truth, when known
 ``/markers``              foxglove.SceneUpdate   the marker database (cubes with ids), once
 ``/fixes``                foxglove.SceneUpdate   each fix at its pose, coloured by its fate
@@ -60,10 +60,13 @@ class RunView:
         Data time [s] between two ``/particles`` messages (each is up to ``max_particles`` poses).
     trajectory_period : float
         Data time [s] between two ``/trajectory`` messages.
+    max_trajectory : int
+        Poses per ``/trajectory`` message at most (evenly spread over the path, first and last kept).
     """
 
     def __init__(self, mcap_path: str | Path | None = None, port: int | None = None, host: str = "127.0.0.1",
-                 max_particles: int = 2000, particle_period: float = 0.5, trajectory_period: float = 1.0):
+                 max_particles: int = 2000, particle_period: float = 1.0, trajectory_period: float = 1.0,
+                 max_trajectory: int = 2000):
         import foxglove
         from foxglove import channels as ch
 
@@ -88,6 +91,7 @@ class RunView:
         self.particle_period = particle_period
         self._last_particles = -math.inf
         self.trajectory_period = trajectory_period
+        self.max_trajectory = max_trajectory
         self._path: list[np.ndarray] = []
         self._last_trajectory = -math.inf
         self._n_fixes = 0
@@ -137,6 +141,15 @@ class RunView:
     def _pose(self, pose, z: float = 0.0):
         position, orientation = self._parts(pose, z)
         return self._fg.messages.Pose(position=position, orientation=orientation)
+
+    def _poses(self, poses) -> list:
+        """Planar poses (N, 3) as foxglove Poses at z = 0 (the per-particle path, vectorized where it counts)."""
+        m = self._fg.messages
+        p = np.asarray(poses, float).reshape(-1, 3)
+        half = 0.5 * p[:, 2]
+        return [m.Pose(position=m.Vector3(x=x, y=y, z=0.0), orientation=m.Quaternion(x=0.0, y=0.0, z=qz, w=qw))
+                for x, y, qz, qw in zip(p[:, 0].tolist(), p[:, 1].tolist(), np.sin(half).tolist(),
+                                        np.cos(half).tolist(), strict=True)]
 
     # --- channels -------------------------------------------------------------------------------------
 
@@ -192,7 +205,7 @@ class RunView:
             self._last_particles = stamp
             step = max(1, math.ceil(len(particles) / self.max_particles))
             self._particles.log(m.PosesInFrame(timestamp=t, frame_id="map",
-                                               poses=[self._pose(p) for p in particles[::step]]), log_time=ns)
+                                               poses=self._poses(particles[::step])), log_time=ns)
         if scan_points is not None:
             pts = transform_points(base_in_map, np.asarray(scan_points, float).reshape(-1, 2))
             xyz = np.column_stack([pts, np.zeros(len(pts))]).astype(np.float32)
@@ -217,8 +230,11 @@ class RunView:
 
     def _send_trajectory(self, stamp: float) -> None:
         m = self._fg.messages
-        self._trajectory.log(m.PosesInFrame(timestamp=self._time(stamp), frame_id="map",
-                                            poses=[self._pose(p) for p in self._path]), log_time=_ns(stamp))
+        n = len(self._path)
+        keep = np.unique(np.linspace(0, n - 1, min(n, self.max_trajectory)).round().astype(int))
+        path = np.asarray(self._path)[keep]
+        self._trajectory.log(m.PosesInFrame(timestamp=self._time(stamp), frame_id="map", poses=self._poses(path)),
+                             log_time=_ns(stamp))
         self._last_trajectory = stamp
 
     def ground_truth(self, stamp: float, base_in_map) -> None:
