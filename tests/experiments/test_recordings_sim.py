@@ -122,3 +122,25 @@ def test_sim_bag_localizes_as_in_process(sim_bag):
     assert np.mean(bag_err) == pytest.approx(np.mean(direct_err), rel=0.10)
     bag_fixes, direct_fixes = np.sum(fixes, axis=0)
     assert bag_fixes == pytest.approx(direct_fixes, rel=0.10)
+
+
+def test_markers_detect_on_the_bag(sim_bag, capsys):
+    """``tagloc markers detect RUN.bag``: one record per frame; the fixes agree with the simulator's ground truth."""
+    import json
+
+    from tagloc.cli import main
+
+    tmp, run, _ = sim_bag
+    assert main(["markers", "detect", str(tmp / "run.bag"), "--db", "cedri", "--json"]) == 0
+    records = json.loads(capsys.readouterr().out)
+    stamps = run.camera["stamp"]
+    assert len(records) == len(stamps)
+    np.testing.assert_allclose([r["stamp"] for r in records], stamps, atol=1e-9)
+    fixed = [(r["stamp"], r["base_in_map"]) for r in records if r["base_in_map"] is not None]
+    assert len(fixed) >= len(records) // 2
+    gt_t, gt = run.ground_truth["stamp"], run.ground_truth["base_in_map"]
+    for t, pose in fixed:
+        k = int(np.argmin(np.abs(gt_t - t)))
+        assert np.hypot(pose[0] - gt[k, 0], pose[1] - gt[k, 1]) < 0.1
+    assert main(["markers", "detect", str(tmp / "run.bag"), "nope.png"]) == 1  # image files need --camera
+    assert "--camera is required" in capsys.readouterr().err

@@ -27,8 +27,11 @@ def register(subparsers) -> None:
     gen.set_defaults(func=_generate)
 
     det = sub.add_parser("detect", help="detect markers, their poses and the robot pose in images")
-    det.add_argument("images", nargs="+", metavar="IMAGE")
-    det.add_argument("--camera", required=True, help="ROS camera_info YAML, OpenCV calibration, or preset name")
+    det.add_argument("images", nargs="+", metavar="IMAGE",
+                     help="image files, or one recording (ROS 1/2 bag, MCAP): every frame of its image topic")
+    det.add_argument("--camera", help="ROS camera_info YAML, OpenCV calibration, or preset name "
+                     "(required for image files; default for a recording: its camera_info)")
+    det.add_argument("--image-topic", help="recording: the image topic (default: found by type)")
     det.add_argument("--db", help="marker database YAML or builtin name (enables gating and the robot pose)")
     det.add_argument("--dictionary", help="marker dictionary (default: the database's, else DICT_APRILTAG_36h11)")
     det.add_argument("--size", type=float, default=0.20, help="marker side [m] for markers not in the database")
@@ -126,26 +129,35 @@ def write_marker_sheets(db, out: Path, paper: str, dpi: int, force: bool) -> lis
 
 
 def _detect(args) -> int:
+    from tagloc.io.recordings import is_recording
     from tagloc.markers.camera import DEFAULT_CAMERA_IN_BASE, load_camera
     from tagloc.markers.database import load_marker_db
     from tagloc.markers.dictionaries import check_dictionary
     from tagloc.markers.files import detect_files
     from tagloc.markers.localize import MarkerLocalizerConfig
 
-    camera = load_camera(args.camera)
+    recording = len(args.images) == 1 and is_recording(args.images[0])
+    if args.camera is None and not recording:
+        raise ConfigError("--camera is required for image files (a recording's camera_info can stand in)")
+    camera = load_camera(args.camera) if args.camera else None
     db = load_marker_db(args.db) if args.db else None
     if args.dictionary:
         check_dictionary(args.dictionary)
     if not (args.size > 0 and math.isfinite(args.size)):
         raise ConfigError(f"--size {args.size}: must be > 0")
-    if args.camera_in_base is None:
-        camera_in_base = DEFAULT_CAMERA_IN_BASE
-    else:
+    camera_in_base = None
+    if args.camera_in_base is not None:
         x, y, z, r, p, w = args.camera_in_base
         camera_in_base = (x, y, z, math.radians(r), math.radians(p), math.radians(w))
-    results = detect_files(
-        args.images, camera, db, args.dictionary, args.size, camera_in_base, MarkerLocalizerConfig(solver=args.solver)
-    )
+    config = MarkerLocalizerConfig(solver=args.solver)
+    if recording:
+        from tagloc.experiments.recordings import detect_recording
+
+        results = detect_recording(args.images[0], camera, db, args.dictionary, args.size, camera_in_base, config,
+                                   topics={"image": args.image_topic} if args.image_topic else None)
+    else:
+        results = detect_files(args.images, camera, db, args.dictionary, args.size,
+                               DEFAULT_CAMERA_IN_BASE if camera_in_base is None else camera_in_base, config)
     if args.json:
         json.dump(results, sys.stdout, indent=1)
         print()

@@ -214,6 +214,34 @@ def localize_recording(path, grid, out_dir, config=None, *, markers=None, camera
     return ReplayResult(times=times_a, poses=poses_a, fixes=fixes, stats=stats)
 
 
+def detect_recording(path, camera=None, markers=None, dictionary=None, size: float = 0.20, camera_in_base=None,
+                     localizer_config=None, topics=None) -> list[dict]:
+    """``tagloc markers detect`` on a recording: one record per frame of its image topic.
+
+    The records are those of :func:`tagloc.markers.files.detect_files`, named ``<path>#<stamp>`` and
+    with the frame's ``stamp`` [s]. ``camera`` defaults to the recording's first CameraInfo and
+    ``camera_in_base`` to ``/tf_static``, or to the upward default of ``tagloc markers detect`` when the
+    recording has no static transform for the camera frame.
+    """
+    from tagloc.markers.camera import DEFAULT_CAMERA_IN_BASE
+    from tagloc.markers.files import detect_frames
+
+    with Recording(path, topics) as rec:
+        rec.require("image")
+        if camera is None:
+            rec.require("camera_info")
+            camera = camera_model(next(e for e in rec.events(["camera_info"]) if isinstance(e, CameraInfo)))
+        if camera_in_base is None:
+            frame = next(e for e in rec.events(["image"])).frame_id
+            try:
+                camera_in_base = rec.camera_in_base(frame)
+            except InputError:
+                camera_in_base = DEFAULT_CAMERA_IN_BASE
+        frames = ((f"{rec.path}#{e.stamp:.6f}", {"stamp": e.stamp}, lambda e=e: e.image)
+                  for e in rec.events(["image"]))
+        return detect_frames(frames, camera, markers, dictionary, size, camera_in_base, localizer_config)
+
+
 def camera_model(info: CameraInfo):
     """The :class:`tagloc.markers.camera.CameraModel` of a recording's CameraInfo."""
     from tagloc.markers.camera import CameraModel

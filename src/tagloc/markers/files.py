@@ -1,4 +1,5 @@
-"""Marker detection on image files: detections, marker poses and the robot pose per image."""
+"""Marker detection on image files (or frames from a recording): detections, marker poses and the robot pose
+per image."""
 
 from __future__ import annotations
 
@@ -62,6 +63,24 @@ def detect_files(
         "accepted", "reason", "quality": {...}}], "base_in_map": [x, y, yaw] or None}``, plus
         ``"error"`` (one line) when the image could not be used. Units: m, rad, px.
     """
+    frames = ((str(path), {}, lambda path=path: read_gray(path)) for path in paths)
+    return detect_frames(frames, camera, markers, dictionary, size, camera_in_base, localizer_config)
+
+
+def detect_frames(
+    frames,
+    camera: CameraModel,
+    markers: MarkerDatabase | None = None,
+    dictionary: str | None = None,
+    size: float = 0.20,
+    camera_in_base=DEFAULT_CAMERA_IN_BASE,
+    localizer_config: MarkerLocalizerConfig | None = None,
+) -> list[dict]:
+    """:func:`detect_files` on ``frames``: ``(name, extra, load)`` triples, ``load()`` giving the image.
+
+    ``extra`` (a dict, e.g. ``{"stamp": t}`` for a frame from a recording) is merged into the frame's
+    record; an InputError from ``load`` or the detector becomes the record's ``"error"``.
+    """
     if dictionary is None:
         dictionary = markers.dictionaries[0] if markers is not None and len(markers) else DetectorConfig().dictionary
     detector = MarkerDetector(DetectorConfig(dictionary=dictionary), camera)
@@ -70,10 +89,10 @@ def detect_files(
         config = localizer_config if localizer_config is not None else MarkerLocalizerConfig()
         localizer = MarkerLocalizer(config, camera, camera_in_base, markers, detector)
     results = []
-    for path in paths:
-        entry = {"image": str(path), "markers": [], "base_in_map": None}
+    for name, extra, load in frames:
+        entry = {"image": name, **extra, "markers": [], "base_in_map": None}
         try:
-            detections = detector.detect(read_gray(path), str(path))
+            detections = detector.detect(load(), name)
         except InputError as exc:
             entry["error"] = str(exc)
             results.append(entry)
