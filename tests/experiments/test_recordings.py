@@ -177,3 +177,20 @@ def test_map_a_bag(tmp_path, capsys):
     np.testing.assert_allclose(read_tum(tmp_path / "cli" / "trajectory.tum")[1], poses, atol=2e-3)
     assert main([*argv, "--force", "--scan-topic", "/nope"]) == 1
     assert "no topic '/nope' for scan" in capsys.readouterr().err
+
+
+def test_map_a_bag_whose_beam_geometry_varies(tmp_path):
+    """Scans of 181 beams from -90 deg and of 180 from -89.75 deg (fr-clinic's kind) map on one 0.25 deg grid."""
+    grid = _room()
+    with RecordingWriter(tmp_path / "v.bag", "ros1") as w:
+        w.tf(99.0, [("base_link", "laser", transform_from_se2(LASER))], topic="/tf_static")
+        for k, t in enumerate(np.arange(100.0, 106.0, 0.5)):
+            pose = _truth(np.array([t - 100.0]))[0]
+            w.odom(t, pose)
+            n, start = (181, -math.pi / 2) if k % 2 == 0 else (180, -math.pi / 2 + math.radians(0.25))
+            laser = compose(pose, LASER)
+            r = raycast(grid, laser[0], laser[1], laser[2] + start + math.radians(1.0) * np.arange(n), 8.0)
+            w.scan(t, np.where(np.isfinite(r), r, 9.0).astype(np.float32), start, math.radians(1.0), 0.05, 8.0)
+    _, stats = map_recording(tmp_path / "v.bag", tmp_path / "map", SlamConfig())
+    assert stats["scans"] == 12
+    assert (load_map(tmp_path / "map" / "map.yaml").data == 100).sum() > 100

@@ -232,3 +232,20 @@ def test_equal_stamps_odometry_first_whatever_the_topic_order(tmp_path):
     assert kinds == ["Odom", "Scan", "Image", "Odom"]
     assert [type(e).__name__ for e in replayed] == ["Odom", "Scan", "Image", "Odom"]
     np.testing.assert_array_equal(replayed[1].base_in_odom, [0.5, 0.0, 0.0])
+
+
+def test_fr_clinic_scans_on_one_beam_grid():
+    from tagloc.io.recordings import read_laser_log
+
+    log = read_laser_log(shared_path(*CLINIC_BAG))
+    assert len(log) == 6917 and log.stats.odom_jumps == 0
+    angles, ranges, valid = log.common_beams()
+    # 181 beams from -90 deg and 180 from each of -89.75, -89.5, -89.25: a 0.25 deg grid
+    assert len(angles) == 181 + 3 * 180
+    np.testing.assert_allclose(np.diff(angles), math.radians(0.25), atol=2e-5)
+    assert np.array_equal(valid.sum(axis=1), log.valid.sum(axis=1))  # every reading kept, none invented
+    k = 1  # a 180-beam scan: its readings sit at its own angles
+    slots = np.flatnonzero(valid[k])
+    own = log.angles[k, :log.beams[k]][log.valid[k, :log.beams[k]]]
+    np.testing.assert_allclose(angles[slots], own, atol=1e-5)
+    np.testing.assert_array_equal(ranges[k, slots], log.ranges[k, :log.beams[k]][log.valid[k, :log.beams[k]]])

@@ -345,9 +345,15 @@ def map_recording(path: str | Path, out_dir: str | Path, config, topics=None, fo
     log = read_laser_log(path, topics)
     if len(log) < 2:
         raise FormatError(f"{path}: needs at least 2 scans with odometry, got {len(log)}")
-    same = bool((log.angles == log.angles[0]).all())
-    result = run_slam(log.scan_times, log.ranges, log.angles[0] if same else log.angles, log.valid,
-                      log.odom_poses, log.laser_in_base, config, progress=progress)
+    if bool((log.angles == log.angles[0]).all()):
+        angles, ranges, valid = log.angles[0], log.ranges, log.valid
+    else:  # beam geometry varies from scan to scan (fr-clinic): one grid of every beam angle
+        common = log.common_beams()
+        if common is None:
+            raise InputError(f"{path}: the scans' beam angles do not share a grid (more than 4x the beams)")
+        angles, ranges, valid = common
+    result = run_slam(log.scan_times, ranges, angles, valid, log.odom_poses, log.laser_in_base, config,
+                      progress=progress)
     out_dir.mkdir(parents=True, exist_ok=True)
     save_map(result.grid, out_dir / "map.yaml")
     write_tum(out_dir / "trajectory.tum", result.times, result.poses,

@@ -676,6 +676,8 @@ class LaserLog:
         Readings within ``[range_min, range_max]``; padding is invalid.
     odom_poses : ndarray, shape (N, 3)
         base_link in odom at each scan (:meth:`Recording.replay`) [m, rad].
+    beams : ndarray of int, shape (N,)
+        Beams in each scan (the rest of its row is padding).
     laser_in_base : ndarray, shape (3,)
         From ``/tf_static`` [m, rad].
     stats : ReadStats
@@ -686,9 +688,30 @@ class LaserLog:
     ranges: np.ndarray
     angles: np.ndarray
     valid: np.ndarray
+    beams: np.ndarray
     odom_poses: np.ndarray
     laser_in_base: np.ndarray
     stats: ReadStats
+
+    def common_beams(self, tolerance: float = 1e-5, max_factor: int = 4):
+        """The scans on one beam grid: ``(angles (B',), ranges (N, B'), valid (N, B'))``, or None.
+
+        The grid is every distinct beam angle of the log (angles within ``tolerance`` [rad] are one),
+        and each scan fills the slots of its own beams, the others invalid: nothing is resampled.
+        Fr-clinic's four interleaved start angles, 0.25° apart at 1° steps, give a 0.25° grid. None
+        when the grid would have more than ``max_factor`` times the beams of the widest scan.
+        """
+        keys = [np.round(self.angles[k, :n] / tolerance).astype(np.int64) for k, n in enumerate(self.beams)]
+        grid = np.unique(np.concatenate(keys))
+        if len(grid) > max_factor * self.ranges.shape[1]:
+            return None
+        ranges = np.zeros((len(self), len(grid)))
+        valid = np.zeros((len(self), len(grid)), bool)
+        for k, key in enumerate(keys):
+            slots = np.searchsorted(grid, key)
+            ranges[k, slots] = self.ranges[k, :len(key)]
+            valid[k, slots] = self.valid[k, :len(key)]
+        return grid * tolerance, ranges, valid
 
     @property
     def duration(self) -> float:
@@ -725,5 +748,6 @@ def read_laser_log(path: str | Path, topics: Mapping[str, str] | None = None, **
         ranges[k, :len(s.ranges)] = s.ranges
         valid[k, :len(s.ranges)] = s.valid
     return LaserLog(path=Path(path), scan_times=np.array([s.stamp for s in scans]), ranges=ranges, angles=angles,
-                    valid=valid, odom_poses=np.array([s.base_in_odom for s in scans]), laser_in_base=laser_in_base,
+                    valid=valid, beams=np.array([len(s.ranges) for s in scans]),
+                    odom_poses=np.array([s.base_in_odom for s in scans]), laser_in_base=laser_in_base,
                     stats=stats)
