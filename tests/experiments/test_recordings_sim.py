@@ -144,3 +144,49 @@ def test_markers_detect_on_the_bag(sim_bag, capsys):
         assert np.hypot(pose[0] - gt[k, 0], pose[1] - gt[k, 1]) < 0.1
     assert main(["markers", "detect", str(tmp / "run.bag"), "nope.png"]) == 1  # image files need --camera
     assert "--camera is required" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("kind", ["fiducials", "alvar"])
+def test_detections_made_elsewhere_correct_the_filter(sim_bag, kind):
+    """A bag with FiducialTransformArray (aruco_detect) or AlvarMarkers (ar_track_alvar) instead of images:
+    each message goes to ``on_fix``; exact detections from ground truth (0.023 m mean error, against 0.076 m for
+    AMCL alone from the same 0.36 m start error)."""
+    from tagloc.geometry import invert, transform_from_se2, transform_from_xyzrpy
+    from tagloc.io.bagwriter import RecordingWriter
+    from tagloc.localizer import LocalizerConfig, preset_path
+    from tagloc.markers.camera import camera_preset
+    from tagloc.markers.database import load_marker_db
+    from tagloc.sim.world import load_world, rasterize
+
+    tmp, run, _ = sim_bag
+    db = load_marker_db("cedri")
+    cam = run.meta["camera"]
+    camera_in_base = transform_from_xyzrpy(*cam["camera_in_base"])
+    lz = run.scans
+    path = tmp / f"{kind}.bag"
+    gt_t, gt = run.ground_truth["stamp"], run.ground_truth["base_in_map"]
+    with RecordingWriter(path, "ros1") as w:
+        w.tf(gt_t[0], [("base_link", "laser", transform_from_se2(lz["laser_in_base"])),
+                       ("base_link", "camera", camera_in_base)], topic="/tf_static")
+        w.camera_info(gt_t[0], camera_preset(cam["camera"]))
+        for k, t in enumerate(run.odom["stamp"]):
+            w.odom(t, run.odom["base_in_odom"][k])
+            w.odom(t, gt[k], topic="/base_pose_ground_truth", frame_id="map")
+        for k, t in enumerate(lz["stamp"]):
+            w.scan(t, lz["ranges"][k], float(lz["angle_min"]), float(lz["angle_increment"]),
+                   float(lz["range_min"]), float(lz["range_max"]))
+        for t in run.camera["stamp"]:
+            camera_in_map = transform_from_se2(gt[int(np.argmin(np.abs(gt_t - t)))]) @ camera_in_base
+            seen = [(m.id, invert(camera_in_map) @ m.marker_in_map()) for m in db]
+            seen = [(i, m) for i, m in seen if np.hypot(*m[:2, 3]) < 1.0]
+            (w.fiducials if kind == "fiducials" else w.alvar)(t, seen)
+    cfg = LocalizerConfig.from_yaml(preset_path("cedri_tracking"))
+    start = gt[0] + [0.3, -0.2, math.radians(5.0)]
+    res = localize_recording(path, rasterize(load_world("cedri")), tmp / f"out_{kind}", cfg, markers=db,
+                             initial_pose=start, seed=1)
+    s = res.stats
+    assert s["topics"]["fiducials"] == ("/fiducial_transforms" if kind == "fiducials" else "/ar_pose_marker")
+    assert s["fixes_applied"] >= 5 and s["frames"] >= s["fixes_applied"]
+    alone = localize_recording(path, rasterize(load_world("cedri")), tmp / f"out_{kind}_amcl", cfg,
+                               initial_pose=start, seed=1).stats
+    assert alone["fixes_applied"] == 0 and s["err_mean_m"] < 0.5 * alone["err_mean_m"]

@@ -22,7 +22,8 @@ def register(subparsers) -> None:
     p.add_argument("--camera-in-base", type=float, nargs=6, metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"),
                    help="optical frame in base_link, metres and degrees (default: from /tf_static)")
     p.add_argument("--config", type=Path, help="localizer YAML (ROS amcl keys at the top level)")
-    p.add_argument("--initial-pose", help="X,Y,YAW (metres, degrees): start tracking there; default: global")
+    p.add_argument("--initial-pose", help="X,Y,YAW (metres, degrees): start tracking there (write "
+                   "--initial-pose=-1,2,90 for a negative x); default: global localization")
     p.add_argument("--gt", type=Path, help="ground truth TUM file (default: base_pose_ground_truth in the recording)")
     p.add_argument("--live", type=int, metavar="PORT", help="serve the run live (Foxglove WebSocket) on PORT")
     p.add_argument("--host", default="127.0.0.1", help="interface for --live (default 127.0.0.1: this machine only)")
