@@ -20,6 +20,7 @@ YAML layout::
     markers:
       - {id: 0, x: 0.0, y: 0.0, z: 2.5}            # yaw, roll, pitch default to 0
       - {id: 1, x: 3.0, y: 0.0, z: 2.5, yaw: 1.5708, size: 0.15}
+    survey: {...}                      # optional: what a survey measured (docs/markers.md)
 """
 
 from __future__ import annotations
@@ -177,7 +178,7 @@ def marker_db_from_mapping(data: Mapping[str, Any], source: str = "marker databa
     """Build a database from the YAML layout; FormatError names ``source``, entry and field."""
     if not isinstance(data, Mapping):
         raise FormatError(f"{source}: expected a mapping with a 'markers' list")
-    unknown = sorted(set(data) - {"markers", "dictionary", "size"})
+    unknown = sorted(set(data) - {"markers", "dictionary", "size", "survey"})
     if unknown:
         raise FormatError(f"{source}: unknown key(s) {', '.join(map(str, unknown))}")
     entries = data.get("markers")
@@ -214,6 +215,75 @@ def load_marker_db(path_or_name: str | Path) -> MarkerDatabase:
     return marker_db_from_mapping(data, source)
 
 
-def save_marker_db(db: MarkerDatabase, path: str | Path) -> None:
-    """Write ``db`` as YAML (loadable by :func:`load_marker_db`)."""
-    Path(path).write_text(yaml.safe_dump(db.to_mapping(), sort_keys=False))
+def save_marker_db(db: MarkerDatabase, path: str | Path, survey: Mapping[str, Any] | None = None) -> None:
+    """Write ``db`` as YAML (loadable by :func:`load_marker_db`), atomically.
+
+    ``survey`` is an optional section written under the key ``survey`` (what a survey measured:
+    see ``docs/markers.md``); :func:`load_marker_db` accepts it and leaves it to its readers.
+    """
+    data = db.to_mapping()
+    if survey is not None:
+        data["survey"] = dict(survey)
+    _atomic_write(Path(path), yaml.safe_dump(data, sort_keys=False))
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def save_fiducial_map(db: MarkerDatabase, path: str | Path, variances=None, observations=None) -> None:
+    """Write Ubiquity fiducial_slam's ``map.txt``: ``id x y z rx ry rz variance observations`` per line.
+
+    ``rx, ry, rz`` [deg] are the roll, pitch and yaw of the marker frame itself (z out of the
+    face, so a face-down ceiling marker has rx = 180), as fiducial_slam's ``Map::saveMap`` writes
+    them. ``variances`` [m²] and ``observations`` map id -> value (default 0 and 1).
+    """
+    from tagloc.geometry import rpy_from_matrix
+
+    lines = []
+    for m in db:
+        rx, ry, rz = np.degrees(rpy_from_matrix(m.marker_in_map()[:3, :3]))
+        var = float((variances or {}).get(m.id, 0.0))
+        obs = int((observations or {}).get(m.id, 1))
+        lines.append(f"{m.id} {m.x:.6f} {m.y:.6f} {m.z:.6f} {rx:.6f} {ry:.6f} {rz:.6f} {var:.9f} {obs}")
+    _atomic_write(Path(path), "\n".join(lines) + "\n")
+
+
+def load_fiducial_map(path: str | Path, size: float = 0.20, dictionary: str = DEFAULT_DICTIONARY):
+    """Read a fiducial_slam ``map.txt`` (see :func:`save_fiducial_map`); links after the count are ignored.
+
+    Returns the database (every marker of side ``size`` [m] in ``dictionary``) and, by id, the
+    variance [m²] and the observation count. A malformed line is a FormatError naming it.
+    """
+    from tagloc.geometry import matrix_from_rpy, rpy_from_matrix
+
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise FormatError(f"{path}: cannot read: {exc.strerror}") from None
+    markers, variances, counts = [], {}, {}
+    for lineno, line in enumerate(text.splitlines(), 1):
+        tok = line.split()
+        if not tok:
+            continue
+        where = f"{path}:{lineno}"
+        if len(tok) < 9:
+            raise FormatError(f"{where}: expected id x y z rx ry rz variance count, got {len(tok)} fields")
+        try:
+            mid, count = int(tok[0]), int(tok[8])
+            x, y, z, rx, ry, rz, var = (float(t) for t in tok[1:8])
+        except ValueError:
+            raise FormatError(f"{where}: a field is not a number: {line.strip()!r}") from None
+        face = matrix_from_rpy(*np.radians([rx, ry, rz])) @ _FACE_DOWN
+        roll, pitch, yaw = rpy_from_matrix(face)
+        try:
+            markers.append(Marker(mid, x, y, z, float(roll), float(pitch), float(yaw), size, dictionary))
+        except ValueError as exc:
+            raise FormatError(f"{where}: {exc}") from None
+        variances[mid], counts[mid] = var, count
+    return MarkerDatabase(markers, str(path)), variances, counts

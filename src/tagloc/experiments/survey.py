@@ -1,0 +1,258 @@
+"""Survey and check the markers of a simulator run (``tagloc markers survey|check``).
+
+A run directory (``tagloc simulate --camera ...``) gives the camera frames and, per frame, the
+robot pose: the simulator's ground truth (``truth``), wheel odometry (``odom``), or a TUM
+trajectory (the run's SLAM trajectory from ``tagloc map``, or a Localizer's), interpolated at the
+frame stamps. Markers are detected in every frame and surveyed by
+:func:`tagloc.markers.survey.survey`. :func:`truth_errors` scores a survey against the markers
+the simulator placed, and :func:`check_database` compares a database with a survey.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from tagloc.errors import InputError
+from tagloc.geometry import rotation_angle, wrap_angle
+from tagloc.markers.database import Marker, MarkerDatabase
+from tagloc.markers.survey import POSE_KEYS, Sighting, SurveyConfig, SurveyResult, survey
+
+#: ``--poses`` names besides a TUM file.
+POSE_SOURCES = ("truth", "odom")
+#: Verdict thresholds of :func:`check_database` on the squared Mahalanobis distance over
+#: (x, y, z, yaw): chi-square with 4 degrees of freedom at 99 % (suspect) and 99.9 % (wrong).
+SUSPECT_D2 = 13.277
+WRONG_D2 = 18.467
+_CHECKED = (0, 1, 2, 5)
+
+
+def frame_poses(run, poses: str) -> np.ndarray:
+    """Robot pose (F, 3) ``[x, y, yaw]`` of each camera frame of ``run`` (a RunLog).
+
+    ``poses`` is ``truth``, ``odom`` or a TUM file; a TUM trajectory is interpolated linearly
+    (yaw unwrapped) and must cover every frame stamp.
+    """
+    if run.camera is None:
+        raise InputError(f"{run.path}: the run has no camera frames (simulate it with --camera)")
+    if poses == "truth":
+        return np.asarray(run.camera["base_in_map"], float)
+    if poses == "odom":
+        return np.asarray(run.camera["base_in_odom"], float)
+    from tagloc.io.tum import read_tum
+
+    times, traj = read_tum(poses)
+    if np.any(np.diff(times) <= 0):
+        raise InputError(f"{poses}: trajectory stamps must increase")
+    stamps = np.asarray(run.camera["stamp"], float)
+    if stamps.min() < times[0] - 0.05 or stamps.max() > times[-1] + 0.05:
+        raise InputError(
+            f"{poses}: trajectory covers {times[0]:.2f}-{times[-1]:.2f} s, the camera frames "
+            f"{stamps.min():.2f}-{stamps.max():.2f} s"
+        )
+    yaw = np.unwrap(traj[:, 2])
+    out = np.column_stack([np.interp(stamps, times, traj[:, k]) for k in (0, 1)] + [np.interp(stamps, times, yaw)])
+    out[:, 2] = wrap_angle(out[:, 2])
+    return out
+
+
+def frame_accelerations(run) -> np.ndarray:
+    """Acceleration magnitude (F,) [m/s²] of base_link at each camera frame, from wheel odometry.
+
+    Forward ``dv/dt`` and centripetal ``v·ω`` by finite differences over the frame stamps. The
+    body pitches and rolls on its suspension when it accelerates, which tilts the camera.
+    """
+    t = np.asarray(run.camera["stamp"], float)
+    p = np.asarray(run.camera["base_in_odom"], float)
+    if len(t) < 3:
+        return np.zeros(len(t))
+    dt = np.maximum(np.diff(t), 1e-6)
+    v = np.hypot(*np.diff(p[:, :2], axis=0).T) / dt
+    w = wrap_angle(np.diff(p[:, 2])) / dt
+    tm = 0.5 * (t[1:] + t[:-1])
+    speed, rate = np.interp(t, tm, v), np.interp(t, tm, w)
+    return np.hypot(np.gradient(speed, t), speed * rate)
+
+
+def run_sightings(run, camera, dictionary: str, max_accel: float = math.inf) -> list[Sighting]:
+    """Detect markers in every camera frame of ``run``; one Sighting per marker and frame.
+
+    Frames taken while the robot accelerates by more than ``max_accel`` [m/s²] are skipped.
+    """
+    from tagloc.markers.detection import DetectorConfig, MarkerDetector
+
+    detector = MarkerDetector(DetectorConfig(dictionary=dictionary), camera)
+    steady = frame_accelerations(run) <= max_accel
+    out = []
+    for k in np.flatnonzero(steady):
+        for det in detector.detect(run.camera_frame(k), source=f"{run.path} frame {k}"):
+            out.append(Sighting(int(k), det.id, det.corners))
+    return out
+
+
+@dataclass(frozen=True)
+class RunSurvey:
+    """A survey of a run with what went in: the result, the camera model, the pose source and the sightings."""
+
+    result: SurveyResult
+    camera: object
+    poses: str
+    sightings: int
+    frames: int
+
+
+def survey_run(
+    path,
+    poses: str = "truth",
+    camera_in_base=None,
+    camera=None,
+    sizes: MarkerDatabase | float = 0.20,
+    anchors: dict | None = None,
+    origin: str = "first",
+    config: SurveyConfig = SurveyConfig(),
+    max_accel: float = 0.05,
+) -> RunSurvey:
+    """Survey the markers of the simulator run at ``path``.
+
+    Parameters
+    ----------
+    path : path
+        Run directory with camera frames.
+    poses : str
+        ``truth``, ``odom`` or a TUM trajectory file (see :func:`frame_poses`).
+    camera_in_base : (6,), optional
+        Configured optical frame in base_link [m, rad]; default
+        :data:`tagloc.markers.camera.DEFAULT_CAMERA_IN_BASE` (not the run's true mount: the
+        survey is meant to find its tilt).
+    camera : CameraModel, optional
+        Intrinsics; default the run's camera preset.
+    sizes : MarkerDatabase or float
+        Marker sides: from a database (ids not in it are not surveyed) or one side for all [m].
+    anchors, origin, config
+        As :func:`tagloc.markers.survey.survey`.
+    max_accel : float
+        Frames taken while the robot accelerates more than this [m/s²] are not used
+        (:func:`frame_accelerations`).
+    """
+    from tagloc.markers.camera import DEFAULT_CAMERA_IN_BASE, load_camera
+    from tagloc.sim.log import load_run
+
+    run = load_run(path)
+    if run.camera is None:
+        raise InputError(f"{path}: the run has no camera frames (simulate it with --camera)")
+    camera = camera or load_camera(run.meta["camera"]["camera"])
+    cam6 = np.asarray(DEFAULT_CAMERA_IN_BASE if camera_in_base is None else camera_in_base, float)
+    dictionary = run.meta.get("marker_dictionary") or run.meta["camera"]["dictionary"]
+    base = frame_poses(run, poses)
+    sightings = run_sightings(run, camera, dictionary, max_accel)
+    if isinstance(sizes, MarkerDatabase):
+        size_of = {m.id: m.size for m in sizes}
+        sightings = [s for s in sightings if s.marker_id in size_of]
+    else:
+        size_of = {s.marker_id: float(sizes) for s in sightings}
+    result = survey(camera, cam6, base, sightings, size_of, dictionary, config, anchors, origin)
+    return RunSurvey(result, camera, poses, len(sightings), len(base))
+
+
+def run_truth(path) -> MarkerDatabase:
+    """The markers the simulator placed in the run at ``path`` (from its ``meta.json``)."""
+    from tagloc.sim.log import load_run
+
+    run = load_run(path)
+    dictionary = run.meta.get("marker_dictionary")
+    markers = [
+        Marker(int(m["id"]), m["x"], m["y"], m["z"], yaw=m.get("yaw", 0.0), size=m["size"], dictionary=dictionary)
+        for m in run.meta["markers"]
+    ]
+    return MarkerDatabase(markers, source=f"{path} (truth)")
+
+
+def truth_errors(result: SurveyResult, truth: MarkerDatabase) -> list[dict]:
+    """Per surveyed marker: horizontal position error [m], height error [m], yaw error and the
+    angle between surveyed and true face rotations [rad]."""
+    rows = []
+    for s in result.markers:
+        t = truth[s.marker.id]
+        m = s.marker
+        rows.append(
+            {
+                "id": m.id,
+                "sightings": s.sightings,
+                "xy": float(math.hypot(m.x - t.x, m.y - t.y)),
+                "z": float(m.z - t.z),
+                "yaw": float(wrap_angle(m.yaw - t.yaw)),
+                "angle": rotation_angle(m.marker_in_map()[:3, :3].T @ t.marker_in_map()[:3, :3]),
+                "std_xy": float(math.sqrt(max(s.cov[0, 0], 0.0) + max(s.cov[1, 1], 0.0))),
+            }
+        )
+    return rows
+
+
+def check_database(
+    db: MarkerDatabase, result: SurveyResult, sigma_xyz: float = 0.02, sigma_yaw: float = math.radians(1.0)
+) -> list[dict]:
+    """Compare a database with a survey made in the same frame, marker by marker.
+
+    The offset ``database − survey`` over (x, y, z, yaw) is weighed by the survey covariance plus
+    the database's own accuracy (``sigma_xyz`` [m] per axis, ``sigma_yaw`` [rad]): its squared
+    Mahalanobis distance ``d2`` gives the verdict ``ok`` (below :data:`SUSPECT_D2`), ``suspect``
+    (below :data:`WRONG_D2`) or ``wrong``. A database marker the survey did not see is
+    ``unseen``. The same test, on robot fixes, flags misplaced markers online
+    (:mod:`tagloc.correction.consistency`).
+    """
+    surveyed = {s.marker.id: s for s in result.markers}
+    tol = np.diag([sigma_xyz**2] * 3 + [sigma_yaw**2])
+    rows = []
+    for m in db:
+        s = surveyed.get(m.id)
+        if s is None:
+            rows.append({"id": m.id, "verdict": "unseen", "offset": None, "d2": None, "sightings": 0})
+            continue
+        off = np.array([getattr(m, k) - getattr(s.marker, k) for k in POSE_KEYS])
+        off[3:] = wrap_angle(off[3:])
+        d = off[list(_CHECKED)]
+        cov = s.cov[np.ix_(_CHECKED, _CHECKED)] + tol
+        d2 = float(d @ np.linalg.solve(cov, d))
+        verdict = "ok" if d2 <= SUSPECT_D2 else ("suspect" if d2 <= WRONG_D2 else "wrong")
+        rows.append({"id": m.id, "verdict": verdict, "offset": off, "d2": d2, "sightings": s.sightings})
+    return rows
+
+
+def survey_section(run_survey: RunSurvey) -> dict:
+    """The ``survey:`` section of the output YAML (plain data): camera, fit and per-marker statistics."""
+    r = run_survey.result
+    return {
+        "poses": str(run_survey.poses),
+        "frames": int(run_survey.frames),
+        "sightings_used": int(r.sightings),
+        "rms_px": float(r.rms_px),
+        "camera_in_base": [float(v) for v in r.camera_in_base],
+        "tilt_std": [float(math.sqrt(max(v, 0.0))) for v in np.diag(r.tilt_cov)],
+        "left_out": {int(k): int(v) for k, v in r.left_out.items()},
+        "markers": {
+            int(s.marker.id): {
+                "sightings": int(s.sightings),
+                "rms_px": float(s.rms_px),
+                "anchor": bool(s.anchor),
+                "cov": [[float(v) for v in row] for row in s.cov],
+            }
+            for s in r.markers
+        },
+    }
+
+
+def write_survey(run_survey: RunSurvey, out: str | Path, map_txt: bool = False) -> None:
+    """Write the survey as tagloc's marker database YAML (with its ``survey:`` section), or as
+    fiducial_slam's ``map.txt`` when ``map_txt``."""
+    from tagloc.markers.database import save_fiducial_map, save_marker_db
+
+    r = run_survey.result
+    db = r.database(source=str(out))
+    if map_txt:
+        var = {s.marker.id: float(np.trace(s.cov[:3, :3])) for s in r.markers}
+        save_fiducial_map(db, out, var, {s.marker.id: s.sightings for s in r.markers})
+    else:
+        save_marker_db(db, out, survey_section(run_survey))
