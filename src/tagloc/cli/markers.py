@@ -1,4 +1,4 @@
-"""``tagloc markers generate|detect``: printable marker sheets and detection on image files."""
+"""``tagloc markers generate|detect|survey|check``: marker sheets, detection, survey and database check."""
 
 from __future__ import annotations
 
@@ -44,6 +44,33 @@ def register(subparsers) -> None:
     )
     det.add_argument("--json", action="store_true", help="print one JSON list (one object per image)")
     det.set_defaults(func=_detect)
+
+    sur = sub.add_parser("survey", help="every marker's pose (and the camera tilt) from a run")
+    _run_arguments(sur)
+    sur.add_argument("--out", required=True, help="marker database .yaml, or fiducial_slam map .txt")
+    sur.add_argument(
+        "--anchor",
+        action="append",
+        default=[],
+        metavar="ID=X,Y,Z,ROLL,PITCH,YAW",
+        help="a marker with a known pose (metres, degrees); repeat for several",
+    )
+    sur.add_argument("--anchors", help="marker database YAML of markers with known poses (a partial database)")
+    sur.add_argument(
+        "--origin",
+        choices=["first", "poses"],
+        default="first",
+        help="without anchors: first = the first marker seen is the origin; poses = keep the poses' frame",
+    )
+    sur.add_argument("--force", action="store_true", help="overwrite --out")
+    sur.set_defaults(func=_survey)
+
+    chk = sub.add_parser("check", help="compare a marker database with what a run saw (exit 0 if all ok)")
+    chk.add_argument("database", metavar="DB", help="marker database YAML (in the frame of the run's poses)")
+    _run_arguments(chk)
+    chk.add_argument("--sigma-xyz", type=float, default=0.02, help="database accuracy per axis [m] (default 0.02)")
+    chk.add_argument("--sigma-yaw", type=float, default=1.0, help="database yaw accuracy [deg] (default 1)")
+    chk.set_defaults(func=_check)
 
 
 def _generate(args) -> int:
@@ -168,3 +195,134 @@ def _describe(entry) -> str:
         bx, by, byaw = entry["base_in_map"]
         lines.append(f"  base_in_map x {bx:.3f} m  y {by:.3f} m  yaw {math.degrees(byaw):.2f} deg")
     return "\n".join(lines)
+
+
+def _run_arguments(parser) -> None:
+    parser.add_argument("run", metavar="RUN", help="simulator run directory with camera frames (tagloc simulate)")
+    parser.add_argument(
+        "--poses",
+        default="truth",
+        help="robot poses: truth (simulator), odom, or a TUM trajectory (tagloc map's trajectory.tum) [truth]",
+    )
+    parser.add_argument("--camera", help="camera_info YAML or preset (default: the run's camera)")
+    parser.add_argument(
+        "--camera-in-base",
+        type=float,
+        nargs=6,
+        metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"),
+        help="configured optical frame in base_link: metres and degrees (default 0 0 0.3 0 0 0)",
+    )
+    parser.add_argument("--db", help="marker database giving the marker sizes (default: every marker --size)")
+    parser.add_argument("--size", type=float, default=0.20, help="marker side [m] without --db (default 0.2)")
+    parser.add_argument("--no-tilt", action="store_true", help="keep the camera's roll and pitch as configured")
+    parser.add_argument(
+        "--max-accel", type=float, default=0.05, help="skip frames while the robot accelerates more [m/s²] (0.05)"
+    )
+
+
+def _degrees_pose(values) -> tuple:
+    x, y, z, r, p, w = values
+    return (x, y, z, math.radians(r), math.radians(p), math.radians(w))
+
+
+def _run_survey(args, anchors=None, origin="poses"):
+    from tagloc.experiments.survey import survey_run
+    from tagloc.markers.camera import load_camera
+    from tagloc.markers.database import load_marker_db
+    from tagloc.markers.survey import SurveyConfig
+
+    if Path(args.run).suffix in (".bag", ".mcap", ".db3"):
+        raise InputError(f"{args.run}: bags and MCAP are not read yet (issue 13 waits for the recordings reader)")
+    if not (args.size > 0 and math.isfinite(args.size)):
+        raise ConfigError(f"--size {args.size}: must be > 0")
+    if not args.max_accel > 0:
+        raise ConfigError(f"--max-accel {args.max_accel}: must be > 0")
+    return survey_run(
+        args.run,
+        poses=args.poses,
+        camera_in_base=None if args.camera_in_base is None else _degrees_pose(args.camera_in_base),
+        camera=load_camera(args.camera) if args.camera else None,
+        sizes=load_marker_db(args.db) if args.db else args.size,
+        anchors=anchors,
+        origin=origin,
+        config=SurveyConfig(calibrate_tilt=not args.no_tilt),
+        max_accel=args.max_accel,
+    )
+
+
+def parse_anchor(text: str, size: float = 0.20):
+    """``ID=X,Y,Z,ROLL,PITCH,YAW`` (metres, degrees) as a Marker."""
+    from tagloc.markers.database import Marker
+
+    try:
+        key, values = text.split("=", 1)
+        numbers = [float(v) for v in values.split(",")]
+        if len(numbers) != 6:
+            raise ValueError
+        return Marker(int(key), *_degrees_pose(numbers), size=size)
+    except ValueError:
+        raise ConfigError(f"--anchor {text!r}: expected ID=X,Y,Z,ROLL,PITCH,YAW (metres, degrees)") from None
+
+
+def _survey(args) -> int:
+    import numpy as np
+
+    from tagloc.experiments.survey import write_survey
+    from tagloc.markers.database import load_marker_db
+
+    out = Path(args.out)
+    if out.suffix.lower() not in (".yaml", ".yml", ".txt"):
+        raise ConfigError(f"--out {out}: expected a .yaml (marker database) or .txt (fiducial_slam map)")
+    if out.exists() and not args.force:
+        raise InputError(f"{out} exists (use --force to overwrite)")
+    anchors = {m.id: m for m in load_marker_db(args.anchors)} if args.anchors else {}
+    for text in args.anchor:
+        m = parse_anchor(text, args.size)
+        anchors[m.id] = m
+    result = _run_survey(args, anchors, args.origin)
+    write_survey(result, out, map_txt=out.suffix.lower() == ".txt")
+    r = result.result
+    roll, pitch = np.degrees(r.camera_in_base[3:5])
+    print(
+        f"{args.run}: {r.sightings} sightings of {len(r.markers)} markers in {result.frames} frames, "
+        f"RMS {r.rms_px:.3f} px"
+    )
+    if not args.no_tilt:
+        sr, sp = np.degrees(np.sqrt(np.diag(r.tilt_cov)))
+        print(f"camera tilt: roll {roll:.3f} ± {sr:.3f} deg, pitch {pitch:.3f} ± {sp:.3f} deg")
+    for s in r.markers:
+        m = s.marker
+        std = 1000.0 * math.sqrt(s.cov[0, 0] + s.cov[1, 1])
+        tag = "  anchor" if s.anchor else ""
+        print(
+            f"  id {m.id:4d}  x {m.x:8.3f}  y {m.y:8.3f}  z {m.z:6.3f} m  yaw {math.degrees(m.yaw):7.2f} deg  "
+            f"±{std:.1f} mm  {s.sightings} sightings{tag}"
+        )
+    for mid, n in sorted(r.left_out.items()):
+        print(f"  id {mid:4d}  left out: {n} sighting(s)")
+    print(f"wrote {out}")
+    return 0
+
+
+def _check(args) -> int:
+    from tagloc.experiments.survey import check_database
+    from tagloc.markers.database import load_marker_db
+
+    db = load_marker_db(args.database)
+    args.db = args.db or args.database  # the checked database gives the marker sizes
+    result = _run_survey(args)
+    rows = check_database(db, result.result, args.sigma_xyz, math.radians(args.sigma_yaw))
+    print(f"{args.database} against {args.run} ({result.result.sightings} sightings, poses {args.poses}):")
+    for row in rows:
+        if row["offset"] is None:
+            print(f"  id {row['id']:4d}  unseen")
+            continue
+        dx, dy, dz, _, _, dyaw = row["offset"]
+        print(
+            f"  id {row['id']:4d}  offset x {dx:+.3f} y {dy:+.3f} z {dz:+.3f} m  yaw {math.degrees(dyaw):+6.2f} deg"
+            f"  d2 {row['d2']:8.1f}  {row['verdict']}"
+        )
+    bad = [r for r in rows if r["verdict"] != "ok"]
+    listed = f"; not ok: {', '.join(str(r['id']) for r in bad)}" if bad else ""
+    print(f"{len(rows) - len(bad)} of {len(rows)} ok{listed}")
+    return 0 if not bad else 1

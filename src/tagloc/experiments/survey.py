@@ -112,7 +112,7 @@ def survey_run(
     sizes: MarkerDatabase | float = 0.20,
     anchors: dict | None = None,
     origin: str = "first",
-    config: SurveyConfig = SurveyConfig(),
+    config: SurveyConfig | None = None,
     max_accel: float = 0.05,
 ) -> RunSurvey:
     """Survey the markers of the simulator run at ``path``.
@@ -153,7 +153,7 @@ def survey_run(
         sightings = [s for s in sightings if s.marker_id in size_of]
     else:
         size_of = {s.marker_id: float(sizes) for s in sightings}
-    result = survey(camera, cam6, base, sightings, size_of, dictionary, config, anchors, origin)
+    result = survey(camera, cam6, base, sightings, size_of, dictionary, config or SurveyConfig(), anchors, origin)
     return RunSurvey(result, camera, poses, len(sightings), len(base))
 
 
