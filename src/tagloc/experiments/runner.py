@@ -51,7 +51,8 @@ class RunSpec:
     """One run: scenario, route (1–3), seed, driving mode, map, and an optional route cut.
 
     ``waypoints`` keeps only the first K nodes of the route (a short segment for tests).
-    ``map_path`` None means the ground-truth map rasterised from the world.
+    ``map_path`` None means the ground-truth map rasterised from the world. ``markers_path`` is
+    a marker database file the Localizer uses instead of the world's true markers (a survey).
     """
 
     scenario: Scenario
@@ -60,6 +61,7 @@ class RunSpec:
     drive: str = "estimate"
     map_path: str | None = None
     waypoints: int | None = None
+    markers_path: str | None = None
 
     def __post_init__(self):
         if self.drive not in ("estimate", "truth"):
@@ -132,10 +134,10 @@ def _camera_config(scenario: Scenario):
     return CeilingCameraConfig()
 
 
-def _localizer_database(world, scenario: Scenario):
-    from tagloc.markers.database import MarkerDatabase
+def _localizer_database(world, scenario: Scenario, markers_path: str | None = None):
+    from tagloc.markers.database import MarkerDatabase, load_marker_db
 
-    db = world.marker_database()
+    db = world.marker_database() if markers_path is None else load_marker_db(markers_path)
     if scenario.misplaced_marker is None:
         return db
     moved = []
@@ -227,7 +229,7 @@ class _Run:
         self.rng_camera = rng_camera
         laser = LaserSpec(lidar_cfg.angles, lidar_cfg.range_min, lidar_cfg.range_max, tuple(lidar_cfg.laser_in_base))
         self.loc = loc = Localizer(localizer_config(scn, cam_cfg.dictionary), grid, laser,
-                                   markers=_localizer_database(world, scn), camera=self.camera.camera,
+                                   markers=_localizer_database(world, scn, spec.markers_path), camera=self.camera.camera,
                                    camera_in_base=cam_cfg.camera_in_base, rng=rng_filter)
         start = start_pose(world, nodes)
         if scn.init == "tracking":
