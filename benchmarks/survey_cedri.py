@@ -40,7 +40,9 @@ def survey_table(run: Path, name: str, poses: str, out: Path, anchors=None) -> d
     meta = json.loads((run / "meta.json").read_text())
     true_tilt = np.degrees(meta["camera"]["camera_in_base"][3:5])
     fitted = np.degrees(rs.result.camera_in_base[3:5])
-    print(f"\n== {name}: poses {poses}, anchors {anchors or 'none (first marker seen is the origin)'}  ({rs.result.sightings} sightings, RMS {rs.result.rms_px:.3f} px, {wall:.0f} s)")
+    frame = anchors or "none (first marker seen is the origin)"
+    print(f"\n== {name}: poses {poses}, anchors {frame}")
+    print(f"{rs.result.sightings} sightings, RMS {rs.result.rms_px:.3f} px, {wall:.0f} s")
     print(f"camera tilt roll/pitch: fitted {fitted[0]:.3f} / {fitted[1]:.3f} deg, "
           f"true {true_tilt[0]:.3f} / {true_tilt[1]:.3f} deg")
     print("| id | sightings | xy error [mm] | z error [mm] | yaw error [deg] | 1-sigma xy [mm] |")
