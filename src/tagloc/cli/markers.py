@@ -202,7 +202,7 @@ def _run_arguments(parser) -> None:
     parser.add_argument(
         "--poses",
         default="truth",
-        help="robot poses: truth (simulator), odom, or a TUM trajectory (tagloc map's trajectory.tum) [truth]",
+        help="robot poses: truth (simulator) or a TUM trajectory (tagloc map's trajectory.tum) [truth]",
     )
     parser.add_argument("--camera", help="camera_info YAML or preset (default: the run's camera)")
     parser.add_argument(

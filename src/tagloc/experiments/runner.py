@@ -229,7 +229,8 @@ class _Run:
         self.rng_camera = rng_camera
         laser = LaserSpec(lidar_cfg.angles, lidar_cfg.range_min, lidar_cfg.range_max, tuple(lidar_cfg.laser_in_base))
         self.loc = loc = Localizer(localizer_config(scn, cam_cfg.dictionary), grid, laser,
-                                   markers=_localizer_database(world, scn, spec.markers_path), camera=self.camera.camera,
+                                   markers=_localizer_database(world, scn, spec.markers_path),
+                                   camera=self.camera.camera,
                                    camera_in_base=cam_cfg.camera_in_base, rng=rng_filter)
         start = start_pose(world, nodes)
         if scn.init == "tracking":

@@ -1,9 +1,10 @@
 """Survey and check the markers of a simulator run (``tagloc markers survey|check``).
 
 A run directory (``tagloc simulate --camera ...``) gives the camera frames and, per frame, the
-robot pose: the simulator's ground truth (``truth``), wheel odometry (``odom``), or a TUM
-trajectory (the run's SLAM trajectory from ``tagloc map``, or a Localizer's), interpolated at the
-frame stamps. Markers are detected in every frame and surveyed by
+robot pose: the simulator's ground truth (``truth``) or a TUM trajectory (the run's SLAM
+trajectory from ``tagloc map``, or a Localizer's), interpolated at the frame stamps. Wheel
+odometry alone drifts too far over a drive to survey with. Markers are detected in every frame and
+surveyed by
 :func:`tagloc.markers.survey.survey`. :func:`truth_errors` scores a survey against the markers
 the simulator placed, and :func:`check_database` compares a database with a survey.
 """
@@ -21,8 +22,6 @@ from tagloc.geometry import rotation_angle, wrap_angle
 from tagloc.markers.database import Marker, MarkerDatabase
 from tagloc.markers.survey import POSE_KEYS, Sighting, SurveyConfig, SurveyResult, survey
 
-#: ``--poses`` names besides a TUM file.
-POSE_SOURCES = ("truth", "odom")
 #: Verdict thresholds of :func:`check_database` on the squared Mahalanobis distance over
 #: (x, y, z, yaw): chi-square with 4 degrees of freedom at 99 % (suspect) and 99.9 % (wrong).
 SUSPECT_D2 = 13.277
@@ -33,15 +32,13 @@ _CHECKED = (0, 1, 2, 5)
 def frame_poses(run, poses: str) -> np.ndarray:
     """Robot pose (F, 3) ``[x, y, yaw]`` of each camera frame of ``run`` (a RunLog).
 
-    ``poses`` is ``truth``, ``odom`` or a TUM file; a TUM trajectory is interpolated linearly
-    (yaw unwrapped) and must cover every frame stamp.
+    ``poses`` is ``truth`` or a TUM file; a TUM trajectory is interpolated linearly (yaw
+    unwrapped) and must cover every frame stamp.
     """
     if run.camera is None:
         raise InputError(f"{run.path}: the run has no camera frames (simulate it with --camera)")
     if poses == "truth":
         return np.asarray(run.camera["base_in_map"], float)
-    if poses == "odom":
-        return np.asarray(run.camera["base_in_odom"], float)
     from tagloc.io.tum import read_tum
 
     times, traj = read_tum(poses)
@@ -122,7 +119,7 @@ def survey_run(
     path : path
         Run directory with camera frames.
     poses : str
-        ``truth``, ``odom`` or a TUM trajectory file (see :func:`frame_poses`).
+        ``truth`` or a TUM trajectory file (see :func:`frame_poses`).
     camera_in_base : (6,), optional
         Configured optical frame in base_link [m, rad]; default
         :data:`tagloc.markers.camera.DEFAULT_CAMERA_IN_BASE` (not the run's true mount: the

@@ -68,17 +68,22 @@ class SurveyConfig:
         Markers seen in fewer frames are left out of the result.
     edge_margin : float
         Sightings with a corner closer than this to the image border [px] are not used.
+    max_tilt_std : float
+        The fitted tilt must be known better than this [rad] (standard deviation), else the drive
+        cannot tell it (an InputError says so).
     """
 
     calibrate_tilt: bool = True
     huber_px: float = 1.0
     min_sightings: int = 3
     edge_margin: float = 4.0
+    max_tilt_std: float = math.radians(0.05)
 
     def __post_init__(self):
         check_range("huber_px", self.huber_px, 1e-6)
         check_range("min_sightings", self.min_sightings, 1)
         check_range("edge_margin", self.edge_margin, 0.0)
+        check_range("max_tilt_std", self.max_tilt_std, 0.0)
 
 
 @dataclass(frozen=True)
@@ -240,7 +245,7 @@ def _levenberg_marquardt(problem, x, k, iterations=100):
                 dx = -np.linalg.solve(h + lam * damp, g)
             except np.linalg.LinAlgError:
                 dx = None
-            if dx is not None:
+            if dx is not None and np.all(np.isfinite(dx)):
                 r_new = problem.residuals(x + dx)
                 cost_new = _huber_cost(r_new, k)
                 if cost_new <= cost:
@@ -279,7 +284,7 @@ def initial_marker_pose(camera, camera_in_base, base_in_map, corners, size) -> n
         m_in_map = cam_in_map @ m_in_cam
         if best is None or m_in_map[2, 2] < best[2, 2]:
             best = m_in_map
-    if best[2, 2] > 0:
+    if not np.all(np.isfinite(best)) or best[2, 2] > 0:
         return None
     rpy = rpy_from_matrix(best[:3, :3] @ _FACE_DOWN)
     return np.concatenate([best[:3, 3], rpy])
@@ -418,6 +423,15 @@ def survey(
     raw = problem.project(x) - problem.pixels
     rms = float(np.sqrt(np.nanmean(np.sum(raw**2, axis=-1))))
 
+    if not np.all(np.isfinite(cov)) or not np.all(np.isfinite(x)):
+        raise InputError("the survey did not converge (are the robot poses in the frame of the drive?)")
+    if config.calibrate_tilt:
+        tilt_std = np.sqrt(np.diag(cov)[6 * problem.n_markers :])
+        if np.any(tilt_std > config.max_tilt_std):
+            raise InputError(
+                f"the camera tilt is not observable from this drive (std {np.degrees(tilt_std.max()):.2f} deg): "
+                "markers must be seen from several headings (drive there and back), or keep the tilt fixed (--no-tilt)"
+            )
     params = {mid: x[6 * j : 6 * j + 6] for j, mid in enumerate(problem.ids)}
     frame = _planar_frame(params, order, anchors, origin)
     out = []

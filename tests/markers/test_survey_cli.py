@@ -1,0 +1,71 @@
+"""``tagloc markers survey|check`` on a short simulated drive (markers 0, 1 and 3 in view)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+
+from tagloc.cli import main
+from tagloc.markers.database import MarkerDatabase, load_fiducial_map, load_marker_db, save_marker_db
+from tagloc.sim.camera import CeilingCameraConfig
+from tagloc.sim.log import simulate
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("survey") / "run"
+    simulate(out, route="0:3", lidar=None, camera=CeilingCameraConfig())
+    return out
+
+
+def test_survey_writes_a_database_close_to_the_truth(run, tmp_path, capsys):
+    out = tmp_path / "markers.yaml"
+    # One way only: the tilt cannot be told from the markers' positions, and the survey says so.
+    assert main(["markers", "survey", str(run), "--out", str(out)]) == 1
+    assert "not observable" in capsys.readouterr().err
+    assert main(["markers", "survey", str(run), "--out", str(out), "--no-tilt"]) == 0
+    assert "3 markers" in capsys.readouterr().out
+    db, truth = load_marker_db(out), load_marker_db("cedri")
+    assert db.ids == (0, 1, 3)
+    for m in db:
+        assert math.hypot(m.x - truth[m.id].x, m.y - truth[m.id].y) < 0.002
+        assert abs(m.z - truth[m.id].z) < 0.005
+    txt = tmp_path / "map.txt"
+    anchor = "1=3.0,0.0,2.5,0,0,90"
+    assert main(["markers", "survey", str(run), "--out", str(txt), "--no-tilt", "--anchor", anchor]) == 0
+    turned, _, counts = load_fiducial_map(txt)
+    # Marker 1 anchored with yaw 90°: marker 3 is 3 m from it along map +y.
+    assert turned[1].x == pytest.approx(3.0) and math.degrees(turned[1].yaw) == pytest.approx(90.0)
+    assert turned[3].x == pytest.approx(3.0, abs=0.003) and turned[3].y == pytest.approx(3.0, abs=0.003)
+    assert counts[1] >= 3
+    assert main(["markers", "survey", str(run), "--out", str(txt), "--no-tilt"]) == 1
+    assert "exists" in capsys.readouterr().err
+
+
+def test_check_exit_code(run, tmp_path, capsys):
+    truth = load_marker_db("cedri")
+    seen = MarkerDatabase([truth[i] for i in (0, 1, 3)], "seen")
+    good, bad = tmp_path / "good.yaml", tmp_path / "bad.yaml"
+    save_marker_db(seen, good)
+    save_marker_db(MarkerDatabase([truth[0], dataclasses.replace(truth[1], x=3.3), truth[3]]), bad)
+    assert main(["markers", "check", str(good), str(run), "--no-tilt"]) == 0
+    assert "3 of 3 ok" in capsys.readouterr().out
+    assert main(["markers", "check", str(bad), str(run), "--no-tilt"]) == 1
+    text = capsys.readouterr().out
+    assert "not ok: 1" in text and text.count("wrong") == 1
+    # Markers of the database that the drive never saw are not ok either.
+    assert main(["markers", "check", "cedri", str(run), "--no-tilt"]) == 1
+    assert "unseen" in capsys.readouterr().out
+
+
+def test_bad_input(run, tmp_path, capsys):
+    out = str(tmp_path / "m.yaml")
+    assert main(["markers", "survey", "drive.bag", "--out", out]) == 1
+    assert "not read yet" in capsys.readouterr().err
+    assert main(["markers", "survey", str(run), "--out", out, "--anchor", "1=3,0"]) == 1
+    assert "ID=X,Y,Z,ROLL,PITCH,YAW" in capsys.readouterr().err
+    assert main(["markers", "survey", str(run), "--out", str(tmp_path / "m.json")]) == 1
+    assert main(["markers", "survey", str(run), "--out", out, "--poses", str(tmp_path / "none.tum")]) == 1
+    assert "cannot read" in capsys.readouterr().err
