@@ -55,6 +55,17 @@ def test_planar_solver_fuses_several_markers():
     assert np.linalg.norm(joint.base_in_map[:2] - base[:2]) <= np.linalg.norm(single.base_in_map[:2] - base[:2])
 
 
+def test_planar_solver_starts_on_a_slightly_tilted_marker():
+    """A surveyed ceiling marker is rarely exactly level: 0.2° roll and pitch (corners 0.5 mm apart
+    in height) still give the exact pose; a wall marker (90°) has no closed-form start."""
+    base = np.array([3.2, -0.3, 0.7])
+    tilted = Marker(4, 3.0, 0.0, 2.5, roll=math.radians(0.2), pitch=math.radians(-0.2))
+    sol = solve_planar(CAM, CAMERA_IN_BASE, tilted.corners_in_map(), _project(tilted, base))
+    assert sol.base_in_map == pytest.approx(base, abs=1e-9)
+    wall = Marker(5, 3.0, 0.0, 2.5, pitch=math.radians(90.0))
+    assert solve_planar(CAM, CAMERA_IN_BASE, wall.corners_in_map(), np.zeros((4, 2))) is None
+
+
 def test_ippe_rejects_nan_corners():
     with pytest.raises(InputError, match="finite"):
         solve_ippe(CAM, np.full((4, 2), np.nan), 0.2)

@@ -78,6 +78,11 @@ def solve_ippe(camera: CameraModel, corners, size: float) -> MarkerPose:
     return MarkerPose(sols[best], errs[best], sols[other], errs[other])
 
 
+#: Largest height spread of a marker's corners, relative to its side, for the closed-form start of
+#: :func:`solve_planar` (0.25 · side: a tilt of about 10°).
+_MAX_HEIGHT_SPREAD = 0.25
+
+
 def _plane_points_in_base(camera, camera_in_base, pixels, plane_z):
     """Intersect the rays of ``pixels`` (N, 2) with the horizontal plane ``z = plane_z`` of base_link.
 
@@ -161,7 +166,9 @@ def solve_planar(camera: CameraModel, camera_in_base, corners_in_map, pixels, in
         Their detected image positions [px].
     initial : ndarray (3,), optional
         Start pose; by default the closed form: rays of the corners of the first marker are cut
-        with the plane of that marker (which must be horizontal) and aligned rigidly in 2-D.
+        with the horizontal plane at its mean height and aligned rigidly in 2-D. The marker must
+        be near horizontal (within about 10°, as a ceiling marker whose survey found a slight
+        tilt); Gauss-Newton then fits its exact corners.
 
     Returns
     -------
@@ -173,9 +180,10 @@ def solve_planar(camera: CameraModel, camera_in_base, corners_in_map, pixels, in
     camera_in_base = np.asarray(camera_in_base, float)
     if initial is None:
         first = corners_in_map[:4]
-        if np.ptp(first[:, 2]) > 1e-6:
+        side = np.linalg.norm(first[1] - first[0])
+        if np.ptp(first[:, 2]) > _MAX_HEIGHT_SPREAD * side:
             return None
-        in_base = _plane_points_in_base(camera, camera_in_base, pixels[:4], first[0, 2])
+        in_base = _plane_points_in_base(camera, camera_in_base, pixels[:4], first[:, 2].mean())
         if in_base is None:
             return None
         pose = _align_2d(in_base, first[:, :2])
