@@ -11,7 +11,7 @@ those markers' true poses (Table 4.1, as if measured by hand) as anchors. For ea
 marker the position and yaw error against the markers the simulator placed, and the fitted camera
 tilt against the run's true one. Then it runs scenario S2+ on each route with the true database
 and with each surveyed database named in ``--localize``, and compares the mean errors. Writes
-``survey_<name>.yaml`` and ``results.json`` into ``--out``.
+``survey_<name>.yaml``, ``survey_cedri.png`` (the docs figure) and ``results.json`` into ``--out``.
 """
 
 from __future__ import annotations
@@ -24,9 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
+from tagloc.experiments.plots import draw_survey
 from tagloc.experiments.runner import RunSpec, run_one
 from tagloc.experiments.scenarios import SCENARIOS
 from tagloc.experiments.survey import run_truth, survey_run, truth_errors, write_survey
+from tagloc.sim.world import load_world
 
 
 def survey_table(run: Path, name: str, poses: str, out: Path, anchors=None) -> dict:
@@ -53,7 +55,7 @@ def survey_table(run: Path, name: str, poses: str, out: Path, anchors=None) -> d
     worst_xy = max(r["xy"] for r in rows)
     worst_yaw = max(abs(r["yaw"]) for r in rows)
     print(f"worst: {1000 * worst_xy:.1f} mm, {math.degrees(worst_yaw):.3f} deg")
-    return {
+    return rs.result, {
         "name": name,
         "poses": str(poses),
         "anchors": list(anchors or ()),
@@ -70,10 +72,11 @@ def survey_table(run: Path, name: str, poses: str, out: Path, anchors=None) -> d
 
 
 def localization(databases: dict, routes, seed: int) -> dict:
+    """S2+ on each route with each database (name -> file; None: the world's true markers)."""
     s2 = SCENARIOS["S2+"]
     out = {}
     for route in routes:
-        for label, markers in (("true", None), *databases.items()):
+        for label, markers in databases.items():
             record, _ = run_one(RunSpec(s2, route, seed, markers_path=markers))
             out[f"r{route}_{label}"] = {k: record[k] for k in ("err_mean_m", "err_max_m", "goal_reached")}
             print(f"S2+ route {route} {label:8s}: mean {record['err_mean_m']:.4f} m, "
@@ -92,13 +95,15 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
-    surveys = [survey_table(args.run, "truth", "truth", args.out)]
+    done = [survey_table(args.run, "truth", "truth", args.out)]
     if args.slam:
-        surveys.append(survey_table(args.run, "slam", args.slam, args.out))
+        done.append(survey_table(args.run, "slam", args.slam, args.out))
         if args.anchors:
-            surveys.append(survey_table(args.run, "slam_anchored", args.slam, args.out, args.anchors))
+            done.append(survey_table(args.run, "slam_anchored", args.slam, args.out, args.anchors))
+    surveys = [d for _, d in done]
+    draw_survey(load_world("cedri"), {d["name"]: r for r, d in done}, args.out / "survey_cedri.png")
     results = {"run": str(args.run), "surveys": surveys}
-    databases = {s["name"]: s["database"] for s in surveys if s["name"] in args.localize}
+    databases = {"true": None, **{s["name"]: s["database"] for s in surveys if s["name"] in args.localize}}
     if args.routes:
         results["localization"] = localization(databases, args.routes, args.seed)
     (args.out / "results.json").write_text(json.dumps(results, indent=1, default=float) + "\n")

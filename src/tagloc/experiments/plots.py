@@ -227,3 +227,34 @@ def draw_error_curves(curves: list[tuple[str, object, object]], title: str, out:
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=dpi)
     plt.close(fig)
+
+
+def draw_survey(world, surveys: dict, out: Path, scale: float = 100.0, dpi: int = 110) -> None:
+    """Surveyed markers on the floor plan: each survey's error (surveyed − true position) as an
+    arrow and its 3-sigma position ellipse, both magnified ``scale`` times, from the true marker.
+
+    ``surveys`` maps a label to a :class:`~tagloc.markers.survey.SurveyResult`.
+    """
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from matplotlib.patches import Ellipse
+
+    fig, ax = _figure_for_world(world)
+    draw_floor_plan(ax, world)
+    truth = world.marker_database()
+    for (label, result), color in zip(surveys.items(), ("tab:blue", "tab:red", "tab:purple"), strict=False):
+        for k, s in enumerate(result.markers):
+            t = truth[s.marker.id]
+            d = scale * np.array([s.marker.x - t.x, s.marker.y - t.y])
+            ax.annotate("", xy=(t.x + d[0], t.y + d[1]), xytext=(t.x, t.y),
+                        arrowprops=dict(arrowstyle="->", color=color, lw=1.2))
+            vals, vecs = np.linalg.eigh(s.cov[:2, :2])
+            angle = np.degrees(np.arctan2(vecs[1, 1], vecs[0, 1]))
+            w, h = 2.0 * 3.0 * scale * np.sqrt(np.maximum(vals[::-1], 0.0))
+            ax.add_patch(Ellipse((t.x + d[0], t.y + d[1]), w, h, angle=angle, fill=False, color=color, lw=0.8,
+                                 label=label if k == 0 else None))
+    ax.legend(loc="lower left", fontsize=8)
+    ax.set_title(f"Marker survey: error and 3-sigma ellipse, magnified {scale:g}x")
+    fig.tight_layout()
+    fig.savefig(out, dpi=dpi)
+    plt.close(fig)
