@@ -11,7 +11,7 @@ import pytest
 from tagloc.errors import InputError
 from tagloc.geometry import compose, wrap_angle
 from tagloc.markers.database import MarkerDatabase, load_fiducial_map, load_marker_db, save_fiducial_map
-from tagloc.markers.survey import Sighting, SurveyConfig, survey
+from tagloc.markers.survey import Sighting, SurveyConfig, estimate_tilt, survey
 from tagloc.sim.camera import CeilingCamera, CeilingCameraConfig
 
 CONFIGURED = (0.0, 0.0, 0.30, 0.0, 0.0, 0.0)
@@ -155,3 +155,23 @@ def test_fiducial_map_round_trip(tmp_path):
 
     with pytest.raises(FormatError, match=r"map.txt:1: expected"):
         load_fiducial_map(path)
+
+
+def test_estimate_tilt_with_known_markers_and_noisy_poses():
+    """The online case: the database is known and the poses come from a localizer (a few mm, 0.1°
+    off at random); the 1° pitch is still found within the issue's 0.1°."""
+    db = _markers()
+    camera, poses, sightings = _drive(db, (0.0, 0.0, 0.30, 0.0, math.radians(1.0), 0.0), np.random.default_rng(3))
+    rng = np.random.default_rng(4)
+    noisy = poses + rng.normal(0.0, 1.0, poses.shape) * [0.005, 0.005, math.radians(0.1)]
+    cam, cov, rms = estimate_tilt(camera, CONFIGURED, noisy, sightings, db)
+    assert abs(math.degrees(cam[3])) < 0.1 and abs(math.degrees(cam[4]) - 1.0) < 0.1
+    assert np.all(cam[[0, 1, 2, 5]] == np.array(CONFIGURED)[[0, 1, 2, 5]])
+    assert rms > 1.0  # the pose noise shows in the residuals
+    exact, _, exact_rms = estimate_tilt(camera, CONFIGURED, poses, sightings, db)
+    assert abs(math.degrees(exact[4]) - 1.0) < 0.005 and exact_rms < 0.4
+    # With the markers known, one heading is enough: the shift of a known marker is the tilt.
+    one_way, _, _ = estimate_tilt(camera, CONFIGURED, poses, [s for s in sightings if s.frame < len(poses) // 2], db)
+    assert abs(math.degrees(one_way[4]) - 1.0) < 0.005
+    with pytest.raises(InputError, match="no sighting of a known marker"):
+        estimate_tilt(camera, CONFIGURED, poses, sightings, MarkerDatabase([], "empty"))

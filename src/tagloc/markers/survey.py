@@ -24,6 +24,10 @@ residual variance per degree of freedom, so that scatter from pose errors and bo
 too. It is relative to the robot poses, which are held fixed: the uncertainty of the trajectory
 and of the frame's origin is not in it.
 
+With a known database, :func:`estimate_tilt` fits the tilt alone; then any heading will do, as the
+markers' known poses tell the shift from the robot's position (poses from a localizer that does not
+use the camera, e.g. AMCL on the LiDAR).
+
 Frame: the fit is made in the frame of the robot poses. The result is then moved rigidly in the
 plane (x, y, yaw about the vertical) so that
 
@@ -225,17 +229,19 @@ def _huber_cost(r: np.ndarray, k: float) -> float:
     return float(np.sum(np.where(e <= k, e * e, 2.0 * k * e - k * k)))
 
 
-def _levenberg_marquardt(problem, x, k, iterations=100):
+def _levenberg_marquardt(problem, x, k, free=None, iterations=100):
     """Minimise the Huber cost of ``problem`` from ``x`` (IRLS with Levenberg-Marquardt damping).
 
-    Returns the solution, its Jacobian (R, P) and the IRLS weights (R,) there.
+    ``free`` (indices) are the parameters fitted, by default all. Returns the solution, the
+    Jacobian (R, F) of the free parameters and the IRLS weights (R,) there.
     """
+    free = np.arange(len(x)) if free is None else np.asarray(free)
     lam = 1e-4
     r = problem.residuals(x)
     cost = _huber_cost(r, k)
     for _ in range(iterations):
         w = _huber_weights(r, k)
-        jac = problem.jacobian(x, r)
+        jac = problem.jacobian(x, r)[:, free]
         jw = jac * w[:, None]
         h = jac.T @ jw
         g = jw.T @ r
@@ -246,20 +252,22 @@ def _levenberg_marquardt(problem, x, k, iterations=100):
             except np.linalg.LinAlgError:
                 dx = None
             if dx is not None and np.all(np.isfinite(dx)):
-                r_new = problem.residuals(x + dx)
+                step = np.zeros_like(x)
+                step[free] = dx
+                r_new = problem.residuals(x + step)
                 cost_new = _huber_cost(r_new, k)
                 if cost_new <= cost:
                     break
             lam *= 10.0
             if lam > 1e12:
                 return x, jac, w
-        x, r, done = x + dx, r_new, cost - cost_new <= 1e-12 * max(cost, 1e-12)
+        x, r, done = x + step, r_new, cost - cost_new <= 1e-12 * max(cost, 1e-12)
         cost = cost_new
         lam = max(lam / 10.0, 1e-9)
         if done or np.abs(dx).max() < 1e-10:
             break
     w = _huber_weights(r, k)
-    return x, problem.jacobian(x, r), w
+    return x, problem.jacobian(x, r)[:, free], w
 
 
 def _xyzrpy(c) -> np.ndarray:
@@ -450,3 +458,72 @@ def survey(
         cam_fit[3:5] = x[6 * problem.n_markers :]
     tilt_cov = cov[6 * problem.n_markers :, 6 * problem.n_markers :] if config.calibrate_tilt else np.zeros((2, 2))
     return SurveyResult(tuple(out), cam_fit, tilt_cov, rms, len(kept), left_out)
+
+
+def estimate_tilt(
+    camera: CameraModel,
+    camera_in_base,
+    base_in_map,
+    sightings,
+    markers: MarkerDatabase,
+    config: SurveyConfig = SurveyConfig(),
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """The camera's roll and pitch from sightings of markers whose poses are known.
+
+    The markers stay at their database poses; only the tilt is fitted, on the same pixel residuals
+    as :func:`survey`. The robot poses (for instance a localizer's estimates, independent of the
+    camera through the LiDAR) must come from several headings under the markers.
+
+    Parameters
+    ----------
+    camera : CameraModel
+    camera_in_base : array_like (6,)
+        Configured optical frame in base_link [m, rad]; its roll and pitch are the start.
+    base_in_map : array_like (F, 3)
+        Robot pose of each frame [m, m, rad].
+    sightings : iterable of Sighting
+        Sightings of markers not in ``markers`` are ignored.
+    markers : MarkerDatabase
+    config : SurveyConfig
+        ``huber_px``, ``edge_margin`` and ``max_tilt_std`` apply.
+
+    Returns
+    -------
+    camera_in_base : ndarray (6,)
+        With the fitted roll and pitch.
+    tilt_cov : ndarray (2, 2)
+        Their covariance [rad²].
+    rms_px : float
+        RMS corner residual [px].
+    """
+    base_in_map = np.asarray(base_in_map, float).reshape(-1, 3)
+    cam6 = np.asarray(camera_in_base, float).reshape(6)
+    m = config.edge_margin
+    lo, hi = np.array([m - 0.5, m - 0.5]), np.array([camera.width - 0.5 - m, camera.height - 0.5 - m])
+    kept = [
+        s
+        for s in sightings
+        if s.marker_id in markers
+        and 0 <= s.frame < len(base_in_map)
+        and np.all(np.isfinite(s.corners))
+        and np.all(s.corners >= lo)
+        and np.all(s.corners <= hi)
+    ]
+    if not kept:
+        raise InputError("no sighting of a known marker to estimate the camera tilt from")
+    sizes = {i: markers[i].size for i in {s.marker_id for s in kept}}
+    problem = _Problem(camera, cam6, base_in_map, kept, sizes, calibrate_tilt=True)
+    x0 = np.concatenate([[getattr(markers[i], k) for k in POSE_KEYS] for i in problem.ids] + [cam6[3:5]])
+    free = np.arange(6 * problem.n_markers, problem.n_params)
+    x, jac, w = _levenberg_marquardt(problem, x0, config.huber_px, free)
+    r = problem.residuals(x)
+    s2 = float(np.sum(w * r * r)) / max(len(r) - 2, 1)
+    cov = s2 * np.linalg.pinv(jac.T @ (jac * w[:, None]))
+    if np.any(np.sqrt(np.diag(cov)) > config.max_tilt_std):
+        raise InputError(
+            f"the camera tilt is not observable from these sightings (std {np.degrees(np.sqrt(cov.max())):.2f} deg)"
+        )
+    raw = problem.project(x) - problem.pixels
+    out = cam6.copy()
+    out[3:5] = x[free]
+    return out, cov, float(np.sqrt(np.nanmean(np.sum(raw**2, axis=-1))))
