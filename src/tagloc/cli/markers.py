@@ -265,8 +265,6 @@ def parse_anchor(text: str, size: float = 0.20):
 
 
 def _survey(args) -> int:
-    import numpy as np
-
     from tagloc.experiments.survey import write_survey
     from tagloc.markers.database import load_marker_db
 
@@ -282,14 +280,12 @@ def _survey(args) -> int:
     result = _run_survey(args, anchors, args.origin)
     write_survey(result, out, map_txt=out.suffix.lower() == ".txt")
     r = result.result
-    roll, pitch = np.degrees(r.camera_in_base[3:5])
     print(
         f"{args.run}: {r.sightings} sightings of {len(r.markers)} markers in {result.frames} frames, "
         f"RMS {r.rms_px:.3f} px"
     )
     if not args.no_tilt:
-        sr, sp = np.degrees(np.sqrt(np.diag(r.tilt_cov)))
-        print(f"camera tilt: roll {roll:.3f} ± {sr:.3f} deg, pitch {pitch:.3f} ± {sp:.3f} deg")
+        print(_tilt_line(r))
     for s in r.markers:
         m = s.marker
         std = 1000.0 * math.sqrt(s.cov[0, 0] + s.cov[1, 1])
@@ -304,6 +300,12 @@ def _survey(args) -> int:
     return 0
 
 
+def _tilt_line(result) -> str:
+    roll, pitch = (math.degrees(v) for v in result.camera_in_base[3:5])
+    sr, sp = (math.degrees(math.sqrt(max(v, 0.0))) for v in (result.tilt_cov[0, 0], result.tilt_cov[1, 1]))
+    return f"camera tilt: roll {roll:.3f} ± {sr:.3f} deg, pitch {pitch:.3f} ± {sp:.3f} deg"
+
+
 def _check(args) -> int:
     from tagloc.experiments.survey import check_database
     from tagloc.markers.database import load_marker_db
@@ -313,6 +315,8 @@ def _check(args) -> int:
     result = _run_survey(args)
     rows = check_database(db, result.result, args.sigma_xyz, math.radians(args.sigma_yaw))
     print(f"{args.database} against {args.run} ({result.result.sightings} sightings, poses {args.poses}):")
+    if not args.no_tilt:
+        print(_tilt_line(result.result))
     for row in rows:
         if row["offset"] is None:
             print(f"  id {row['id']:4d}  unseen")
