@@ -11,7 +11,7 @@ import pytest
 from tagloc.errors import InputError
 from tagloc.geometry import compose, wrap_angle
 from tagloc.markers.database import MarkerDatabase, load_fiducial_map, load_marker_db, save_fiducial_map
-from tagloc.markers.survey import Sighting, SurveyConfig, estimate_tilt, survey
+from tagloc.markers.survey import Sighting, SurveyConfig, chain_markers, estimate_tilt, survey
 from tagloc.sim.camera import CeilingCamera, CeilingCameraConfig
 
 CONFIGURED = (0.0, 0.0, 0.30, 0.0, 0.0, 0.0)
@@ -175,3 +175,34 @@ def test_estimate_tilt_with_known_markers_and_noisy_poses():
     assert abs(math.degrees(one_way[4]) - 1.0) < 0.005
     with pytest.raises(InputError, match="no sighting of a known marker"):
         estimate_tilt(camera, CONFIGURED, poses, sightings, MarkerDatabase([], "empty"))
+
+
+def test_chain_markers_without_poses():
+    """No robot poses: markers seen together are chained outward from one anchor (fiducial_slam's
+    way); a marker never seen with a placed one is left out."""
+    db = load_marker_db("cedri")
+    cam = CeilingCamera(CeilingCameraConfig(camera_in_base=(0, 0, 0.3, 0, math.radians(1), 0)), db)
+    rng = np.random.default_rng(0)
+    poses = [
+        (6 + dx, side * (0.6 + dy), 1.57 + dyaw)
+        for side in (1, -1)
+        for dx in np.linspace(-0.3, 0.3, 7)
+        for dy in (0.0, 0.2, 0.4)
+        for dyaw in (-0.2, 0.0, 0.2)
+    ] + [(0.0, 0.0, 0.0)]
+    sightings = [
+        Sighting(k, mid, uv + rng.normal(0.0, 0.2, uv.shape))
+        for k, p in enumerate(poses)
+        for mid, uv in cam.expected_corners(np.array(p)).items()
+    ]
+    result = chain_markers(cam.camera, sightings, {m.id: 0.2 for m in db}, db.dictionaries[0], {3: db[3]})
+    assert [s.marker.id for s in result.markers] == [2, 3, 4]
+    assert result.left_out == {0: 1}
+    for s in result.markers:
+        t = db[s.marker.id]
+        assert math.hypot(s.marker.x - t.x, s.marker.y - t.y) < 0.003
+        assert abs(s.marker.z - t.z) < 0.005
+        assert abs(math.degrees(wrap_angle(s.marker.yaw - t.yaw))) < 0.1
+    assert result[3].anchor and not result[2].anchor and result[2].sightings > 10
+    with pytest.raises(InputError, match="anchor"):
+        chain_markers(cam.camera, sightings, {m.id: 0.2 for m in db}, db.dictionaries[0], {})

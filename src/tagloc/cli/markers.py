@@ -202,7 +202,8 @@ def _run_arguments(parser) -> None:
     parser.add_argument(
         "--poses",
         default="truth",
-        help="robot poses: truth (simulator) or a TUM trajectory (tagloc map's trajectory.tum) [truth]",
+        help="robot poses: truth (simulator), a TUM trajectory (tagloc map's trajectory.tum), or none "
+        "(chain markers seen together from the anchors) [truth]",
     )
     parser.add_argument("--camera", help="camera_info YAML or preset (default: the run's camera)")
     parser.add_argument(
@@ -284,7 +285,7 @@ def _survey(args) -> int:
         f"{args.run}: {r.sightings} sightings of {len(r.markers)} markers in {result.frames} frames, "
         f"RMS {r.rms_px:.3f} px"
     )
-    if not args.no_tilt:
+    if not args.no_tilt and args.poses != "none":
         print(_tilt_line(r))
     for s in r.markers:
         m = s.marker

@@ -20,7 +20,7 @@ import numpy as np
 from tagloc.errors import InputError
 from tagloc.geometry import rotation_angle, wrap_angle
 from tagloc.markers.database import Marker, MarkerDatabase
-from tagloc.markers.survey import POSE_KEYS, Sighting, SurveyConfig, SurveyResult, survey
+from tagloc.markers.survey import POSE_KEYS, Sighting, SurveyConfig, SurveyResult, chain_markers, survey
 
 #: Verdict thresholds of :func:`check_database` on the squared Mahalanobis distance over
 #: (x, y, z, yaw): chi-square with 4 degrees of freedom at 99 % (suspect) and 99.9 % (wrong).
@@ -119,7 +119,8 @@ def survey_run(
     path : path
         Run directory with camera frames.
     poses : str
-        ``truth`` or a TUM trajectory file (see :func:`frame_poses`).
+        ``truth`` or a TUM trajectory file (see :func:`frame_poses`); ``none``: no robot poses,
+        the markers are chained from the anchors (:func:`tagloc.markers.survey.chain_markers`).
     camera_in_base : (6,), optional
         Configured optical frame in base_link [m, rad]; default
         :data:`tagloc.markers.camera.DEFAULT_CAMERA_IN_BASE` (not the run's true mount: the
@@ -143,15 +144,18 @@ def survey_run(
     camera = camera or load_camera(run.meta["camera"]["camera"])
     cam6 = np.asarray(DEFAULT_CAMERA_IN_BASE if camera_in_base is None else camera_in_base, float)
     dictionary = run.meta.get("marker_dictionary") or run.meta["camera"]["dictionary"]
-    base = frame_poses(run, poses)
+    base = None if poses == "none" else frame_poses(run, poses)
     sightings = run_sightings(run, camera, dictionary, max_accel)
     if isinstance(sizes, MarkerDatabase):
         size_of = {m.id: m.size for m in sizes}
         sightings = [s for s in sightings if s.marker_id in size_of]
     else:
         size_of = {s.marker_id: float(sizes) for s in sightings}
-    result = survey(camera, cam6, base, sightings, size_of, dictionary, config or SurveyConfig(), anchors, origin)
-    return RunSurvey(result, camera, poses, len(sightings), len(base))
+    if base is None:
+        result = chain_markers(camera, sightings, size_of, dictionary, anchors or {})
+    else:
+        result = survey(camera, cam6, base, sightings, size_of, dictionary, config or SurveyConfig(), anchors, origin)
+    return RunSurvey(result, camera, poses, len(sightings), len(run.camera["stamp"]))
 
 
 def run_truth(path) -> MarkerDatabase:

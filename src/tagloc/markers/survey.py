@@ -527,3 +527,82 @@ def estimate_tilt(
     out = cam6.copy()
     out[3:5] = x[free]
     return out, cov, float(np.sqrt(np.nanmean(np.sum(raw**2, axis=-1))))
+
+
+def _mean_transform(ts) -> np.ndarray:
+    """Mean (4, 4) of rigid transforms (K, 4, 4): mean translation, rotation projected back onto SO(3)."""
+    ts = np.asarray(ts, float)
+    u, _, vt = np.linalg.svd(ts[:, :3, :3].mean(axis=0))
+    r = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
+    out = np.eye(4)
+    out[:3, :3] = r
+    out[:3, 3] = ts[:, :3, 3].mean(axis=0)
+    return out
+
+
+def _pose_params(t) -> np.ndarray:
+    """Database parameters ``x, y, z, roll, pitch, yaw`` (6,) of a marker frame (4, 4) in map."""
+    return np.concatenate([t[:3, 3], rpy_from_matrix(t[:3, :3] @ _FACE_DOWN)])
+
+
+def chain_markers(camera: CameraModel, sightings, sizes: dict, dictionary: str, anchors: dict) -> SurveyResult:
+    """Markers from detections alone, without robot poses: chained outward from the anchors.
+
+    Every frame that sees two markers gives the pose of one in the other (IPPE, the solution with
+    the lower reprojection error). Starting from the anchors, a marker seen together with a placed
+    one is placed by the mean of those relative poses, breadth first, as Ubiquity's fiducial_slam
+    grows its map. Markers never seen together with a placed one are left out. The covariance is
+    the scatter of the per-frame estimates over their number, plus the covariance of the marker
+    it was placed from. The camera mount plays no part: ``camera_in_base`` and ``tilt_cov`` of the
+    result are NaN.
+    """
+    from collections import defaultdict
+
+    if not anchors:
+        raise InputError("chaining markers without robot poses needs at least one anchor")
+    in_camera: dict = defaultdict(dict)
+    errors = []
+    for s in sightings:
+        if s.marker_id not in sizes:
+            raise InputError(f"marker {s.marker_id}: no size known (give a database or --size)")
+        try:
+            pose = solve_ippe(camera, s.corners, sizes[s.marker_id])
+        except InputError:
+            continue
+        if np.all(np.isfinite(pose.marker_in_camera)):
+            in_camera[s.frame][s.marker_id] = pose.marker_in_camera
+            errors.append(pose.error)
+    links: dict = defaultdict(list)
+    counts: dict = defaultdict(int)
+    for seen in in_camera.values():
+        for a, ta in seen.items():
+            counts[a] += 1
+            for b, tb in seen.items():
+                if a != b:
+                    links[(a, b)].append(invert(ta) @ tb)
+    placed = {i: (m.marker_in_map(), np.zeros((6, 6))) for i, m in anchors.items()}
+    frontier = list(placed)
+    while frontier:
+        a = frontier.pop(0)
+        ta, cov_a = placed[a]
+        for (p, b), rel in sorted(links.items()):
+            if p != a or b in placed:
+                continue
+            ests = np.array([_pose_params(ta @ r) for r in rel])
+            mean = _pose_params(ta @ _mean_transform(rel))
+            d = ests - mean
+            d[:, 3:] = wrap_angle(d[:, 3:])
+            scatter = d.T @ d / max(len(d) - 1, 1) / len(d) if len(d) > 1 else np.diag([1e-4] * 3 + [1e-3] * 3)
+            placed[b] = (ta @ _mean_transform(rel), scatter + cov_a)
+            frontier.append(b)
+    out = []
+    for i in sorted(placed):
+        if i not in counts:
+            continue
+        t, cov = placed[i]
+        p = _pose_params(t) if i not in anchors else np.array([getattr(anchors[i], k) for k in POSE_KEYS])
+        marker = Marker(int(i), *(float(v) for v in p), size=float(sizes[i]), dictionary=dictionary)
+        out.append(SurveyedMarker(marker, cov, int(counts.get(i, 0)), float("nan"), i in anchors))
+    left_out = {i: n for i, n in counts.items() if i not in placed}
+    rms = float(np.sqrt(np.mean(np.square(errors)))) if errors else float("nan")
+    return SurveyResult(tuple(out), np.full(6, np.nan), np.full((2, 2), np.nan), rms, len(errors), left_out)
