@@ -240,12 +240,13 @@ def _degrees_pose(values) -> tuple:
 
 def _run_survey(args, anchors=None, origin="poses"):
     from tagloc.experiments.survey import survey_run
+    from tagloc.io.recordings import is_recording
     from tagloc.markers.camera import load_camera
     from tagloc.markers.database import load_marker_db
     from tagloc.markers.survey import SurveyConfig
 
-    if Path(args.run).suffix in (".bag", ".mcap", ".db3"):
-        raise InputError(f"{args.run}: bags and MCAP are not read yet (issue 13 waits for the recordings reader)")
+    if is_recording(args.run):
+        raise InputError(f"{args.run}: the survey reads simulator run directories only; bags and MCAP are not read yet")
     if not (args.size > 0 and math.isfinite(args.size)):
         raise ConfigError(f"--size {args.size}: must be > 0")
     if not args.max_accel > 0:
