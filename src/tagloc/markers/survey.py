@@ -36,6 +36,9 @@ plane (x, y, yaw about the vertical) so that
 - ``origin="first"``: the first marker seen is at x = y = 0 with yaw 0 (its height is kept), as
   the dissertation's marker 0, or
 - ``origin="poses"``: the poses' own frame is kept (robot poses already in the map frame).
+
+Without robot poses, :func:`chain_markers` places markers seen together in one frame outward
+from the anchors.
 """
 
 from __future__ import annotations
@@ -277,6 +280,13 @@ def _xyzrpy(c) -> np.ndarray:
     return t
 
 
+def _inside(camera, corners, margin: float) -> bool:
+    """True when all corners (4, 2) [px] are finite and at least ``margin`` [px] inside the image."""
+    c = np.asarray(corners, float)
+    lo, hi = margin - 0.5, np.array([camera.width - 0.5 - margin, camera.height - 0.5 - margin])
+    return bool(np.all(np.isfinite(c)) and np.all(c >= lo) and np.all(c <= hi))
+
+
 def initial_marker_pose(camera, camera_in_base, base_in_map, corners, size) -> np.ndarray | None:
     """One sighting's marker pose ``[x, y, z, roll, pitch, yaw]`` in map by IPPE, or None.
 
@@ -387,8 +397,6 @@ def survey(
     if not np.all(np.isfinite(base_in_map)):
         raise InputError("robot poses must be finite")
     cam6 = np.asarray(camera_in_base, float).reshape(6)
-    m = config.edge_margin
-    lo, hi = np.array([m - 0.5, m - 0.5]), np.array([camera.width - 0.5 - m, camera.height - 0.5 - m])
     kept, order = [], []
     for s in sightings:
         if s.marker_id not in sizes:
@@ -396,7 +404,7 @@ def survey(
         if not 0 <= s.frame < len(base_in_map):
             raise InputError(f"sighting of marker {s.marker_id}: frame {s.frame} has no robot pose")
         c = np.asarray(s.corners, float).reshape(4, 2)
-        if np.all(np.isfinite(c)) and np.all(c >= lo) and np.all(c <= hi):
+        if _inside(camera, c, config.edge_margin):
             kept.append(Sighting(int(s.frame), int(s.marker_id), c))
             if s.marker_id not in order:
                 order.append(s.marker_id)
@@ -498,16 +506,10 @@ def estimate_tilt(
     """
     base_in_map = np.asarray(base_in_map, float).reshape(-1, 3)
     cam6 = np.asarray(camera_in_base, float).reshape(6)
-    m = config.edge_margin
-    lo, hi = np.array([m - 0.5, m - 0.5]), np.array([camera.width - 0.5 - m, camera.height - 0.5 - m])
     kept = [
         s
         for s in sightings
-        if s.marker_id in markers
-        and 0 <= s.frame < len(base_in_map)
-        and np.all(np.isfinite(s.corners))
-        and np.all(s.corners >= lo)
-        and np.all(s.corners <= hi)
+        if s.marker_id in markers and 0 <= s.frame < len(base_in_map) and _inside(camera, s.corners, config.edge_margin)
     ]
     if not kept:
         raise InputError("no sighting of a known marker to estimate the camera tilt from")
