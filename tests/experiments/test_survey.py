@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from tagloc.errors import InputError
-from tagloc.experiments.survey import check_database, frame_accelerations, frame_poses
+from tagloc.experiments.survey import accelerations, check_database, frame_poses
 from tagloc.markers.database import MarkerDatabase, load_marker_db
 from tests.markers.test_survey import _markers, _survey
 
@@ -70,14 +70,13 @@ def test_frame_poses_interpolates_a_tum_trajectory(tmp_path):
     assert np.all(frame_poses(run, "truth") == run.camera["base_in_map"])
 
 
-def test_frame_accelerations_match_the_motion():
+def test_accelerations_match_the_motion():
     """Constant forward acceleration a on a straight line, then a constant turn at speed v and rate w:
     the magnitude is a, then v·w (centripetal)."""
     t = np.arange(0.0, 4.0, 0.1)
     x = 0.5 * 0.4 * t**2
-    straight = _run_log(None, t, np.c_[x, 0 * t, 0 * t], np.zeros((len(t), 3)))
-    acc = frame_accelerations(straight)
+    acc = accelerations(t, np.c_[x, 0 * t, 0 * t])
     np.testing.assert_allclose(acc[2:-2], 0.4, rtol=1e-6)
     v, w = 0.5, 0.3
     arc = np.c_[v / w * np.sin(w * t), v / w * (1 - np.cos(w * t)), w * t]
-    np.testing.assert_allclose(frame_accelerations(_run_log(None, t, arc, arc))[2:-2], v * w, rtol=0.01)
+    np.testing.assert_allclose(accelerations(t, arc)[2:-2], v * w, rtol=0.01)

@@ -60,10 +60,29 @@ def test_check_exit_code(run, tmp_path, capsys):
     assert "unseen" in capsys.readouterr().out
 
 
+def test_survey_of_the_run_as_a_bag(run, tmp_path, capsys):
+    """The same drive written as a ROS 1 bag (images, camera_info, /tf_static, odometry, ground truth)."""
+    from tagloc.experiments.recordings import write_run_bag
+    from tagloc.sim.log import load_run
+
+    bag = tmp_path / "run.bag"
+    write_run_bag(load_run(run), bag)
+    from_dir, from_bag = tmp_path / "dir.yaml", tmp_path / "bag.yaml"
+    assert main(["markers", "survey", str(run), "--out", str(from_dir), "--no-tilt"]) == 0
+    assert main(["markers", "survey", str(bag), "--out", str(from_bag), "--no-tilt", "--db", "cedri"]) == 0
+    a, b = load_marker_db(from_dir), load_marker_db(from_bag)
+    assert a.ids == b.ids == (0, 1, 3)
+    for m in a:
+        assert math.hypot(m.x - b[m.id].x, m.y - b[m.id].y) < 1e-4 and abs(m.z - b[m.id].z) < 1e-4
+    capsys.readouterr()
+    assert main(["markers", "survey", str(bag), "--out", str(tmp_path / "x.yaml"), "--poses", "none"]) == 1
+    assert "anchor" in capsys.readouterr().err
+
+
 def test_bad_input(run, tmp_path, capsys):
     out = str(tmp_path / "m.yaml")
-    assert main(["markers", "survey", "drive.bag", "--out", out]) == 1
-    assert "not read yet" in capsys.readouterr().err
+    assert main(["markers", "survey", str(tmp_path / "drive.bag"), "--out", out]) == 1
+    assert "no such recording" in capsys.readouterr().err
     assert main(["markers", "survey", str(run), "--out", out, "--anchor", "1=3,0"]) == 1
     assert "ID=X,Y,Z,ROLL,PITCH,YAW" in capsys.readouterr().err
     assert main(["markers", "survey", str(run), "--out", str(tmp_path / "m.json")]) == 1

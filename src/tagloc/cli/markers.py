@@ -27,10 +27,17 @@ def register(subparsers) -> None:
     gen.set_defaults(func=_generate)
 
     det = sub.add_parser("detect", help="detect markers, their poses and the robot pose in images")
-    det.add_argument("images", nargs="+", metavar="IMAGE",
-                     help="image files, or one recording (ROS 1/2 bag, MCAP): every frame of its image topic")
-    det.add_argument("--camera", help="ROS camera_info YAML, OpenCV calibration, or preset name "
-                     "(required for image files; default for a recording: its camera_info)")
+    det.add_argument(
+        "images",
+        nargs="+",
+        metavar="IMAGE",
+        help="image files, or one recording (ROS 1/2 bag, MCAP): every frame of its image topic",
+    )
+    det.add_argument(
+        "--camera",
+        help="ROS camera_info YAML, OpenCV calibration, or preset name "
+        "(required for image files; default for a recording: its camera_info)",
+    )
     det.add_argument("--image-topic", help="recording: the image topic (default: found by type)")
     det.add_argument("--db", help="marker database YAML or builtin name (enables gating and the robot pose)")
     det.add_argument("--dictionary", help="marker dictionary (default: the database's, else DICT_APRILTAG_36h11)")
@@ -180,11 +187,26 @@ def _detect(args) -> int:
     if recording:
         from tagloc.experiments.recordings import detect_recording
 
-        results = detect_recording(args.images[0], camera, db, args.dictionary, args.size, camera_in_base, config,
-                                   topics={"image": args.image_topic} if args.image_topic else None)
+        results = detect_recording(
+            args.images[0],
+            camera,
+            db,
+            args.dictionary,
+            args.size,
+            camera_in_base,
+            config,
+            topics={"image": args.image_topic} if args.image_topic else None,
+        )
     else:
-        results = detect_files(args.images, camera, db, args.dictionary, args.size,
-                               DEFAULT_CAMERA_IN_BASE if camera_in_base is None else camera_in_base, config)
+        results = detect_files(
+            args.images,
+            camera,
+            db,
+            args.dictionary,
+            args.size,
+            DEFAULT_CAMERA_IN_BASE if camera_in_base is None else camera_in_base,
+            config,
+        )
     if args.json:
         json.dump(results, sys.stdout, indent=1)
         print()
@@ -210,7 +232,9 @@ def _describe(entry) -> str:
 
 
 def _run_arguments(parser) -> None:
-    parser.add_argument("run", metavar="RUN", help="simulator run directory with camera frames (tagloc simulate)")
+    parser.add_argument(
+        "run", metavar="RUN", help="simulator run directory with camera frames, or a ROS 1/2 bag or MCAP with images"
+    )
     parser.add_argument(
         "--poses",
         default="truth",
@@ -240,13 +264,10 @@ def _degrees_pose(values) -> tuple:
 
 def _run_survey(args, anchors=None, origin="poses"):
     from tagloc.experiments.survey import survey_run
-    from tagloc.io.recordings import is_recording
     from tagloc.markers.camera import load_camera
     from tagloc.markers.database import load_marker_db
     from tagloc.markers.survey import SurveyConfig
 
-    if is_recording(args.run):
-        raise InputError(f"{args.run}: the survey reads simulator run directories only; bags and MCAP are not read yet")
     if not (args.size > 0 and math.isfinite(args.size)):
         raise ConfigError(f"--size {args.size}: must be > 0")
     if not args.max_accel > 0:

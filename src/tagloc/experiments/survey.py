@@ -42,28 +42,34 @@ def frame_poses(run, poses: str) -> np.ndarray:
     from tagloc.io.tum import read_tum
 
     times, traj = read_tum(poses)
-    if np.any(np.diff(times) <= 0):
-        raise InputError(f"{poses}: trajectory stamps must increase")
-    stamps = np.asarray(run.camera["stamp"], float)
+    return interpolate_poses(times, traj, run.camera["stamp"], poses)
+
+
+def interpolate_poses(times, poses, stamps, source: str) -> np.ndarray:
+    """Planar poses (K, 3) at ``stamps`` (K,) [s], linear between ``poses`` (N, 3) at ``times`` (N,),
+    yaw unwrapped; InputError naming ``source`` when the stamps are not covered."""
+    times, poses, stamps = (np.asarray(a, float) for a in (times, poses, stamps))
+    if len(times) == 0 or np.any(np.diff(times) <= 0):
+        raise InputError(f"{source}: pose stamps must increase")
     if stamps.min() < times[0] - 0.05 or stamps.max() > times[-1] + 0.05:
         raise InputError(
-            f"{poses}: trajectory covers {times[0]:.2f}-{times[-1]:.2f} s, the camera frames "
+            f"{source}: trajectory covers {times[0]:.2f}-{times[-1]:.2f} s, the camera frames "
             f"{stamps.min():.2f}-{stamps.max():.2f} s"
         )
-    yaw = np.unwrap(traj[:, 2])
-    out = np.column_stack([np.interp(stamps, times, traj[:, k]) for k in (0, 1)] + [np.interp(stamps, times, yaw)])
+    yaw = np.unwrap(poses[:, 2])
+    out = np.column_stack([np.interp(stamps, times, poses[:, k]) for k in (0, 1)] + [np.interp(stamps, times, yaw)])
     out[:, 2] = wrap_angle(out[:, 2])
     return out
 
 
-def frame_accelerations(run) -> np.ndarray:
-    """Acceleration magnitude (F,) [m/s²] of base_link at each camera frame, from wheel odometry.
+def accelerations(stamps, base_in_odom) -> np.ndarray:
+    """Acceleration magnitude (F,) [m/s²] of base_link at each frame, from wheel odometry (F, 3).
 
-    Forward ``dv/dt`` and centripetal ``v·ω`` by finite differences over the frame stamps. The
+    Forward ``dv/dt`` and centripetal ``v·ω`` by finite differences over the frame stamps (F,). The
     body pitches and rolls on its suspension when it accelerates, which tilts the camera.
     """
-    t = np.asarray(run.camera["stamp"], float)
-    p = np.asarray(run.camera["base_in_odom"], float)
+    t = np.asarray(stamps, float)
+    p = np.asarray(base_in_odom, float)
     if len(t) < 3:
         return np.zeros(len(t))
     dt = np.maximum(np.diff(t), 1e-6)
@@ -74,19 +80,17 @@ def frame_accelerations(run) -> np.ndarray:
     return np.hypot(np.gradient(speed, t), speed * rate)
 
 
-def run_sightings(run, camera, dictionary: str, max_accel: float = math.inf) -> list[Sighting]:
-    """Detect markers in every camera frame of ``run``; one Sighting per marker and frame.
-
-    Frames taken while the robot accelerates by more than ``max_accel`` [m/s²] are skipped.
-    """
+def detect_sightings(images, camera, dictionary: str, steady) -> list[Sighting]:
+    """Detect markers in ``images`` (an iterable of (H, W) uint8, or of callables giving one); one
+    Sighting per marker and frame, for the frames where ``steady`` (F,) bool is true."""
     from tagloc.markers.detection import DetectorConfig, MarkerDetector
 
     detector = MarkerDetector(DetectorConfig(dictionary=dictionary), camera)
-    steady = frame_accelerations(run) <= max_accel
     out = []
-    for k in np.flatnonzero(steady):
-        for det in detector.detect(run.camera_frame(k), source=f"{run.path} frame {k}"):
-            out.append(Sighting(int(k), det.id, det.corners))
+    for k, image in enumerate(images):
+        if steady[k]:
+            for det in detector.detect(image() if callable(image) else image, source=f"frame {k}"):
+                out.append(Sighting(k, det.id, det.corners))
     return out
 
 
@@ -133,11 +137,14 @@ def survey_run(
         As :func:`tagloc.markers.survey.survey`.
     max_accel : float
         Frames taken while the robot accelerates more than this [m/s²] are not used
-        (:func:`frame_accelerations`).
+        (:func:`accelerations`).
     """
+    from tagloc.io.recordings import is_recording
     from tagloc.markers.camera import DEFAULT_CAMERA_IN_BASE, load_camera
     from tagloc.sim.log import load_run
 
+    if is_recording(path):
+        return _survey_recording(path, poses, camera_in_base, camera, sizes, anchors, origin, config, max_accel)
     run = load_run(path)
     if run.camera is None:
         raise InputError(f"{path}: the run has no camera frames (simulate it with --camera)")
@@ -145,7 +152,15 @@ def survey_run(
     cam6 = np.asarray(DEFAULT_CAMERA_IN_BASE if camera_in_base is None else camera_in_base, float)
     dictionary = run.meta.get("marker_dictionary") or run.meta["camera"]["dictionary"]
     base = None if poses == "none" else frame_poses(run, poses)
-    sightings = run_sightings(run, camera, dictionary, max_accel)
+    stamps = run.camera["stamp"]
+    steady = accelerations(stamps, run.camera["base_in_odom"]) <= max_accel
+    frames = (lambda k=k: run.camera_frame(k) for k in range(len(stamps)))
+    sightings = detect_sightings(frames, camera, dictionary, steady)
+    return _finish(camera, cam6, base, sightings, sizes, dictionary, anchors, origin, config, poses, len(stamps))
+
+
+def _finish(camera, cam6, base, sightings, sizes, dictionary, anchors, origin, config, poses, frames) -> RunSurvey:
+    """Survey the sightings (or chain them, without poses ``base``) with the sizes of ``sizes``."""
     if isinstance(sizes, MarkerDatabase):
         size_of = {m.id: m.size for m in sizes}
         sightings = [s for s in sightings if s.marker_id in size_of]
@@ -155,7 +170,49 @@ def survey_run(
         result = chain_markers(camera, sightings, size_of, dictionary, anchors or {})
     else:
         result = survey(camera, cam6, base, sightings, size_of, dictionary, config or SurveyConfig(), anchors, origin)
-    return RunSurvey(result, camera, poses, len(sightings), len(run.camera["stamp"]))
+    return RunSurvey(result, camera, poses, len(sightings), frames)
+
+
+def _survey_recording(path, poses, camera_in_base, camera, sizes, anchors, origin, config, max_accel) -> RunSurvey:
+    """:func:`survey_run` on a ROS bag or MCAP: its image and camera_info topics, the mount from
+    ``/tf_static`` (unless given), odometry for the acceleration gate, and poses from its ground
+    truth topic (``truth``), a TUM file, or none."""
+    from tagloc.experiments.recordings import camera_model
+    from tagloc.io.recordings import CameraInfo, Recording
+    from tagloc.markers.camera import DEFAULT_CAMERA_IN_BASE
+    from tagloc.markers.dictionaries import DEFAULT_DICTIONARY
+
+    with Recording(path) as rec:
+        rec.require("image", "odom")
+        if camera is None:
+            rec.require("camera_info")
+            camera = camera_model(next(e for e in rec.events(["camera_info"]) if isinstance(e, CameraInfo)))
+        if camera_in_base is None:
+            try:
+                camera_in_base = rec.camera_in_base(next(iter(rec.events(["image"]))).frame_id)
+            except InputError:
+                camera_in_base = DEFAULT_CAMERA_IN_BASE
+        odom = [(e.stamp, e.base_in_odom) for e in rec.events(["odom"])]
+        truth = [(e.stamp, e.base_in_map) for e in rec.events(["ground_truth"])] if poses == "truth" else []
+        stamps = [e.stamp for e in rec.events(["image"])]
+        if not odom or not stamps:
+            raise InputError(f"{path}: no odometry or no image messages")
+        t_odom, p_odom = np.array([o[0] for o in odom]), np.array([o[1] for o in odom])
+        steady = accelerations(stamps, interpolate_poses(t_odom, p_odom, stamps, f"{path} odometry")) <= max_accel
+        dictionary = sizes.dictionaries[0] if isinstance(sizes, MarkerDatabase) and len(sizes) else DEFAULT_DICTIONARY
+        sightings = detect_sightings((e.image for e in rec.events(["image"])), camera, dictionary, steady)
+    if poses == "truth":
+        if not truth:
+            raise InputError(f"{path}: no ground-truth topic; give --poses TRAJ.tum or none")
+        base = interpolate_poses([t for t, _ in truth], [p for _, p in truth], stamps, f"{path} ground truth")
+    elif poses == "none":
+        base = None
+    else:
+        from tagloc.io.tum import read_tum
+
+        base = interpolate_poses(*read_tum(poses), stamps, poses)
+    cam6 = np.asarray(camera_in_base, float)
+    return _finish(camera, cam6, base, sightings, sizes, dictionary, anchors, origin, config, poses, len(stamps))
 
 
 def run_truth(path) -> MarkerDatabase:
