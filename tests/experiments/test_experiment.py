@@ -20,7 +20,7 @@ SUMMARY_KEYS = {
 def short_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("exp") / "out"
     scns = [SCENARIOS[n] for n in ("S1", "S2", "S2+")]
-    results = run_experiment(scns, [1], 1, out, jobs=1, waypoints=4, progress=False)
+    results = run_experiment(scns, [1], 1, out, workers=1, waypoints=4, progress=False)
     return out, results
 
 
@@ -61,7 +61,7 @@ def test_marker_runs_update_the_lidar_as_often_as_amcl_alone(short_run):
 
 def test_same_seed_same_results(short_run, tmp_path):
     _, first = short_run
-    again = run_experiment([SCENARIOS["S2+"]], [1], 1, tmp_path / "again", jobs=1, waypoints=4, progress=False)
+    again = run_experiment([SCENARIOS["S2+"]], [1], 1, tmp_path / "again", workers=1, waypoints=4, progress=False)
     ours = next(r for r in first["runs"] if r["scenario"] == "S2+")
     assert again["runs"][0] == ours
 
@@ -69,7 +69,7 @@ def test_same_seed_same_results(short_run, tmp_path):
 def test_output_directory_is_not_overwritten(short_run):
     out, _ = short_run
     with pytest.raises(ConfigError, match="--force"):
-        run_experiment([SCENARIOS["S1"]], [1], 1, out, jobs=1, waypoints=3, progress=False)
+        run_experiment([SCENARIOS["S1"]], [1], 1, out, workers=1, waypoints=3, progress=False)
 
 
 def test_bad_scenario_route_and_map(tmp_path):
@@ -88,7 +88,7 @@ def test_bad_scenario_route_and_map(tmp_path):
 def test_same_seeds_give_the_same_results_json(short_run, tmp_path):
     out, _ = short_run
     scns = [SCENARIOS[n] for n in ("S1", "S2", "S2+")]
-    run_experiment(scns, [1], 1, tmp_path / "twin", jobs=2, waypoints=4, progress=False)
+    run_experiment(scns, [1], 1, tmp_path / "twin", workers=2, waypoints=4, progress=False)
     assert (tmp_path / "twin" / "results.json").read_bytes() == (out / "results.json").read_bytes()
 
 
@@ -101,7 +101,7 @@ def test_ctrl_c_keeps_the_finished_runs(tmp_path):
 
     out = tmp_path / "interrupted"
     cmd = [sys.executable, "-m", "tagloc", "experiment", "--scenarios", "S1,S2+", "--routes", "1,2,3", "--seeds", "4",
-           "--map", "gt", "--waypoints", "3", "--jobs", "1", "--out", str(out)]
+           "--map", "gt", "--waypoints", "3", "--workers", "1", "--out", str(out)]
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2] / "src"))
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120

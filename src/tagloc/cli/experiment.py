@@ -22,7 +22,10 @@ def register(subparsers) -> None:
     p.add_argument("--map", default="slam",
                    help="'slam' (build it from a simulated mapping run first, as the dissertation did), "
                    "'gt' (the world's ground-truth map) or a map_server YAML")
-    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel processes")
+    add_engine_arguments(p)
+    p.add_argument("--config", default=None,
+                   help="Localizer YAML (e.g. the best.yaml of tagloc tune) whose AMCL parameters every run uses "
+                   "instead of the scenario's preset; the marker settings stay the scenario's")
     p.add_argument("--waypoints", type=int, default=None, help="drive only the first K waypoints of each route")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--force", action="store_true", help="overwrite a non-empty output directory")
@@ -35,10 +38,18 @@ def register(subparsers) -> None:
         "(S2+, S4+), 3 seeds, on all cores. Writes to a new directory under runs/ unless --out is given.",
     )
     d.add_argument("--seeds", type=int, default=3)
-    d.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    add_engine_arguments(d)
     d.add_argument("--out", default=None, help="output directory (default: a new runs/demo-N)")
     d.add_argument("--force", action="store_true")
     d.set_defaults(func=_demo)
+
+
+def add_engine_arguments(p) -> None:
+    """``--scheduler`` and ``--workers``: where the Dask tasks run."""
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="a running Dask scheduler (tcp://host:8786); without it a local cluster is started")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                   help="worker processes of the local cluster (default: one per core)")
 
 
 def _run(args, scenarios: str, routes: str, drive: str, map_arg: str, waypoints) -> int:
@@ -49,8 +60,14 @@ def _run(args, scenarios: str, routes: str, drive: str, map_arg: str, waypoints)
     scns = parse_scenarios(scenarios)
     rts = parse_routes(routes)
     map_path = None if map_arg == "gt" else map_arg
-    results = run_experiment(scns, rts, args.seeds, args.out, drive=drive, map_path=map_path, jobs=args.jobs,
-                             force=args.force, waypoints=waypoints)
+    amcl = None
+    if getattr(args, "config", None):
+        from tagloc.localizer import LocalizerConfig
+
+        amcl = LocalizerConfig.from_yaml(args.config).amcl
+    results = run_experiment(scns, rts, args.seeds, args.out, drive=drive, map_path=map_path,
+                             scheduler=args.scheduler, workers=args.workers, force=args.force, waypoints=waypoints,
+                             amcl=amcl)
     report = write_report(results, args.out)
     print(report.read_text())
     print(f"results: {Path(args.out) / 'results.json'}\nreport:  {report}\nfigures: {Path(args.out) / 'figures'}/")
@@ -75,6 +92,7 @@ def _demo(args: argparse.Namespace) -> int:
 
     if args.out is None:
         args.out = str(_fresh_dir(Path("runs") / "demo"))
-    print(f"tagloc demo: {', '.join(DEMO_SCENARIOS)} on routes 1-3, {args.seeds} seed(s), {args.jobs} job(s) "
+    print(f"tagloc demo: {', '.join(DEMO_SCENARIOS)} on routes 1-3, {args.seeds} seed(s), "
+          f"{args.scheduler or f'{args.workers} local worker(s)'} "
           f"-> {args.out}", flush=True)
     return _run(args, ",".join(DEMO_SCENARIOS), "1,2,3", "estimate", "slam", None)

@@ -1,4 +1,4 @@
-"""Many runs: scenarios × routes × seeds, in parallel, with the outputs under one directory.
+"""Many runs: scenarios × routes × seeds, as Dask tasks, with the outputs under one directory.
 
 Layout of ``--out DIR``:
 
@@ -10,25 +10,31 @@ Layout of ``--out DIR``:
 - ``traces/<scenario>_r<route>_s<seed>.npz``: the same at full precision, plus the marker fixes.
 - ``report.md`` and ``figures/*.png``: written by :mod:`tagloc.experiments.report`.
 
-Nothing in ``results.json`` depends on the wall clock, so the same seeds give the same file.
+Nothing in ``results.json`` depends on the wall clock or on which worker ran what, so the same
+seeds give the same file, byte for byte, on any cluster and with any number of workers.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
-import multiprocessing
+import os
 import shutil
 import sys
+from contextvars import ContextVar
 from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
 from tagloc.errors import ConfigError
+from tagloc.experiments.engine import dask_client, run_tasks
 from tagloc.experiments.metrics import aggregate, gain
 from tagloc.experiments.runner import RunSpec, run_one
 from tagloc.experiments.scenarios import SCENARIOS, Scenario
+from tagloc.filters.amcl import AmclConfig
 from tagloc.io.tum import write_tum
+from tagloc.localizer import write_atomic
 
 #: (markers, AMCL-only) pairs whose Gain (eq. 6.1) is reported.
 GAIN_PAIRS = (
@@ -82,15 +88,59 @@ def prepare_out(out: Path, force: bool) -> None:
         (out / sub).mkdir(parents=True, exist_ok=True)
 
 
-def _run_and_save(args: tuple[RunSpec, str]) -> dict:
-    spec, out = args
-    record, traces = run_one(spec)
-    out_dir = Path(out)
-    np.savez_compressed(out_dir / "traces" / f"{spec.key}.npz", **traces)
-    write_tum(out_dir / "traj" / f"{spec.key}_est.tum", traces["t"], traces["est"])
-    write_tum(out_dir / "traj" / f"{spec.key}_gt.tum", traces["t"], traces["gt"])
-    (out_dir / "runs" / f"{spec.key}.json").write_text(json.dumps(record, indent=1, sort_keys=True))
-    return record
+def save_run(out: Path, spec: RunSpec, record: dict, traces: dict) -> None:
+    """Write one run's record, trajectories and traces under ``out`` (each file atomically)."""
+    key = spec.key
+    _atomic(out / "traces" / f"{key}.npz", lambda p: np.savez_compressed(p, **traces))
+    for which in ("est", "gt"):
+        _atomic(out / "traj" / f"{key}_{which}.tum", lambda p, w=which: write_tum(p, traces["t"], traces[w]))
+    write_atomic(out / "runs" / f"{key}.json", json.dumps(record, indent=1, sort_keys=True))
+
+
+def _atomic(path: Path, write) -> None:
+    """``write(tmp)`` to a temporary file beside ``path``, then rename it to ``path``."""
+    tmp = path.with_name(f".{path.name}.tmp{path.suffix}")
+    write(tmp)
+    os.replace(tmp, path)
+
+
+#: The AMCL parameters of the runs of this thread, when they are not the scenario's preset.
+_AMCL: ContextVar = ContextVar("tagloc_amcl_override", default=None)
+
+
+def run_task(task: tuple[RunSpec, AmclConfig | None]) -> tuple[dict, dict]:
+    """One Dask task: :func:`~tagloc.experiments.runner.run_one` of ``spec``, with ``amcl`` (when not
+    None) as the AMCL parameters of its Localizer instead of the scenario preset's."""
+    spec, amcl = task
+    if amcl is None:
+        return run_one(spec)
+    _override_amcl_in_runner()
+    token = _AMCL.set(amcl)
+    try:
+        return run_one(spec)
+    finally:
+        _AMCL.reset(token)
+
+
+def _override_amcl_in_runner() -> None:
+    """Make the runner's ``localizer_config`` honour :data:`_AMCL` (once per process; thread-safe, as the
+    override is a context variable of the thread running the task).
+
+    TODO(issue 15): goes when ``RunSpec`` carries the AMCL config itself (runner.py is the integrator's).
+    """
+    from tagloc.experiments import runner
+
+    original = runner.localizer_config
+    if getattr(original, "honours_amcl_override", False):
+        return
+
+    def localizer_config(scenario, dictionary):
+        cfg = original(scenario, dictionary)
+        amcl = _AMCL.get()
+        return cfg if amcl is None else dataclasses.replace(cfg, amcl=amcl)
+
+    localizer_config.honours_amcl_override = True
+    runner.localizer_config = localizer_config
 
 
 def gains(summary: list[dict]) -> list[dict]:
@@ -114,15 +164,22 @@ def run_experiment(
     *,
     drive: str = "estimate",
     map_path: str | None = None,
-    jobs: int = 1,
+    scheduler: str | None = None,
+    workers: int | None = None,
     force: bool = False,
     waypoints: int | None = None,
+    amcl: AmclConfig | None = None,
     progress: bool = True,
 ) -> dict:
     """Run every (scenario, route, seed) and write the outputs under ``out``.
 
     ``map_path``: None for the world's ground-truth map, ``"slam"`` to build the map from a
     simulated mapping run first (:func:`build_slam_map`, into ``out/map``), or a map_server YAML.
+    The runs are Dask tasks (:mod:`tagloc.experiments.engine`): on the scheduler at ``scheduler``, or
+    on a local cluster of ``workers`` processes (None: one per core). Workers on other machines must
+    see ``out`` (for ``--map slam``) or the map file at the same path. ``amcl``: the AMCL parameters of
+    every run (e.g. the ``best.yaml`` of ``tagloc tune``), None for each scenario's preset; the marker
+    settings stay the scenario's.
 
     Returns the content of ``results.json``. Ctrl-C stops the remaining runs; the finished ones
     are kept and the results are written with ``interrupted: true``.
@@ -131,8 +188,8 @@ def run_experiment(
 
     if seeds < 1:
         raise ConfigError(f"--seeds must be >= 1, got {seeds}")
-    if jobs < 1:
-        raise ConfigError(f"--jobs must be >= 1, got {jobs}")
+    if workers is not None and workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
     from tagloc.experiments.runner import cedri_world, check_map_covers, load_experiment_map
 
     out = Path(out)
@@ -155,23 +212,14 @@ def run_experiment(
     records: list[dict] = []
     interrupted = False
     bar = tqdm(total=len(specs), desc="runs", unit="run", disable=not progress, file=sys.stderr)
-    tasks = [(spec, str(out)) for spec in specs]
     try:
-        if jobs == 1:
-            for task in tasks:
-                records.append(_run_and_save(task))
-                bar.set_postfix_str(task[0].key)
+        with dask_client(scheduler, workers, progress) as client:
+            tasks = [(spec, amcl) for spec in specs]
+            for (spec, _), (record, traces) in run_tasks(client, run_task, tasks, [s.key for s in specs]):
+                save_run(out, spec, record, traces)
+                records.append(record)
+                bar.set_postfix_str(spec.key)
                 bar.update()
-        else:
-            with multiprocessing.get_context("forkserver").Pool(jobs) as pool:
-                try:
-                    for rec in pool.imap_unordered(_run_and_save, tasks):
-                        records.append(rec)
-                        bar.set_postfix_str(f"{rec['scenario']}_r{rec['route']}_s{rec['seed']}")
-                        bar.update()
-                except KeyboardInterrupt:
-                    pool.terminate()
-                    raise
     except KeyboardInterrupt:
         interrupted = True
         print(f"\ninterrupted: keeping the {len(records)} finished run(s) of {len(specs)}", file=sys.stderr)
@@ -192,11 +240,12 @@ def run_experiment(
             "map": map_label,
             "map_quality": map_quality,
             "route_waypoints": waypoints,
+            "amcl": None if amcl is None else asdict(amcl),
         },
         "interrupted": interrupted,
         "summary": summary,
         "gains": gains(summary),
         "runs": records,
     }
-    (out / "results.json").write_text(json.dumps(results, indent=1, sort_keys=True))
+    write_atomic(out / "results.json", json.dumps(results, indent=1, sort_keys=True))
     return results
