@@ -115,3 +115,76 @@ def test_ctrl_c_keeps_the_finished_runs(tmp_path):
     assert results["interrupted"] is True
     assert 2 <= len(results["runs"]) == len(kept) < 24
     assert sorted(f"{r['scenario']}_r{r['route']}_s{r['seed']}" for r in results["runs"]) == kept
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def dask_cluster():
+    """A real ``dask scheduler`` and two single-threaded ``dask worker`` processes (no nanny: a killed
+    worker stays dead), stopped afterwards."""
+    import subprocess
+    import sys
+
+    from distributed import Client
+
+    dask = str(Path(sys.executable).with_name("dask"))
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1],
+                               "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        procs += [subprocess.Popen([dask, "worker", address, "--nthreads", "1", "--no-nanny", "--name", f"w{k}",
+                                    "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                  for k in range(2)]
+        client = Client(address, timeout=60)
+        client.wait_for_workers(2, timeout=120)
+        yield address, client, procs[1:]
+        client.close()
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait(timeout=30)
+
+
+def test_scheduler_with_two_dask_workers_one_killed_mid_run(short_run, dask_cluster, tmp_path):
+    """tagloc experiment --scheduler on a real dask scheduler with two dask workers; one worker is killed
+    (SIGKILL) while it runs a task: its run is redone on the other, and results.json is the same, byte
+    for byte, as the local cluster's."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    address, client, workers = dask_cluster
+    pids = client.run(os.getpid)
+    by_pid = {p.pid: p for p in workers}
+    assert set(pids.values()) == set(by_pid)
+    out = tmp_path / "remote"
+    cmd = [sys.executable, "-m", "tagloc", "experiment", "--scenarios", "S1,S2,S2+", "--routes", "1", "--seeds", "1",
+           "--map", "gt", "--waypoints", "4", "--scheduler", address, "--out", str(out)]
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2] / "src"))
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    victim, seen = None, {}
+    deadline = time.monotonic() + 300
+    while victim is None and time.monotonic() < deadline and proc.poll() is None:
+        now = time.monotonic()
+        for worker, keys in client.processing().items():
+            for key in keys:
+                if now - seen.setdefault((worker, key), now) > 1.0:
+                    victim = by_pid[pids[worker]]
+        time.sleep(0.1)
+    assert victim is not None, "no task ran for a second on a worker"
+    victim.send_signal(signal.SIGKILL)
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err
+    assert victim.wait(timeout=30) == -signal.SIGKILL
+    assert f"dask: scheduler {address}, 2 worker(s)" in err
+    assert len(client.scheduler_info()["workers"]) == 1
+    assert (out / "results.json").read_bytes() == (short_run[0] / "results.json").read_bytes()
