@@ -81,16 +81,32 @@ def _make_map(out: Path, seed: int) -> Path:
     return save_map(grid, out / "bigmap.yaml")
 
 
-def _timed(fn):
-    t0 = time.perf_counter()
-    value = fn()
-    return value, time.perf_counter() - t0
+class _Steps:
+    """Wall time, CPU time (less sensitive to other jobs) and peak RSS of each measured step.
+
+    The peak is the kernel's high-water mark (``VmHWM``), reset before each step through
+    ``/proc/self/clear_refs``, so each step's peak includes what the process already holds (the map).
+    """
+
+    def __init__(self):
+        self.wall: dict = {}
+        self.cpu: dict = {}
+        self.rss_mb: dict = {}
+
+    def __call__(self, key: str, fn):
+        Path("/proc/self/clear_refs").write_text("5")
+        t0, c0 = time.perf_counter(), time.process_time()
+        value = fn()
+        self.wall[key], self.cpu[key] = time.perf_counter() - t0, time.process_time() - c0
+        status = Path("/proc/self/status").read_text()
+        self.rss_mb[key] = int(status.split("VmHWM:")[1].split()[0]) / 1024.0
+        return value
 
 
 def measure(map_yaml: Path, particles: int, seed: int) -> dict:
     """Time every step on the map (see the module docstring); returns the summary."""
     from tagloc.filters.amcl import Amcl, AmclConfig
-    from tagloc.maps import distance_field, load_map
+    from tagloc.maps import OccupancyGrid, distance_field, load_map
     from tagloc.maps.raycast import raycast
     from tagloc.models.lidar import LaserSetup
     from tagloc.models.likelihood import LikelihoodFieldModel, surface_distance_field
@@ -102,31 +118,45 @@ def measure(map_yaml: Path, particles: int, seed: int) -> dict:
     laser = LaserSetup(lidar.angles, (0.0, 0.0, 0.0), lidar.range_min, lidar.range_max, cfg.laser_max_beams)
     field = dict(z_hit=cfg.laser_z_hit, z_rand=cfg.laser_z_rand, sigma_hit=cfg.laser_sigma_hit,
                  likelihood_max_dist=cfg.laser_likelihood_max_dist)
-    grid, load_s = _timed(lambda: load_map(map_yaml))
-    s = {"cells": int(grid.data.size), "height": grid.height, "width": grid.width, "resolution_m": grid.resolution,
-         "free_cells": int(grid.free.sum()), "particles": particles, "load_s": load_s}
-    _, s["distance_field_s"] = _timed(lambda: distance_field(grid, cfg.laser_likelihood_max_dist))
-    _, s["surface_distance_field_s"] = _timed(lambda: surface_distance_field(grid, cfg.laser_likelihood_max_dist))
-    _, s["likelihood_field_surface_s"] = _timed(lambda: LikelihoodFieldModel(grid, laser, **field, surface=True))
-    _, s["likelihood_field_s"] = _timed(lambda: LikelihoodFieldModel(grid, laser, **field))
+    max_dist = cfg.laser_likelihood_max_dist
+
+    def field_steps(grid):
+        return {"distance_field_s": lambda: distance_field(grid, max_dist),
+                "surface_distance_field_s": lambda: surface_distance_field(grid, max_dist),
+                "likelihood_field_surface_s": lambda: LikelihoodFieldModel(grid, laser, **field, surface=True),
+                "likelihood_field_s": lambda: LikelihoodFieldModel(grid, laser, **field)}
+
+    # Numba loads its compiled kernels once per process: do that on a small map, outside the timings.
+    small = OccupancyGrid(building(np.random.default_rng(seed), 400, 600), RESOLUTION)
+    for step in field_steps(small).values():
+        step()
+    steps = _Steps()
+    grid = steps("load_s", lambda: load_map(map_yaml))
+    for key, step in field_steps(grid).items():
+        steps(key, step)
     rng = np.random.default_rng(seed)
-    amcl, init_s = _timed(lambda: Amcl(cfg, grid, lidar.angles, rng=rng, range_min=lidar.range_min,
-                                       range_max=lidar.range_max))
-    s["free_index_s"] = init_s - s["likelihood_field_s"]
-    amcl.global_localization()
+    amcl = steps("filter_init_s", lambda: Amcl(cfg, grid, lidar.angles, rng=rng, range_min=lidar.range_min,
+                                               range_max=lidar.range_max))
+    steps("global_localization_s", amcl.global_localization)
     # Drive 10 m along the first corridor (y at its centre), scans ray cast in the map.
     y = (20 + WALL + CORRIDOR / 2) * RESOLUTION
-    xs = np.arange(30.0, 40.0, 0.15)
-    times = []
-    for x in xs:
+    updates = []
+    for k, x in enumerate(np.arange(30.0, 40.0, 0.15)):
         ranges = raycast(grid, x, y, lidar.angles, lidar.range_max)
         ranges[~np.isfinite(ranges)] = lidar.range_max
-        _, dt = _timed(lambda r=ranges, x=x: amcl.update(np.array([x, 0.0, 0.0]), r))
-        times.append(dt)
-    s["first_update_ms"] = times[0] * 1e3
-    s["global_update_ms"] = float(np.median(times[1:]) * 1e3)
-    s["global_update_max_ms"] = float(np.max(times[1:]) * 1e3)
+        n = len(amcl.particles)
+        steps(f"update{k}", lambda r=ranges, x=x: amcl.update(np.array([x, 0.0, 0.0]), r))
+        updates.append((steps.wall.pop(f"update{k}") * 1e3, n))
+    s = {"cells": int(grid.data.size), "height": grid.height, "width": grid.width, "resolution_m": grid.resolution,
+         "free_cells": int(grid.free.sum()), "max_particles": particles, **steps.wall}
+    # The free-cell index is the rest of the filter's constructor after its own likelihood field.
+    s["free_index_s"] = s.pop("filter_init_s") - s["likelihood_field_s"]
+    s["first_update_ms"], s["first_update_particles"] = updates[0]
+    s["global_update_ms"] = float(np.median([u[0] for u in updates[1:]]))
+    s["updates_ms_particles"] = updates[:8]
     s["particles_after"] = int(len(amcl.particles))
+    s["cpu_s"] = {k: v for k, v in steps.cpu.items() if not k.startswith("update")}
+    s["step_rss_peak_mb"] = {k: v for k, v in steps.rss_mb.items() if not k.startswith("update")}
     s["rss_peak_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return s
 
@@ -142,7 +172,9 @@ def main() -> None:
         print(json.dumps(measure(Path(args.measure), args.particles, args.seed)))
         return
     with tempfile.TemporaryDirectory() as tmp:
-        map_yaml, draw_s = _timed(lambda: _make_map(Path(tmp), args.seed))
+        t0 = time.perf_counter()
+        map_yaml = _make_map(Path(tmp), args.seed)
+        draw_s = time.perf_counter() - t0
         env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(Path(__file__).resolve().parents[1] / "src"),
                                                            os.environ.get("PYTHONPATH", "")]))
         proc = subprocess.run([sys.executable, __file__, "--json", args.json, "--particles", str(args.particles),
@@ -152,14 +184,23 @@ def main() -> None:
             sys.exit(f"bigmap: the measuring process failed:\n{proc.stderr}")
         summary = json.loads(proc.stdout.strip().splitlines()[-1])
     summary["draw_s"] = draw_s
+    rss = summary["step_rss_peak_mb"]
     bars = {"likelihood_field_s": summary["likelihood_field_s"] <= BAR_LIKELIHOOD_FIELD_S,
             "likelihood_field_surface_s": summary["likelihood_field_surface_s"] <= BAR_LIKELIHOOD_FIELD_S,
+            "likelihood_field_rss_mb": max(rss["load_s"], rss["likelihood_field_s"],
+                                           rss["likelihood_field_surface_s"]) <= BAR_RSS_MB,
             "rss_peak_mb": summary["rss_peak_mb"] <= BAR_RSS_MB}
     result = {"summary": summary, "bars": {"likelihood_field_s": BAR_LIKELIHOOD_FIELD_S, "rss_peak_mb": BAR_RSS_MB},
               "meets_bars": bars, "peers": PEERS, "cpu_count": os.cpu_count(),
               "command": " ".join(["python", "benchmarks/bigmap.py", *sys.argv[1:]])}
     for key, value in summary.items():
-        print(f"{key:<28} {value:.3f}" if isinstance(value, float) else f"{key:<28} {value}")
+        if key in ("cpu_s", "step_rss_peak_mb", "updates_ms_particles"):
+            continue
+        cpu = summary["cpu_s"].get(key)
+        text = f"{value:.3f}" if isinstance(value, float) else str(value)
+        rss = summary["step_rss_peak_mb"].get(key)
+        print(f"{key:<28} {text}" + (f"   (cpu {cpu:.3f} s, peak rss {rss:.0f} MB)" if cpu is not None else ""))
+    print("updates (ms, particles):", ", ".join(f"{ms:.1f}/{n}" for ms, n in summary["updates_ms_particles"]))
     for key, ok in bars.items():
         print(f"bar {key:<24} {'met' if ok else 'MISSED'}")
     print(f"peers (theirs, their machines): Nav2 {PEERS['nav2_likelihood_field_s']} s, "

@@ -113,3 +113,17 @@ def test_malformed_files(tmp_path):
     (tmp_path / "m.pgm").write_bytes(b"not an image at all")
     with pytest.raises(FormatError, match="not a readable image"):
         load_map(path)
+
+
+def test_grey_image_lookup_equals_the_per_pixel_rule():
+    """8-bit grey images go through a 256-entry lookup; it must equal the general per-pixel path."""
+    from tagloc.maps.grid import pixels_to_occupancy
+
+    px = np.random.default_rng(8380).integers(0, 256, (40, 50)).astype(np.uint8)
+    for mode in ("trinary", "scale", "raw"):
+        for negate in (False, True):
+            kw = dict(negate=negate, occupied_thresh=0.65, free_thresh=0.196, mode=mode)
+            fast, general = pixels_to_occupancy(px, **kw), pixels_to_occupancy(px.astype(np.int16), **kw)
+            assert fast.dtype == general.dtype == np.int8
+            np.testing.assert_array_equal(fast, general)
+            assert len(np.unique(fast)) >= 3

@@ -51,3 +51,23 @@ def test_distance_field_hand_built_grid():
         ]
     )
     np.testing.assert_allclose(d, np.minimum(expected, 2.0), rtol=1e-6)
+
+
+def test_distance_field_equals_scipys_exact_transform_on_random_grids():
+    """The bounded numba transform against scipy's exact EDT (the reference), capped, on 40 random grids."""
+    from scipy import ndimage
+
+    from tagloc.maps.distance import cap_cells, squared_cell_distances
+
+    rng = np.random.default_rng(8380)
+    for _ in range(40):
+        h, w = (int(v) for v in rng.integers(1, 70, 2))
+        occ = rng.random((h, w)) < rng.choice([0.0, 0.003, 0.05, 0.4])
+        res, max_dist = float(rng.choice([0.05, 0.1, 1.0])), float(rng.uniform(0.05, 3.0))
+        ref = ndimage.distance_transform_edt(~occ) if occ.any() else np.full((h, w), np.inf)
+        cap = cap_cells(max_dist, res)
+        np.testing.assert_array_equal(squared_cell_distances(occ, cap), np.minimum(np.rint(ref**2), cap * cap))
+        data = np.where(occ, 100, 0).astype(np.int8)
+        got = distance_field(OccupancyGrid(data, res), max_dist)
+        assert got.dtype == np.float32
+        np.testing.assert_allclose(got, np.minimum(ref * res, max_dist), rtol=1e-6)

@@ -204,3 +204,33 @@ def test_beam_skipping_counts_max_range_nan_and_empty_slots_as_ros():
     # 4 >= 0.75 · 5: too much skipped, every valid beam (0 and 2) is used (counting valid beams only,
     # 1 of 2 skipped, would have skipped beam 2 here)
     assert weigh(0.75) == (pytest.approx(_pz(0.0) * _pz(math.sqrt(5.0)), rel=REL), 0)
+
+
+@pytest.mark.parametrize("prob", [False, True])
+def test_float32_tables_change_the_scan_likelihood_by_less_than_1e5(prob):
+    """The per-cell float32 tables against float64 ones built from scipy's exact distance transform."""
+    from scipy import ndimage
+
+    rng = np.random.default_rng(8380)
+    data = np.where(rng.random((120, 160)) < 0.03, 100, 0).astype(np.int8)
+    data[20:24, 30:120] = 100
+    grid = OccupancyGrid(data, 0.05)
+    angles = np.linspace(-2.35, 2.35, 1081)
+    laser = LaserSetup(angles, (0.0, 0.0, 0.0), 0.06, 10.0, 60)
+    field = dict(z_hit=0.9, z_rand=0.1, sigma_hit=0.1, likelihood_max_dist=2.0)
+    if prob:
+        model = LikelihoodFieldProbModel(grid, laser, **field, do_beamskip=False, beam_skip_distance=0.5,
+                                         beam_skip_threshold=0.3, beam_skip_error_threshold=0.9, max_particles=500)
+    else:
+        model = LikelihoodFieldModel(grid, laser, **field)
+    poses = np.column_stack([rng.uniform(0.5, 7.5, 500), rng.uniform(0.5, 5.5, 500), rng.uniform(-3, 3, 500)])
+    ranges = rng.uniform(0.1, 4.0, 1081)
+    ours = model.log_likelihood(poses, ranges)
+    dist = np.minimum(ndimage.distance_transform_edt(~grid.occupied) * 0.05, 2.0)
+    pz = 0.9 * np.exp(-(dist**2) / (2 * 0.1**2)) + 0.1 / 10.0
+    assert model.table.dtype == np.float32
+    model.table = np.log(pz) if prob else pz**3
+    ref = model.log_likelihood(poses, ranges)
+    scale = np.abs(ref).max() if prob else 1.0
+    assert np.abs(ours - ref).max() < 1e-5 * scale
+    assert np.ptp(ref) > 0.1 * scale  # the poses differ: the comparison is not between constants

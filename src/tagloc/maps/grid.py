@@ -201,6 +201,13 @@ def load_map(yaml_path: str | Path) -> OccupancyGrid:
 def pixels_to_occupancy(pixels, *, negate: bool, occupied_thresh: float, free_thresh: float, mode: str):
     """Convert an image (H, W) or (H, W, C) uint8, top row = max y, to occupancy data (row 0 = min y)."""
     pixels = np.asarray(pixels)
+    if pixels.ndim == 2 and pixels.dtype == np.uint8:
+        # The same rule on each of the 256 grey levels, then one lookup per pixel (a building-sized map
+        # would need several float64 copies of the image otherwise).
+        levels = np.arange(256, dtype=np.int16).reshape(1, 256)
+        lut = pixels_to_occupancy(levels, negate=negate, occupied_thresh=occupied_thresh,
+                                  free_thresh=free_thresh, mode=mode)[0]
+        return lut[pixels[::-1]]
     if pixels.ndim == 3:
         channels = pixels[..., :3] if pixels.shape[2] >= 3 else pixels[..., :1]
         value = channels.astype(np.float64).mean(axis=2)

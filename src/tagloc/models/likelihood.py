@@ -16,9 +16,10 @@ the nearest obstacle cell. A laser only measures surfaces; with ROS's field an e
 inside a solid block of obstacle cells scores as a perfect hit, so on maps drawn with solid
 walls (like the benchmark's hallway) poses facing thick walls look as good as the true pose.
 
-Speed: ``pz³`` (or ``log pz``) is precomputed for every cell once per map, so a beam costs
-one rigid transform, two floors and one table lookup; beam end points are computed in grid
-coordinates [cells]. See ``tagloc bench amcl`` for the timings.
+Speed: ``pz³`` (or ``log pz``) is precomputed for every cell once per map (float32), so a beam
+costs one rigid transform, two floors and one table lookup; beam end points are computed in grid
+coordinates [cells]. See ``tagloc bench amcl`` for the timings, and ``benchmarks/bigmap.py`` for
+the build on a building-sized map.
 """
 
 from __future__ import annotations
@@ -27,9 +28,8 @@ import math
 
 import numba
 import numpy as np
-from scipy import ndimage
 
-from tagloc.maps import distance_field
+from tagloc.maps.distance import cap_cells, distance_lookup, squared_cell_distances
 from tagloc.models.lidar import LaserSetup, end_cell, grid_frame, pose_in_grid
 
 
@@ -87,37 +87,46 @@ def _masked_sums(temp, n, mask, logp):
         logp[j] = acc
 
 
-def surface_distance_field(grid, max_dist: float) -> np.ndarray:
-    """Distance [m] from each cell centre to the nearest obstacle surface cell, capped at ``max_dist``.
-
-    A surface cell is an obstacle cell with at least one 4-neighbour inside the grid that is
-    not an obstacle. Returns float64 (H, W); ``max_dist`` everywhere when there is none.
-    """
+def surface_cells(grid) -> np.ndarray:
+    """Obstacle cells (H, W) bool with at least one 4-neighbour inside the grid that is not an obstacle."""
     occ = grid.occupied
     pad = np.pad(occ, 1, constant_values=True)
     interior = pad[:-2, 1:-1] & pad[2:, 1:-1] & pad[1:-1, :-2] & pad[1:-1, 2:]
-    surface = occ & ~interior
-    if not surface.any():
-        return np.full(occ.shape, float(max_dist))
-    return np.minimum(ndimage.distance_transform_edt(~surface) * grid.resolution, max_dist)
+    return occ & ~interior
+
+
+def surface_distance_field(grid, max_dist: float) -> np.ndarray:
+    """Distance [m] from each cell centre to the nearest obstacle surface cell (:func:`surface_cells`),
+    capped at ``max_dist``. Returns float64 (H, W); ``max_dist`` everywhere when there is none."""
+    cap = cap_cells(max_dist, grid.resolution)
+    return distance_lookup(cap, grid.resolution, max_dist)[squared_cell_distances(surface_cells(grid), cap)]
 
 
 class _FieldBase:
-    """Shared set-up: the distance field, the per-beam end points and the grid frame."""
+    """Shared set-up: the per-cell beam probabilities, the per-beam end points and the grid frame.
+
+    Every per-cell quantity is a function of the squared distance [cells²] to the nearest obstacle
+    (:func:`tagloc.maps.distance.squared_cell_distances`), an integer below cap², so it is a lookup in
+    a table of cap² + 1 values; the per-cell tables are float32 (half the memory of float64; they
+    change a scan's likelihood by less than 1e-5 relative, see tests/models/test_lidar.py).
+    """
 
     def __init__(self, grid, laser: LaserSetup, step: int, *, z_hit, z_rand, sigma_hit, likelihood_max_dist,
                  surface=False):
         self.laser = laser
         self.step = step
-        if surface:
-            self.dist = surface_distance_field(grid, likelihood_max_dist)
-        else:
-            self.dist = distance_field(grid, likelihood_max_dist).astype(np.float64)
+        cap = cap_cells(likelihood_max_dist, grid.resolution)
+        self.dist_lut = distance_lookup(cap, grid.resolution, likelihood_max_dist)
         denom = 2.0 * sigma_hit * sigma_hit
-        self.pz = z_hit * np.exp(-(self.dist**2) / denom) + z_rand / laser.range_max
+        self.pz_lut = z_hit * np.exp(-(self.dist_lut**2) / denom) + z_rand / laser.range_max
         self.pz_outside = z_hit * math.exp(-(likelihood_max_dist**2) / denom) + z_rand / laser.range_max
         self.frame = np.array(grid_frame(grid))
         self.res = grid.resolution
+        self._tables(squared_cell_distances(surface_cells(grid) if surface else grid.occupied, cap))
+
+    def _tables(self, d2: np.ndarray) -> None:
+        """Build the per-cell tables from the squared distances ``d2`` (H, W) [cells²]: ``lut[d2]``."""
+        raise NotImplementedError
 
     def _endpoints(self, ranges):
         obs, bearings = self.laser.clean(ranges, self.step)
@@ -132,7 +141,9 @@ class LikelihoodFieldModel(_FieldBase):
     def __init__(self, grid, laser, *, z_hit, z_rand, sigma_hit, likelihood_max_dist, surface=False):
         super().__init__(grid, laser, laser.step, z_hit=z_hit, z_rand=z_rand, sigma_hit=sigma_hit,
                          likelihood_max_dist=likelihood_max_dist, surface=surface)
-        self.table = np.ascontiguousarray(self.pz**3)
+
+    def _tables(self, d2):
+        self.table = (self.pz_lut**3).astype(np.float32)[d2]
         self.outside = self.pz_outside**3
 
     def weigh(self, particles, n, weights, ranges, converged=False):
@@ -173,11 +184,9 @@ class LikelihoodFieldProbModel(_FieldBase):
 
     def __init__(self, grid, laser, *, z_hit, z_rand, sigma_hit, likelihood_max_dist, do_beamskip,
                  beam_skip_distance, beam_skip_threshold, beam_skip_error_threshold, max_particles, surface=False):
+        self.beam_skip_distance = beam_skip_distance
         super().__init__(grid, laser, laser.prob_step, z_hit=z_hit, z_rand=z_rand, sigma_hit=sigma_hit,
                          likelihood_max_dist=likelihood_max_dist, surface=surface)
-        self.table = np.ascontiguousarray(np.log(self.pz))
-        self.outside = math.log(self.pz_outside)
-        self.near = np.ascontiguousarray(self.dist < beam_skip_distance)
         self.do_beamskip = do_beamskip
         self.threshold = beam_skip_threshold
         self.error_threshold = beam_skip_error_threshold
@@ -186,6 +195,11 @@ class LikelihoodFieldProbModel(_FieldBase):
         self.temp = np.empty((max_particles if do_beamskip else 0, n_used))
         self.count = np.zeros(n_used, dtype=np.int64)
         self.last_skipped = 0
+
+    def _tables(self, d2):
+        self.table = np.log(self.pz_lut).astype(np.float32)[d2]
+        self.outside = math.log(self.pz_outside)
+        self.near = (self.dist_lut < self.beam_skip_distance)[d2]
 
     def _log_likelihoods(self, particles, n, ranges, skip):
         """Σ log pz (n,) per particle, and the skipped-beam count (0 when no beam was skipped)."""
