@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -151,13 +150,15 @@ def measure(map_yaml: Path, particles: int, seed: int) -> dict:
          "free_cells": int(grid.free.sum()), "max_particles": particles, **steps.wall}
     # The free-cell index is the rest of the filter's constructor after its own likelihood field.
     s["free_index_s"] = s.pop("filter_init_s") - s["likelihood_field_s"]
+    steps.cpu["free_index_s"] = steps.cpu.pop("filter_init_s") - steps.cpu["likelihood_field_s"]
+    steps.rss_mb["free_index_s"] = steps.rss_mb.pop("filter_init_s")
     s["first_update_ms"], s["first_update_particles"] = updates[0]
     s["global_update_ms"] = float(np.median([u[0] for u in updates[1:]]))
     s["updates_ms_particles"] = updates[:8]
     s["particles_after"] = int(len(amcl.particles))
     s["cpu_s"] = {k: v for k, v in steps.cpu.items() if not k.startswith("update")}
     s["step_rss_peak_mb"] = {k: v for k, v in steps.rss_mb.items() if not k.startswith("update")}
-    s["rss_peak_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    s["rss_peak_mb"] = max(steps.rss_mb.values())
     return s
 
 
