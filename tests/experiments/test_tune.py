@@ -42,6 +42,7 @@ def test_tune_stores_resumes_and_writes_the_best_config(scheduler, tmp_path):
     trials = _study(out).get_trials()
     assert [t.state for t in trials] == [TrialState.COMPLETE] * 2
     values = [t.value for t in trials]
+    assert values[0] != values[1]  # each trial's parameters reach its runs' Localizer
     assert first["best"]["value_tuning_seeds"] == min(values)
     # best.yaml is a Localizer config holding the best trial's parameters.
     cfg = LocalizerConfig.from_yaml(out / "best.yaml")
