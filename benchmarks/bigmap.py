@@ -16,11 +16,15 @@ steps (loading the map onwards) and not of drawing it:
 - ``free_index_s``: building the filter (:class:`tagloc.filters.amcl.Amcl`) minus its
   likelihood field: the free-cell index for global localization and the particle storage;
 - ``first_update_ms``: the first scan after ``global_localization`` with ``max_particles``
-  particles (anchor and weigh), and ``global_update_ms``: the median of the next updates
-  (motion, weighing, KLD resampling) while the robot drives along a corridor;
-- ``rss_peak_mb``: peak resident memory of the measuring process.
+  particles (anchor and weigh), ``global_update_ms`` the median of the next updates (motion,
+  weighing, KLD resampling) while the robot drives 10 m along a corridor, and
+  ``updates_ms_particles`` the first eight as (ms, particles before the update);
+- ``rss_peak_mb``: peak resident memory of the measuring process, and ``step_rss_peak_mb`` per step.
 
-Times are wall clock on this machine; the Nav2 and beluga figures are theirs, on theirs.
+Times are wall clock on this machine, and ``cpu_s`` the CPU time of each step: the steps are
+single-threaded, so on an idle core the wall time is the CPU time; on a loaded machine only the
+CPU time is comparable. The bars are checked on both. Numba's kernels are loaded on a small map
+first, outside the timings. The Nav2 and beluga figures are theirs, on their machines.
 """
 
 from __future__ import annotations
@@ -186,7 +190,10 @@ def main() -> None:
         summary = json.loads(proc.stdout.strip().splitlines()[-1])
     summary["draw_s"] = draw_s
     rss = summary["step_rss_peak_mb"]
+    cpu = summary["cpu_s"]
     bars = {"likelihood_field_s": summary["likelihood_field_s"] <= BAR_LIKELIHOOD_FIELD_S,
+            "likelihood_field_cpu_s": cpu["likelihood_field_s"] <= BAR_LIKELIHOOD_FIELD_S,
+            "likelihood_field_surface_cpu_s": cpu["likelihood_field_surface_s"] <= BAR_LIKELIHOOD_FIELD_S,
             "likelihood_field_surface_s": summary["likelihood_field_surface_s"] <= BAR_LIKELIHOOD_FIELD_S,
             "likelihood_field_rss_mb": max(rss["load_s"], rss["likelihood_field_s"],
                                            rss["likelihood_field_surface_s"]) <= BAR_RSS_MB,
