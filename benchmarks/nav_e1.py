@@ -4,7 +4,7 @@ Runs ``tagloc experiment --scenarios E1 --drive graph`` and ``--drive nav`` on t
 seeds (ground-truth map, steering from the Localizer's estimate), then writes one JSON with a
 summary per driving mode and a figure of the ground-truth paths.
 
-    python benchmarks/nav_e1.py [--routes 1,2,3] [--seeds 3] [--jobs 2] --work runs/nav_e1 \
+    python benchmarks/nav_e1.py [--routes 1,2,3] [--seeds 3] [--workers 2] --work runs/nav_e1 \
         --json docs/results/nav_e1.json --figure docs/img/nav_e1.png [--reuse]
 """
 
@@ -57,7 +57,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--routes", default="1,2,3")
     p.add_argument("--seeds", type=int, default=3)
-    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="local Dask workers")
     p.add_argument("--work", required=True, help="directory for the two experiments")
     p.add_argument("--json", required=True)
     p.add_argument("--figure", required=True)
@@ -72,7 +72,7 @@ def main() -> None:
             res = json.loads((out / "results.json").read_text())
         else:
             res = run_experiment([SCENARIOS["E1"]], routes, args.seeds, out, drive=drive, map_path=None,
-                                 jobs=args.jobs, force=True, progress=False)
+                                 workers=args.workers, force=True, progress=False)
         results[drive] = res["runs"]
         paths[drive] = [np.load(out / "traces" / f"E1_r2_s{s}.npz")["gt"][:, :2]
                         for s in range(args.seeds) if 2 in routes]
