@@ -21,7 +21,6 @@ import json
 import os
 import shutil
 import sys
-from contextvars import ContextVar
 from dataclasses import asdict
 from pathlib import Path
 
@@ -104,43 +103,11 @@ def _atomic(path: Path, write) -> None:
     os.replace(tmp, path)
 
 
-#: The AMCL parameters of the runs of this thread, when they are not the scenario's preset.
-_AMCL: ContextVar = ContextVar("tagloc_amcl_override", default=None)
-
-
 def run_task(task: tuple[RunSpec, AmclConfig | None]) -> tuple[dict, dict]:
     """One Dask task: :func:`~tagloc.experiments.runner.run_one` of ``spec``, with ``amcl`` (when not
     None) as the AMCL parameters of its Localizer instead of the scenario preset's."""
     spec, amcl = task
-    if amcl is None:
-        return run_one(spec)
-    _override_amcl_in_runner()
-    token = _AMCL.set(amcl)
-    try:
-        return run_one(spec)
-    finally:
-        _AMCL.reset(token)
-
-
-def _override_amcl_in_runner() -> None:
-    """Make the runner's ``localizer_config`` honour :data:`_AMCL` (once per process; thread-safe, as the
-    override is a context variable of the thread running the task).
-
-    TODO(issue 15): goes when ``RunSpec`` carries the AMCL config itself (runner.py is the integrator's).
-    """
-    from tagloc.experiments import runner
-
-    original = runner.localizer_config
-    if getattr(original, "honours_amcl_override", False):
-        return
-
-    def localizer_config(scenario, dictionary):
-        cfg = original(scenario, dictionary)
-        amcl = _AMCL.get()
-        return cfg if amcl is None else dataclasses.replace(cfg, amcl=amcl)
-
-    localizer_config.honours_amcl_override = True
-    runner.localizer_config = localizer_config
+    return run_one(spec if amcl is None else dataclasses.replace(spec, amcl=amcl))
 
 
 def gains(summary: list[dict]) -> list[dict]:

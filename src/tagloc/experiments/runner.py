@@ -27,6 +27,7 @@ import numpy as np
 from tagloc.errors import ConfigError
 from tagloc.experiments.metrics import first_converged, run_metrics
 from tagloc.experiments.scenarios import Scenario
+from tagloc.filters.amcl import AmclConfig
 from tagloc.geometry import wrap_angle
 
 #: Scoring and camera rate [Hz].
@@ -53,6 +54,7 @@ class RunSpec:
     ``waypoints`` keeps only the first K nodes of the route (a short segment for tests).
     ``map_path`` None means the ground-truth map rasterised from the world. ``markers_path`` is
     a marker database file the Localizer uses instead of the world's true markers (a survey).
+    ``amcl`` replaces the AMCL parameters of the scenario's preset (a tuned config).
     """
 
     scenario: Scenario
@@ -62,6 +64,7 @@ class RunSpec:
     map_path: str | None = None
     waypoints: int | None = None
     markers_path: str | None = None
+    amcl: AmclConfig | None = None
 
     def __post_init__(self):
         if self.drive not in ("estimate", "truth"):
@@ -72,13 +75,15 @@ class RunSpec:
         return f"{self.scenario.name}_r{self.route}_s{self.seed}"
 
 
-def localizer_config(scenario: Scenario, dictionary: str):
+def localizer_config(scenario: Scenario, dictionary: str, amcl: AmclConfig | None = None):
     """The Localizer's config of a scenario: the tuned CeDRI preset (``tagloc/data/localizer``) with
     the scenario's marker policy, trigger, combination and gates. AMCL-only scenarios keep the
     markers, on trigger ``request`` with no request, to score AMCL against the fixes."""
     from tagloc.localizer import LocalizerConfig, preset_path
 
     cfg = LocalizerConfig.from_yaml(preset_path(f"cedri_{scenario.init}"))
+    if amcl is not None:
+        cfg = dataclasses.replace(cfg, amcl=amcl)
     gates = {} if scenario.gated else dict(max_viewing_angle=math.pi / 2, max_reprojection_error=1e9, edge_margin=0.0)
     corrector = cfg.corrector
     return dataclasses.replace(
@@ -228,7 +233,7 @@ class _Run:
         self.camera = CeilingCamera(cam_cfg, markers=world.marker_database(), ceiling_height=world.ceiling_height)
         self.rng_camera = rng_camera
         laser = LaserSpec(lidar_cfg.angles, lidar_cfg.range_min, lidar_cfg.range_max, tuple(lidar_cfg.laser_in_base))
-        self.loc = loc = Localizer(localizer_config(scn, cam_cfg.dictionary), grid, laser,
+        self.loc = loc = Localizer(localizer_config(scn, cam_cfg.dictionary, spec.amcl), grid, laser,
                                    markers=_localizer_database(world, scn, spec.markers_path),
                                    camera=self.camera.camera,
                                    camera_in_base=cam_cfg.camera_in_base, rng=rng_filter)
