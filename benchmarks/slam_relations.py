@@ -1,6 +1,6 @@
 """Benchmark: graph SLAM on the real Intel and ACES logs, scored with the Kümmerle et al. (2009) relations.
 
-Runs the same library call as ``tagloc map`` (``tagloc.slam.pipeline.map_log``) on each log, scores
+Runs the same library call as ``tagloc map`` (``tagloc.experiments.mapping.map_log``) on each log, scores
 ``trajectory.tum`` with ``tagloc.eval.relation_errors``, prints a table and writes
 ``OUT/summary.json`` plus each run's folder. ``--png`` draws the Intel map with the trajectory.
 
@@ -16,9 +16,9 @@ import sys
 from pathlib import Path
 
 from tagloc.eval import relation_errors
+from tagloc.experiments.mapping import map_log, slam_config
 from tagloc.io import read_relations
 from tagloc.maps import load_map
-from tagloc.slam.pipeline import map_log, slam_config
 
 DATASETS = {"intel": ("intel-lab", "intel"), "aces": ("aces", "aces")}
 PUBLISHED = {"intel": "GM 0.031 / 1.3 deg, Cartographer 0.0229 / 0.453 deg",

@@ -7,10 +7,10 @@ import pytest
 from tagloc.cli import main
 from tagloc.errors import ConfigError, FormatError, InputError
 from tagloc.eval import relation_errors
+from tagloc.experiments.mapping import slam_config
 from tagloc.io import read_carmen, read_relations, read_tum
 from tagloc.maps import load_map
 from tagloc.slam import run_slam
-from tagloc.slam.pipeline import slam_config
 from tests.conftest import shared_path
 
 N_PREFIX = 1200
@@ -64,7 +64,7 @@ def test_map_cli_writes_outputs_and_refuses_to_overwrite(intel_prefix, tmp_path,
     assert main(argv) == 1
     assert "would overwrite" in capsys.readouterr().err
     with pytest.raises(InputError, match="use --force"):
-        from tagloc.slam.pipeline import map_log
+        from tagloc.experiments.mapping import map_log
 
         map_log(intel_prefix, out)
 
@@ -81,7 +81,7 @@ def test_config_errors(tmp_path):
 
 
 def test_unsupported_log(tmp_path):
-    from tagloc.slam.pipeline import map_log
+    from tagloc.experiments.mapping import map_log
 
     path = tmp_path / "scan.txt"
     path.write_text("x")

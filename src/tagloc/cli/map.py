@@ -22,8 +22,7 @@ def register(subparsers) -> None:
 
 
 def _map(args: argparse.Namespace) -> int:
-    from tagloc.slam.pipeline import map_log, slam_config
-    from tagloc.slam.simrun import is_sim_run
+    from tagloc.experiments.mapping import is_sim_run, map_log, slam_config
 
     overrides = {} if args.resolution is None else {"resolution": args.resolution}
     preset = args.preset or ("sim" if is_sim_run(args.log) else "default")

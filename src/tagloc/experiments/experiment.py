@@ -50,9 +50,9 @@ def build_slam_map(out: Path, progress: bool = True) -> tuple[Path, dict]:
     ``out/slam_map``, which aligns the map to the marker frame, and returns the map YAML and a
     summary of how good the map is (alignment residual, wall errors against the world).
     """
+    from tagloc.experiments.mapping import map_log, slam_config
     from tagloc.sim.camera import CeilingCameraConfig
     from tagloc.sim.log import simulate
-    from tagloc.slam.pipeline import map_log, slam_config
 
     run_dir, map_dir = out / "mapping_run", out / "slam_map"
     if progress:
