@@ -1,4 +1,4 @@
-"""Benchmark: graph SLAM on the real Intel and ACES logs, scored with the Kümmerle et al. (2009) relations.
+"""Benchmark: graph SLAM on the real Intel, ACES and Freiburg hospital logs, scored with the Kümmerle et al. relations.
 
 Runs the same library call as ``tagloc map`` (``tagloc.experiments.mapping.map_log``) on each log, scores
 ``trajectory.tum`` with ``tagloc.eval.relation_errors``, prints a table and writes
@@ -20,9 +20,12 @@ from tagloc.experiments.mapping import map_log, slam_config
 from tagloc.io import read_relations
 from tagloc.maps import load_map
 
-DATASETS = {"intel": ("intel-lab", "intel"), "aces": ("aces", "aces")}
+DATASETS = {"intel": ("intel-lab", "intel.clf.bz2", "intel.relations"),
+            "aces": ("aces", "aces.clf.bz2", "aces.relations"),
+            "fr-clinic": ("fr-clinic", "fr-clinic_robotlaser.clf.bz2", "fr-clinic.relations")}
 PUBLISHED = {"intel": "GM 0.031 / 1.3 deg, Cartographer 0.0229 / 0.453 deg",
-             "aces": "GM 0.044 / 0.4 deg, Cartographer 0.0375 / 0.373 deg"}
+             "aces": "GM 0.044 / 0.4 deg, Cartographer 0.0375 / 0.373 deg",
+             "fr-clinic": "local relations: GM 0.143, Cartographer 0.1078 m"}
 
 
 def shared_root() -> Path:
@@ -68,13 +71,13 @@ def main() -> int:
     cfg = slam_config(args.preset)
     summary = {"load_average_at_start": os.getloadavg(), "cpu_count": os.cpu_count()}
     for name in args.datasets:
-        folder, stem = DATASETS[name]
+        folder, log_name, relations_name = DATASETS[name]
         run_dir = args.out / name
-        _, stats = map_log(root / folder / f"{stem}.clf.bz2", run_dir, cfg, force=True, progress=True)
+        _, stats = map_log(root / folder / log_name, run_dir, cfg, force=True, progress=True)
         from tagloc.io import read_tum
 
         times, poses = read_tum(run_dir / "trajectory.tum")
-        err = relation_errors(times, poses, read_relations(root / folder / f"{stem}.relations"))
+        err = relation_errors(times, poses, read_relations(root / folder / relations_name))
         row = {**err.as_dict(), "wall_s": stats["wall_s"], "realtime_factor": stats["realtime_factor"],
                "duration_s": stats["duration_s"], "nodes": stats["nodes"], "loop_closures": stats["loop_closures"]}
         row.pop("unmatched_lines")

@@ -94,3 +94,55 @@ def test_aces_log():
     assert log.max_range == pytest.approx(50.0)
     assert log.ranges[log.valid].max() == pytest.approx(49.91)
     assert log.scan_times[0] == pytest.approx(70.29, abs=0.01)
+
+
+def _robotlaser(ranges, start, robot, stamp, offset=0.22):
+    x, y, th = robot
+    laser = (x + offset * math.cos(th), y + offset * math.sin(th), th)
+    vals = " ".join(f"{r:.3f}" for r in ranges)
+    pose = " ".join(f"{v:.6f}" for v in (*laser, *robot))
+    return (f"ROBOTLASER1 0 {start:.6f} 3.141593 0.017453 81.900000 0.010000 0 {len(ranges)} {vals} 0 {pose} "
+            f"0 0 0 0 0 {stamp:.6f} nohost 0.0\n")
+
+
+def test_robotlaser_lines_with_varying_geometry(tmp_path):
+    path = tmp_path / "clinic.clf"
+    path.write_text(_robotlaser([1, 2, 81.91], -1.570796, (0, 0, 0), 2.0)
+                    + _robotlaser([3, 4], -1.566433, (1.0, 2.0, 0.5), 1.0))
+    log = read_carmen(path)
+    assert list(log.scan_times) == [1.0, 2.0]
+    assert log.ranges.shape == log.angles.shape == (2, 3)
+    np.testing.assert_allclose(log.angles[0, :2], [-1.566433, -1.566433 + 0.017453])
+    np.testing.assert_allclose(log.angles[1], -1.570796 + 0.017453 * np.arange(3))
+    np.testing.assert_array_equal(log.valid, [[True, True, False], [True, True, False]])  # padding, >= 81.9
+    assert log.max_range == pytest.approx(81.9)
+    assert log.frontlaser_offset == pytest.approx(0.22, abs=1e-6)
+    np.testing.assert_allclose(log.odom_poses[0], [1.0, 2.0, 0.5])
+    assert len(log.odom) == 0
+
+
+def test_robotlaser_errors(tmp_path):
+    path = tmp_path / "bad.clf"
+    line = _robotlaser([1, 2], 0.0, (0, 0, 0), 1.0)
+    path.write_text(line + line.rsplit(" ", 6)[0] + "\n")
+    with pytest.raises(FormatError, match="bad.clf:2: ROBOTLASER1 with 2 beams and 0 remissions needs 25 fields, "
+                                          "got 19"):
+        read_carmen(path)
+    path.write_text(line + _robotlaser([1, 2], 0.0, (0, 0, 0), 2.0, offset=0.3))
+    with pytest.raises(FormatError, match="not at one fixed offset"):
+        read_carmen(path)
+
+
+def test_fr_clinic_log_reproduces_odometry_baseline():
+    from tagloc.eval import relation_errors
+    from tagloc.io import read_relations
+
+    log = read_carmen(shared_path("datasets", "fr-clinic", "fr-clinic_robotlaser.clf.bz2"))
+    assert log.ranges.shape == (6917, 181)
+    assert sorted(np.unique(np.round(log.angles[:, 0], 6))) == [-1.570796, -1.566433, -1.56207, -1.557706]
+    assert log.valid.sum() == 6917 * 181 - 5169 - 150066  # minus padding of the 180-beam scans and 81.91 m
+    rel = read_relations(shared_path("datasets", "fr-clinic", "fr-clinic.relations"))
+    err = relation_errors(log.scan_times, log.odom_poses, rel)
+    assert err.relations_used == 2820
+    assert err.trans_abs_mean_m == pytest.approx(0.615, abs=0.001)  # PROVENANCE.md's check
+    assert err.rot_abs_mean_deg == pytest.approx(0.64, abs=0.005)

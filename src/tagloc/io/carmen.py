@@ -5,8 +5,13 @@ One message per line, whitespace-separated, ``#`` starts a comment line. Read me
 ``PARAM name value [ipc_timestamp ipc_hostname logger_timestamp]``
 ``ODOM x y theta tv rv accel ipc_timestamp ipc_hostname logger_timestamp``
 ``FLASER n r_1 … r_n x y theta odom_x odom_y odom_theta ipc_timestamp ipc_hostname logger_timestamp``
+``ROBOTLASER1 laser_type start_angle fov angular_resolution maximum_range accuracy remission_mode n r_1 … r_n
+num_remissions [remissions] laser_x laser_y laser_theta robot_x robot_y robot_theta tv rv forward_safety_dist
+side_safety_dist turn_axis ipc_timestamp ipc_hostname logger_timestamp``
 
-Other message types (RLASER, TRUEPOS, SYNC, NMEA, …) are counted and skipped. Lines are sorted by
+The scans are the FLASER lines; a log without any (Freiburg hospital style) gives its ROBOTLASER1
+lines instead, and the unused kind is counted as skipped. Other message types (RLASER, TRUEPOS,
+SYNC, NMEA, …) are counted and skipped. Lines are sorted by
 ``ipc_timestamp`` (Intel's log is not in time order). In FLASER, ``x y theta`` is the laser pose and
 ``odom_x odom_y odom_theta`` the robot (base_link) odometry pose at scan time; the two differ by
 ``PARAM robot_frontlaser_offset`` along the heading. A log without ODOM lines (MIT CSAIL style) is
@@ -15,10 +20,13 @@ fine: the FLASER odometry triple is all SLAM needs.
 Beam geometry: ``PARAM laser_front_laser_fov`` / ``laser_front_laser_resolution`` [deg] when the log
 has them, otherwise the GMapping convention: first beam at −fov/2 (right), counter-clockwise, with
 fov = π for 180/181 beams (step π/180) and 360/361 beams (step π/360), else π spread evenly.
+A ROBOTLASER1 line carries its own geometry: beam ``i`` at ``start_angle + i·angular_resolution``,
+which may change from line to line, as may the beam count (shorter scans are padded with invalid
+readings). Its laser pose sits at a fixed offset from the robot pose, which gives ``laser_in_base``.
 
 No-return readings: a log marks them with one sentinel value, the largest reading (Intel 81.83 m,
 ACES 50.00 m). ``max_range`` is that value when it occurs at least twice and in at least 0.1 % of all
-readings (else inf); readings
+readings (else inf); ROBOTLASER1 logs use their lines' ``maximum_range`` instead. Readings
 ``>= max_range`` and readings ``<= 0`` are no returns (:attr:`CarmenLog.valid`).
 """
 
@@ -46,21 +54,25 @@ class CarmenLog:
     path : Path
         The file read.
     scan_times : ndarray, shape (N,)
-        FLASER ``ipc_timestamp`` [s] (the timestamps of the Kümmerle relation files).
+        FLASER (or ROBOTLASER1) ``ipc_timestamp`` [s] (the timestamps of the Kümmerle relation files).
     ranges : ndarray, shape (N, B)
         Range readings [m], raw (sentinels kept; see :attr:`valid`).
-    angles : ndarray, shape (B,)
-        Beam angles in the laser frame [rad], counter-clockwise from the laser's x axis.
+    angles : ndarray, shape (N, B)
+        Beam angles of each scan in the laser frame [rad], counter-clockwise from the laser's x axis
+        (the same row for every FLASER scan).
     laser_poses : ndarray, shape (N, 3)
-        FLASER ``x y theta``: laser pose in the odometry frame (raw odometry) [m, rad].
+        FLASER ``x y theta`` (ROBOTLASER1 ``laser_x laser_y laser_theta``): laser pose in the odometry
+        frame (raw odometry) [m, rad].
     odom_poses : ndarray, shape (N, 3)
-        FLASER ``odom_x odom_y odom_theta``: base_link in odom at scan time [m, rad].
+        FLASER ``odom_x odom_y odom_theta`` (ROBOTLASER1 ``robot_x robot_y robot_theta``): base_link in
+        odom at scan time [m, rad].
     odom_times, odom : ndarray, shape (M,), (M, 3)
         The ODOM messages (empty when the log has none).
     max_range : float
         The no-return sentinel [m] (inf when the log has none).
     frontlaser_offset : float
-        ``robot_frontlaser_offset`` [m]: laser_in_base = (offset, 0, 0).
+        ``robot_frontlaser_offset`` [m] (ROBOTLASER1: the laser's offset from the robot pose):
+        laser_in_base = (offset, 0, 0).
     params : dict
         All PARAM values as strings.
     skipped : dict
@@ -155,7 +167,7 @@ def read_carmen(path: str | Path) -> CarmenLog:
         no FLASER line or scans with different beam counts.
     """
     path = Path(path)
-    scans, odoms, params, skipped = [], [], {}, {}
+    scans, robotlaser, odoms, params, skipped = [], [], [], {}, {}
     try:
         with open_text(path) as fh:
             for lineno, line in enumerate(fh, 1):
@@ -166,6 +178,8 @@ def read_carmen(path: str | Path) -> CarmenLog:
                 kind = tok[0]
                 if kind == "FLASER":
                     scans.append(_parse_flaser(tok, where))
+                elif kind == "ROBOTLASER1":
+                    robotlaser.append(_parse_robotlaser(tok, where))
                 elif kind == "ODOM":
                     if len(tok) != 10:
                         raise FormatError(f"{where}: ODOM needs 9 fields, got {len(tok) - 1} (truncated line?)")
@@ -181,22 +195,31 @@ def read_carmen(path: str | Path) -> CarmenLog:
         raise FormatError(f"{path}: cannot read log: {exc}") from None
     except EOFError:
         raise FormatError(f"{path}: compressed stream ends early (truncated file)") from None
-    if not scans:
-        raise FormatError(f"{path}: no FLASER line (not a CARMEN laser log?)")
-    n_beams = {len(s[1]) for s in scans}
-    if len(n_beams) != 1:
-        raise FormatError(f"{path}: FLASER lines have different beam counts {sorted(n_beams)}")
-    times = np.array([s[0] for s in scans])
-    order = np.argsort(times, kind="stable")
-    ranges = np.array([s[1] for s in scans])[order]
-    poses = np.array([s[2] for s in scans])[order]
+    if scans and robotlaser:
+        skipped["ROBOTLASER1"] = len(robotlaser)
+    if not scans and not robotlaser:
+        raise FormatError(f"{path}: no FLASER or ROBOTLASER1 line (not a CARMEN laser log?)")
     odom = np.array(odoms, float).reshape(-1, 4)
     odom = odom[np.argsort(odom[:, 3], kind="stable")]
-    offset = _param_float(params, "robot_frontlaser_offset", path, 0.0)
-    fov = _param_float(params, "laser_front_laser_fov", path, None)
-    res = _param_float(params, "laser_front_laser_resolution", path, None)
-    angles = beam_angles(ranges.shape[1], None if fov is None else math.radians(fov),
-                         None if res is None else math.radians(res))
+    if scans:
+        n_beams = {len(s[1]) for s in scans}
+        if len(n_beams) != 1:
+            raise FormatError(f"{path}: FLASER lines have different beam counts {sorted(n_beams)}")
+        times = np.array([s[0] for s in scans])
+        order = np.argsort(times, kind="stable")
+        ranges = np.array([s[1] for s in scans])[order]
+        poses = np.array([s[2] for s in scans])[order]
+        offset = _param_float(params, "robot_frontlaser_offset", path, 0.0)
+        fov = _param_float(params, "laser_front_laser_fov", path, None)
+        res = _param_float(params, "laser_front_laser_resolution", path, None)
+        angles = beam_angles(ranges.shape[1], None if fov is None else math.radians(fov),
+                             None if res is None else math.radians(res))
+        angles = np.broadcast_to(angles, ranges.shape)
+        max_range = detect_max_range(ranges)
+    else:
+        times, ranges, angles, poses, max_range, offset = _robotlaser_arrays(robotlaser, path)
+        order = np.argsort(times, kind="stable")
+        ranges, angles, poses = ranges[order], angles[order], poses[order]
     return CarmenLog(
         path=path,
         scan_times=times[order],
@@ -206,11 +229,56 @@ def read_carmen(path: str | Path) -> CarmenLog:
         odom_poses=poses[:, 3:],
         odom_times=odom[:, 3].copy(),
         odom=odom[:, :3].copy(),
-        max_range=detect_max_range(ranges),
+        max_range=max_range,
         frontlaser_offset=offset,
         params=params,
         skipped=skipped,
     )
+
+
+def _parse_robotlaser(tok: list[str], where: str):
+    if len(tok) < 9:
+        raise FormatError(f"{where}: ROBOTLASER1 without a beam count (truncated line?)")
+    try:
+        n = int(tok[8])
+        n_rem = int(tok[9 + n]) if len(tok) > 9 + n else -1
+    except ValueError:
+        raise FormatError(f"{where}: ROBOTLASER1 beam or remission count is not an integer") from None
+    if n <= 0:
+        raise FormatError(f"{where}: ROBOTLASER1 beam count {n} must be positive")
+    need = 8 + n + 1 + max(n_rem, 0) + 14
+    if n_rem < 0 or len(tok) - 1 != need:
+        raise FormatError(f"{where}: ROBOTLASER1 with {n} beams and {max(n_rem, 0)} remissions needs {need} fields, "
+                          f"got {len(tok) - 1} (truncated line?)")
+    start, _fov, res, max_range = _floats(tok[2:6], where, "ROBOTLASER1 start_angle fov angular_resolution "
+                                          "maximum_range")
+    ranges = _floats(tok[9:9 + n], where, "ROBOTLASER1 ranges")
+    k = 10 + n + n_rem
+    pose = _floats(tok[k:k + 6], where, "ROBOTLASER1 laser_x laser_y laser_theta robot_x robot_y robot_theta")
+    (stamp,) = _floats(tok[k + 11:k + 12], where, "ROBOTLASER1 ipc_timestamp")
+    return stamp, ranges, pose, start, res, max_range
+
+
+def _robotlaser_arrays(lines: list, path: Path):
+    """Pad ROBOTLASER1 scans to one beam count: (times, ranges, angles, poses, max_range, offset)."""
+    width = max(len(r[1]) for r in lines)
+    times = np.array([r[0] for r in lines])
+    ranges = np.zeros((len(lines), width))
+    for i, r in enumerate(lines):
+        ranges[i, :len(r[1])] = r[1]
+    start = np.array([r[3] for r in lines])
+    res = np.array([r[4] for r in lines])
+    angles = start[:, None] + res[:, None] * np.arange(width)
+    poses = np.array([r[2] for r in lines])
+    # Laser pose in the robot frame, which must be the same on every line.
+    dx, dy = poses[:, 0] - poses[:, 3], poses[:, 1] - poses[:, 4]
+    c, s = np.cos(poses[:, 5]), np.sin(poses[:, 5])
+    fwd, side = c * dx + s * dy, -s * dx + c * dy
+    turn = np.angle(np.exp(1j * (poses[:, 2] - poses[:, 5])))
+    offset = float(np.median(fwd))
+    if np.abs(fwd - offset).max() > 1e-3 or np.abs(side).max() > 1e-3 or np.abs(turn).max() > 1e-3:
+        raise FormatError(f"{path}: ROBOTLASER1 laser poses are not at one fixed offset along the robot's heading")
+    return times, ranges, angles, poses, float(min(r[5] for r in lines)), offset
 
 
 def _parse_flaser(tok: list[str], where: str):

@@ -193,8 +193,8 @@ def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 
         Scan timestamps [s], non-decreasing.
     ranges : array_like, shape (N, B)
         Range readings [m].
-    angles : array_like, shape (B,)
-        Beam angles in the laser frame [rad].
+    angles : array_like, shape (B,) or (N, B)
+        Beam angles in the laser frame [rad], the same for every scan or one row per scan.
     valid : array_like of bool, shape (N, B)
         Real returns (False = no return).
     odom_poses : array_like, shape (N, 3)
@@ -209,7 +209,7 @@ def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 
     t_start = time.perf_counter()
     times = np.asarray(times, float)
     ranges = np.asarray(ranges, float)
-    angles = np.asarray(angles, float)
+    angles = np.broadcast_to(np.asarray(angles, float), ranges.shape)
     valid = np.asarray(valid, bool)
     laser_in_base = np.asarray(laser_in_base, float)
     laser_odom = compose(np.asarray(odom_poses, float), laser_in_base)
@@ -228,7 +228,7 @@ def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 
 
         iterator = tqdm(iterator, desc="slam", unit="scan", mininterval=1.0)
     for k in iterator:
-        hits, misses = scan_points(ranges[k], angles, valid[k], cfg)
+        hits, misses = scan_points(ranges[k], angles[k], valid[k], cfg)
         if k == 0:
             pose = laser_odom[0].copy()
         else:
@@ -258,7 +258,8 @@ def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 
     t_graph = time.perf_counter() - t_start
     laser_map = _all_scan_poses(graph, local, times)
     poses = compose(laser_map, inverse(laser_in_base))
-    grid = render_map(laser_map[graph.node_scan], ranges[graph.node_scan], angles, valid[graph.node_scan], cfg)
+    grid = render_map(laser_map[graph.node_scan], ranges[graph.node_scan], angles[graph.node_scan],
+                      valid[graph.node_scan], cfg)
     stats = {
         "scans": n_scans,
         "nodes": len(graph.node_local),
@@ -346,14 +347,14 @@ def _all_scan_poses(graph: _Graph, local: np.ndarray, times: np.ndarray) -> np.n
 
 
 def render_map(laser_poses, ranges, angles, valid, cfg: SlamConfig) -> OccupancyGrid:
-    """Occupancy grid (map frame) from scans at laser poses (K, 3); cells never seen are -1."""
+    """Occupancy grid (map frame) from scans at laser poses (K, 3), angles (K, B); cells never seen are -1."""
     laser_poses = np.asarray(laser_poses, float)
     reach = cfg.max_range
     lo = laser_poses[:, :2].min(axis=0) - reach
     hi = laser_poses[:, :2].max(axis=0) + reach
     pts = []
-    for p, r, v in zip(laser_poses, ranges, valid, strict=True):
-        hits, _ = scan_points(r, angles, v, cfg)
+    for p, r, a, v in zip(laser_poses, ranges, angles, valid, strict=True):
+        hits, _ = scan_points(r, a, v, cfg)
         pts.append(compose(p, np.column_stack([hits, np.zeros(len(hits))]))[:, :2] if len(hits) else np.zeros((0, 2)))
     allpts = np.concatenate(pts + [laser_poses[:, :2]])
     lo = np.maximum(lo, allpts.min(axis=0) - 1.0)
@@ -361,8 +362,8 @@ def render_map(laser_poses, ranges, angles, valid, cfg: SlamConfig) -> Occupancy
     corner = np.floor(lo / cfg.resolution) * cfg.resolution
     shape = (int(math.ceil((hi[1] - corner[1]) / cfg.resolution)), int(math.ceil((hi[0] - corner[0]) / cfg.resolution)))
     grid = ProbabilityGrid(corner, shape, cfg.resolution, MAP_HIT_PROBABILITY, MAP_MISS_PROBABILITY, 0.02, 0.98)
-    for p, r, v, hits_map in zip(laser_poses, ranges, valid, pts, strict=True):
-        _, misses = scan_points(r, angles, v, cfg)
+    for p, r, a, v, hits_map in zip(laser_poses, ranges, angles, valid, pts, strict=True):
+        _, misses = scan_points(r, a, v, cfg)
         misses_map = compose(p, np.column_stack([misses, np.zeros(len(misses))]))[:, :2] if len(misses) else misses
         grid.insert(p[:2], hits_map, misses_map)
     return OccupancyGrid(grid.occupancy(), cfg.resolution, (float(corner[0]), float(corner[1]), 0.0))
