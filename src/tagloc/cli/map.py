@@ -18,6 +18,8 @@ def register(subparsers) -> None:
     parser.add_argument("--config", type=Path, default=None, help="YAML of SLAM parameters overriding the preset")
     parser.add_argument("--force", action="store_true", help="overwrite existing outputs in --out")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--debug-png", type=Path, default=None,
+                        help="draw the map with the accepted and rejected loop closures into this PNG")
     parser.set_defaults(func=_map)
 
 
@@ -27,9 +29,11 @@ def _map(args: argparse.Namespace) -> int:
     overrides = {} if args.resolution is None else {"resolution": args.resolution}
     preset = args.preset or ("sim" if is_sim_run(args.log) else "default")
     cfg = slam_config(preset, args.config, overrides)
-    _, stats = map_log(args.log, args.out, cfg, force=args.force, progress=not args.quiet)
+    _, stats = map_log(args.log, args.out, cfg, force=args.force, progress=not args.quiet,
+                       debug_png=args.debug_png)
     print(f"{stats['scans']} scans, {stats['nodes']} nodes, {stats['submaps']} submaps, "
-          f"{stats['loop_closures']} loop closures", file=sys.stderr)
+          f"{stats['loop_closures']} loop closures; rejected candidates: "
+          + ", ".join(f"{k} {v}" for k, v in stats["loop_rejected"].items()), file=sys.stderr)
     print(f"wall {stats['wall_s']:.1f} s for {stats['duration_s']:.1f} s of data: "
           f"real-time factor {stats['realtime_factor']:.1f}x; wrote {args.out}/", file=sys.stderr)
     return 0

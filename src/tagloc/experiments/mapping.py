@@ -194,7 +194,7 @@ def slam_config(preset: str = "default", config_path: str | Path | None = None,
 
 
 def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None = None, force: bool = False,
-            progress: bool = False) -> tuple[SlamResult, dict]:
+            progress: bool = False, debug_png: str | Path | None = None) -> tuple[SlamResult, dict]:
     """Run SLAM on a log and write ``map.yaml``/``map.pgm``, ``trajectory.tum`` and ``stats.json``.
 
     ``log_path`` is a CARMEN log (``.clf``, ``.clf.bz2``, ``.clf.gz``) or a simulator run directory
@@ -204,6 +204,8 @@ def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None
     run whose camera sighted at least two markers, map and trajectory are aligned to the marker
     frame (:func:`tagloc.slam.align.align_to_markers`) and ``stats.json`` reports the alignment
     and the errors against the run's ground truth. Existing outputs are an error unless ``force``.
+    ``debug_png`` draws the map with the accepted and rejected loop closures
+    (:func:`tagloc.experiments.plots.draw_slam_debug`).
     """
     t0 = time.perf_counter()
     log_path = Path(log_path)
@@ -250,6 +252,13 @@ def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None
         "config": dict(cfg.__dict__),
     }
     (out_dir / "stats.json").write_text(json.dumps(stats, indent=2) + "\n")
+    if debug_png is not None:
+        from tagloc.experiments.plots import draw_slam_debug
+
+        rej = ", ".join(f"{k} {v}" for k, v in result.stats["loop_rejected"].items())
+        draw_slam_debug(result.grid, result.poses, result.closures,
+                        f"{log_path.name}: {result.stats['loop_closures']} loop closures; rejected: {rej}",
+                        Path(debug_png))
     return result, stats
 
 

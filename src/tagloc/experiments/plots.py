@@ -227,3 +227,53 @@ def draw_error_curves(curves: list[tuple[str, object, object]], title: str, out:
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=dpi)
     plt.close(fig)
+
+
+#: Colour of each loop-closure fate in :func:`draw_slam_debug`.
+CLOSURE_COLOURS = {"accepted": "#2ca02c", "free_space": "#d62728", "odometry": "#ff7f0e", "group": "#9467bd",
+                   "switched_off": "#e377c2"}
+
+
+def draw_slam_debug(grid, poses, closures: dict, title: str, out: Path, dpi: int = 110) -> None:
+    """The SLAM map with its trajectory and every verified loop-closure candidate.
+
+    An accepted closure is a green line from the node to the centre of its submap. A rejected one
+    is a line from the node to where the closure would have put it, coloured by the reason
+    (free space, odometry, group, switched off by the back-end).
+
+    Parameters
+    ----------
+    grid : OccupancyGrid
+    poses : ndarray, shape (N, 3)
+        base_link in map [m, rad].
+    closures : dict
+        :func:`tagloc.slam.mapper.closure_table`.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from matplotlib.collections import LineCollection
+
+    img = np.where(grid.data < 0, 0.8, 1.0 - grid.data / 100.0)
+    h, w = grid.data.shape
+    fig, ax = plt.subplots(figsize=(8, 8 * h / max(w, 1) + 0.6), dpi=dpi)
+    ax.imshow(img, cmap="gray", origin="lower", extent=grid.extent, vmin=0, vmax=1, interpolation="nearest")
+    ax.plot(poses[:, 0], poses[:, 1], "-", color="tab:blue", lw=0.4, alpha=0.5)
+    status = closures["status"]
+    for fate, colour in CLOSURE_COLOURS.items():
+        pick = status == fate
+        end = closures["submap_xy"] if fate == "accepted" else closures["implied_xy"]
+        segs = np.stack([closures["node_xy"][pick], end[pick]], axis=1)
+        ax.add_collection(LineCollection(segs, colors=colour, linewidths=0.6 if fate == "accepted" else 1.2,
+                                         alpha=0.5 if fate == "accepted" else 0.9))
+        ax.plot([], [], color=colour, label=f"{fate.replace('_', ' ')}: {int(pick.sum())}")
+    ax.legend(loc="upper right", fontsize=7, framealpha=0.85)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    plt.close(fig)

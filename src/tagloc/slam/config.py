@@ -56,7 +56,18 @@ class SlamConfig:
     max_loop_angular_search_window: float = math.radians(30.0)
     branch_and_bound_depth: int = 7
     min_score: float = 0.55
-    # Pose graph (sparse Levenberg-Marquardt, Huber loss on loop closures).
+    # Loop-closure verification (tagloc.slam.closures): free space, odometry drift, group consistency.
+    loop_max_see_through_fraction: float = 0.1
+    loop_see_through_margin: float = 0.3
+    loop_drift_translation: float = 1.0
+    loop_drift_rotation: float = math.radians(5.0)
+    loop_drift_growth: float = 0.05
+    loop_drift_angular_growth: float = math.radians(0.2)
+    loop_group_distance: float = 5.0
+    loop_min_group_size: int = 2
+    loop_consistency_translation: float = 0.3
+    loop_consistency_rotation: float = math.radians(2.0)
+    # Pose graph (sparse Levenberg-Marquardt; Huber, then dynamic covariance scaling on loop closures).
     optimize_every_n_nodes: int = 90
     intra_translation_sigma: float = 0.02
     intra_rotation_sigma: float = math.radians(0.5)
@@ -65,6 +76,7 @@ class SlamConfig:
     loop_translation_sigma: float = 0.02
     loop_rotation_sigma: float = math.radians(0.5)
     huber_scale: float = 3.0
+    dcs_phi: float = 9.0
     optimizer_max_iterations: int = 20
 
     def __post_init__(self):
@@ -94,8 +106,15 @@ class SlamConfig:
         check_range("max_submaps_per_node", self.max_submaps_per_node, 0)
         check_range("branch_and_bound_depth", self.branch_and_bound_depth, 1, 12)
         check_range("min_score", self.min_score, 0.0, 1.0)
+        check_range("loop_max_see_through_fraction", self.loop_max_see_through_fraction, 0.0, 1.0)
+        for name in ("loop_see_through_margin", "loop_drift_translation", "loop_drift_rotation", "loop_drift_growth",
+                     "loop_drift_angular_growth", "loop_group_distance", "loop_consistency_translation",
+                     "loop_consistency_rotation"):
+            check_range(name, getattr(self, name), 0.0)
+        check_range("loop_min_group_size", self.loop_min_group_size, 1)
         check_range("optimize_every_n_nodes", self.optimize_every_n_nodes, 1)
         for name in ("intra_translation_sigma", "intra_rotation_sigma", "odometry_translation_sigma",
-                     "odometry_rotation_sigma", "loop_translation_sigma", "loop_rotation_sigma", "huber_scale"):
+                     "odometry_rotation_sigma", "loop_translation_sigma", "loop_rotation_sigma", "huber_scale",
+                     "dcs_phi"):
             check_range(name, getattr(self, name), 1e-9)
         check_range("optimizer_max_iterations", self.optimizer_max_iterations, 1, 1000)

@@ -21,13 +21,21 @@ from __future__ import annotations
 
 import math
 import time
-from collections import OrderedDict
+from collections import Counter, OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from tagloc.geometry import compose, inverse, relative, wrap_angle
 from tagloc.maps import OccupancyGrid
+from tagloc.slam.closures import (
+    WALL_PROBABILITY,
+    Closure,
+    max_clique,
+    pairwise_consistent,
+    see_through_fraction,
+    within_drift,
+)
 from tagloc.slam.config import SlamConfig
 from tagloc.slam.grid import ProbabilityGrid
 from tagloc.slam.matching import branch_and_bound, correlative_search, precompute_grids, refine
@@ -38,6 +46,9 @@ GRID_CACHE_SIZE = 8
 MAP_HIT_PROBABILITY = 0.7
 MAP_MISS_PROBABILITY = 0.4
 INTERMEDIATE_ITERATIONS = 5
+#: A closure whose DCS scale s ends below this (information × s² < 1/4) counts as switched off.
+SWITCHED_OFF_SCALE = 0.5
+REJECTION_REASONS = ("score", "free_space", "odometry", "group", "switched_off")
 
 
 @dataclass
@@ -55,7 +66,9 @@ class SlamResult:
     grid : OccupancyGrid
         The map (0…100, -1 unknown).
     stats : dict
-        Counts (nodes, submaps, loop closures, …) and timings [s].
+        Counts (nodes, submaps, loop closures, rejected candidates by reason, …) and timings [s].
+    closures : dict
+        Every loop-closure candidate that passed the score (see :func:`closure_table`).
     """
 
     times: np.ndarray
@@ -63,6 +76,7 @@ class SlamResult:
     node_scans: np.ndarray
     grid: OccupancyGrid
     stats: dict = field(default_factory=dict)
+    closures: dict = field(default_factory=dict)
 
 
 class _Submap:
@@ -106,6 +120,10 @@ class _Graph:
         self.submap_global: list[np.ndarray] = []
         self.edges: list[tuple] = []
         self.loop_closures = 0
+        self.closures: list[Closure] = []
+        self.pending: list[Closure] = []
+        self.rejected: Counter = Counter({k: 0 for k in REJECTION_REASONS})
+        self.weights = np.ones(0)
         self.travel: list[float] = []
         self.travel_at_closure = 0.0
         self.reach = cfg.max_range
@@ -142,11 +160,16 @@ class _Graph:
         z = np.array([e[3] for e in self.edges])
         info = np.array([e[4] for e in self.edges])
         robust = np.array([e[5] for e in self.edges])
-        x, _ = optimize_pose_graph(x0, a, j, z, info, robust, self.cfg.huber_scale, max_iterations)
+        # Huber first, which pulls a verified loop closed from far away; then DCS from there, which
+        # switches off a closure that still disagrees with the rest of the graph.
+        x, _, _ = optimize_pose_graph(x0, a, j, z, info, robust, self.cfg.huber_scale, max_iterations)
+        x, _, self.weights = optimize_pose_graph(x, a, j, z, info, robust, self.cfg.huber_scale, max_iterations,
+                                                 self.cfg.dcs_phi)
         self.node_global = list(x[:n])
         self.submap_global = list(x[n:])
 
     def search_loops(self, node: int, points: np.ndarray) -> None:
+        """Match ``node`` against nearby finished submaps; verify each match that scores ``min_score``."""
         cfg = self.cfg
         g = self.node_global[node]
         since = self.travel[node] - self.travel_at_closure
@@ -173,14 +196,73 @@ class _Graph:
             best, score = branch_and_bound(self.grids(s), points, guess, cfg.resolution, lin, ang,
                                            cfg.loop_angular_step, cfg.min_score)
             if score < cfg.min_score:
+                self.rejected["score"] += 1
                 continue
             pose, _ = refine(sm.grid.prob, points, best, best, cfg.resolution, cfg.ceres_occupied_space_weight,
                              cfg.ceres_translation_weight, cfg.ceres_rotation_weight, cfg.refine_max_iterations,
                              cfg.min_probability)
-            self.edges.append((0, s, node, pose, self.t_loop, True))
-            self.loop_closures += 1
+            closure = Closure(node, s, pose, float(score), old)
+            self.closures.append(closure)
+            if see_through_fraction(sm.grid.prob, points, pose, cfg.resolution, WALL_PROBABILITY,
+                                    cfg.loop_see_through_margin) > cfg.loop_max_see_through_fraction:
+                self._reject(closure, "free_space")
+                continue
+            drift = since if old else self.travel[node] - self.travel[sm.nodes[-1]]
+            if not within_drift(relative(g, self.implied(closure)), drift, cfg.loop_drift_translation,
+                                cfg.loop_drift_rotation, cfg.loop_drift_growth, cfg.loop_drift_angular_growth):
+                self._reject(closure, "odometry")
+                continue
             if old:
-                self.travel_at_closure = self.travel[node]
+                self.pending.append(closure)
+            else:
+                self._accept(closure)
+
+    def implied(self, c: Closure) -> np.ndarray:
+        """The node pose in the map frame that closure ``c`` implies."""
+        return compose(self.submap_global[c.submap], c.pose)
+
+    def check_groups(self, node: int, final: bool = False) -> None:
+        """Decide the pending loops once the robot has travelled ``loop_group_distance`` past the first."""
+        cfg = self.cfg
+        if not self.pending or (not final and self.travel[node] - self.travel[self.pending[0].node]
+                                < cfg.loop_group_distance):
+            return
+        group, self.pending = self.pending, []
+        implied = np.array([self.implied(c) for c in group])
+        estimated = np.array([self.node_global[c.node] for c in group])
+        travel = np.array([[self.travel[c.node], self.travel[self.submaps[c.submap].nodes[0]]] for c in group])
+
+        def bound(delta, distance):
+            return within_drift(delta, distance, cfg.loop_consistency_translation, cfg.loop_consistency_rotation,
+                                cfg.loop_drift_growth, cfg.loop_drift_angular_growth)
+
+        keep = set(max_clique(pairwise_consistent(implied, estimated, travel, bound)))
+        if len(keep) < cfg.loop_min_group_size:
+            keep = set()
+        for k, c in enumerate(group):
+            if k in keep:
+                self._accept(c)
+            else:
+                self._reject(c, "group")
+        if keep:
+            self.travel_at_closure = max(self.travel_at_closure, max(self.travel[group[k].node] for k in keep))
+
+    def _accept(self, c: Closure) -> None:
+        c.status = "accepted"
+        c.edge = len(self.edges)
+        self.edges.append((0, c.submap, c.node, c.pose, self.t_loop, True))
+        self.loop_closures += 1
+
+    def _reject(self, c: Closure, reason: str) -> None:
+        c.status = reason
+        self.rejected[reason] += 1
+
+    def switch_off(self) -> None:
+        """Mark the accepted closures that the robust back-end scaled below ``SWITCHED_OFF_SCALE``."""
+        for c in self.closures:
+            if c.status == "accepted" and math.sqrt(self.weights[c.edge]) < SWITCHED_OFF_SCALE:
+                c.status = "switched_off"
+                self.rejected["switched_off"] += 1
 
 
 def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 0.0),
@@ -250,11 +332,15 @@ def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 
         node = len(graph.node_local) - 1
         if node % cfg.constraint_sampling == 0 and len(hits) >= 3:
             graph.search_loops(node, hits)
+        graph.check_groups(node)
         if nodes_since_opt >= cfg.optimize_every_n_nodes and graph.loop_closures > loops_at_opt:
             graph.optimize(INTERMEDIATE_ITERATIONS)
             nodes_since_opt = 0
             loops_at_opt = graph.loop_closures
+    if graph.node_local:
+        graph.check_groups(len(graph.node_local) - 1, final=True)
     graph.optimize(cfg.optimizer_max_iterations)
+    graph.switch_off()
     t_graph = time.perf_counter() - t_start
     laser_map = _all_scan_poses(graph, local, times)
     poses = compose(laser_map, inverse(laser_in_base))
@@ -264,12 +350,37 @@ def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 
         "scans": n_scans,
         "nodes": len(graph.node_local),
         "submaps": len(graph.submaps),
-        "loop_closures": graph.loop_closures,
+        "loop_closures": graph.loop_closures - graph.rejected["switched_off"],
+        "loop_candidates": len(graph.closures) + graph.rejected["score"],
+        "loop_rejected": dict(graph.rejected),
         "constraints": len(graph.edges),
         "slam_s": t_graph,
         "map_s": time.perf_counter() - t_start - t_graph,
     }
-    return SlamResult(times=times, poses=poses, node_scans=np.array(graph.node_scan, int), grid=grid, stats=stats)
+    return SlamResult(times=times, poses=poses, node_scans=np.array(graph.node_scan, int), grid=grid, stats=stats,
+                      closures=closure_table(graph))
+
+
+def closure_table(graph: _Graph) -> dict:
+    """The loop-closure candidates after the final optimisation, as arrays.
+
+    Returns
+    -------
+    dict
+        ``node_scan`` (C,) scan index; ``node_xy`` (C, 2) the laser at the node, map frame [m];
+        ``implied_xy`` (C, 2) where the closure puts it [m]; ``submap_xy`` (C, 2) the submap's
+        centre [m]; ``score`` (C,); ``status`` (C,) str, ``accepted`` or the rejection reason.
+    """
+    cs = graph.closures
+    centres = [compose(graph.submap_global[c.submap], graph.submaps[c.submap].center_in_submap)[:2] for c in cs]
+    return {
+        "node_scan": np.array([graph.node_scan[c.node] for c in cs], int),
+        "node_xy": np.array([graph.node_global[c.node][:2] for c in cs]).reshape(-1, 2),
+        "implied_xy": np.array([graph.implied(c)[:2] for c in cs]).reshape(-1, 2),
+        "submap_xy": np.array(centres).reshape(-1, 2),
+        "score": np.array([c.score for c in cs]),
+        "status": np.array([c.status for c in cs], dtype=str),
+    }
 
 
 def _match_local(grid: ProbabilityGrid, hits, prediction, cfg: SlamConfig):

@@ -2,8 +2,15 @@
 
 Each edge (a, b, z) says that pose b seen from pose a is z: residual
 ``e = [R_aᵀ(t_b − t_a) − z_xy, wrap(θ_b − θ_a − z_θ)]``, whitened by per-component sigmas. Edges
-flagged robust get a Huber loss on the norm of their whitened residual, applied by iteratively
-reweighted least squares. The solver is Levenberg-Marquardt on the sparse normal equations,
+flagged robust get a robust loss on their whitened squared residual χ², applied by iteratively
+reweighted least squares: a Huber loss, or dynamic covariance scaling (DCS, Agarwal, Tipaldi,
+Spinello, Stachniss, Burgard, ICRA 2013). DCS scales the edge's information by s², with
+``s = min(1, 2Φ / (Φ + χ²))``, the closed-form optimum of the switch variable of switchable
+constraints (Sünderhauf and Protzel, IROS 2012). Its loss ``ρ(χ²) = χ²`` for χ² ≤ Φ and
+``Φ(3χ² − Φ)/(χ² + Φ)`` above, so dρ/dχ² = s², is bounded by 3Φ: a closure that disagrees with
+the rest of the graph is switched off, where the Huber loss keeps pulling with constant force.
+
+The solver is Levenberg-Marquardt on the sparse normal equations,
 factorised with SuperLU without pivoting (the damped normal matrix is positive definite) after a
 minimum-degree ordering of AᵀA (``MMD_AT_PLUS_A``, the symmetric ordering). Pose 0 is held fixed.
 """
@@ -27,13 +34,24 @@ def _residuals(x, a, b, z, sqrt_info):
     return np.column_stack([ex, ey, et]) * sqrt_info, (ca, sa, dx, dy)
 
 
-def _robust_weights(r, robust, huber):
-    norm = np.linalg.norm(r, axis=1)
+def _robust_weights(r, robust, huber, dcs_phi):
+    chi2 = np.einsum("ij,ij->i", r, r)
     w = np.ones(len(r))
-    big = robust & (norm > huber)
-    w[big] = huber / norm[big]
-    cost = np.where(big, 2.0 * huber * norm - huber**2, norm**2)
+    if dcs_phi is None:
+        norm = np.sqrt(chi2)
+        big = robust & (norm > huber)
+        w[big] = huber / norm[big]
+        cost = np.where(big, 2.0 * huber * norm - huber**2, chi2)
+    else:
+        big = robust & (chi2 > dcs_phi)
+        w[big] = dcs_scale(chi2[big], dcs_phi) ** 2
+        cost = np.where(big, dcs_phi * (3.0 * chi2 - dcs_phi) / (chi2 + dcs_phi), chi2)
     return w, float(cost.sum())
+
+
+def dcs_scale(chi2, phi: float):
+    """DCS scale ``s = min(1, 2Φ/(Φ + χ²))`` of an edge with whitened squared residual ``chi2``."""
+    return np.minimum(1.0, 2.0 * phi / (phi + np.asarray(chi2, float)))
 
 
 def _jacobian(x, a, b, sqrt_info, trig, n_vars):
@@ -55,8 +73,9 @@ def _jacobian(x, a, b, sqrt_info, trig, n_vars):
     return sp.csr_matrix((v, (r, c)), shape=(3 * e, 3 * n_vars))
 
 
-def optimize_pose_graph(poses, a, b, z, sqrt_info, robust, huber: float, max_iterations: int = 20):
-    """Optimise poses (V, 3) given edges; returns the new poses (V, 3) and the final cost.
+def optimize_pose_graph(poses, a, b, z, sqrt_info, robust, huber: float, max_iterations: int = 20,
+                        dcs_phi: float | None = None):
+    """Optimise poses (V, 3) given edges; returns the new poses (V, 3), the final cost and the edge weights.
 
     Parameters
     ----------
@@ -69,7 +88,16 @@ def optimize_pose_graph(poses, a, b, z, sqrt_info, robust, huber: float, max_ite
     sqrt_info : ndarray, shape (E, 3)
         1/sigma of (x, y, yaw) per edge [1/m, 1/m, 1/rad].
     robust : ndarray of bool, shape (E,)
-        Edges that get the Huber loss (threshold ``huber`` in sigmas).
+        Edges that get the robust loss: Huber (threshold ``huber`` in sigmas), or DCS when
+        ``dcs_phi`` (Φ, in units of χ²) is given.
+
+    Returns
+    -------
+    poses : ndarray, shape (V, 3)
+    cost : float
+        Robust cost at the solution.
+    weights : ndarray, shape (E,)
+        IRLS weight of each edge at the solution (1 for non-robust edges; s² under DCS).
     """
     x = np.array(poses, float)
     n = len(x)
@@ -79,9 +107,9 @@ def optimize_pose_graph(poses, a, b, z, sqrt_info, robust, huber: float, max_ite
     sqrt_info = np.asarray(sqrt_info, float)
     robust = np.asarray(robust, bool)
     if len(a) == 0 or n < 2:
-        return x, 0.0
+        return x, 0.0, np.ones(len(a))
     r, trig = _residuals(x, a, b, z, sqrt_info)
-    w, cost = _robust_weights(r, robust, huber)
+    w, cost = _robust_weights(r, robust, huber, dcs_phi)
     lam = 1e-6
     for _ in range(max_iterations):
         jac = _jacobian(x, a, b, sqrt_info, trig, n)
@@ -99,7 +127,7 @@ def optimize_pose_graph(poses, a, b, z, sqrt_info, robust, huber: float, max_ite
             x_new[1:] += step.reshape(-1, 3)
             x_new[:, 2] = wrap_angle(x_new[:, 2])
             r_new, trig_new = _residuals(x_new, a, b, z, sqrt_info)
-            w_new, cost_new = _robust_weights(r_new, robust, huber)
+            w_new, cost_new = _robust_weights(r_new, robust, huber, dcs_phi)
             if cost_new <= cost:
                 improved = True
                 break
@@ -111,4 +139,4 @@ def optimize_pose_graph(poses, a, b, z, sqrt_info, robust, huber: float, max_ite
         lam = max(lam / 10.0, 1e-9)
         if rel < 1e-6 or np.abs(step).max() < 1e-7:
             break
-    return x, cost
+    return x, cost, w

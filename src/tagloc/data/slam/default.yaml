@@ -45,7 +45,26 @@ max_loop_angular_search_window: 0.5235988  # [rad] (30 deg)
 branch_and_bound_depth: 7
 min_score: 0.55                       # mean cell probability a match needs
 
-# Pose graph (sparse Levenberg-Marquardt; Huber loss on loop closures)
+# Loop-closure verification (docs/slam.md): a candidate that scores min_score must also pass
+# free space: at most this fraction of its rays may cross a wall of the submap, ignoring the last
+# see_through_margin of each ray
+loop_max_see_through_fraction: 0.1
+loop_see_through_margin: 0.3          # [m]
+# odometry: its correction of the node must fit the drift bound translation + growth * distance
+# travelled since the last closure (to an old submap; for a recent one, since the submap)
+loop_drift_translation: 1.0           # [m]
+loop_drift_rotation: 0.0872665        # [rad] (5 deg)
+loop_drift_growth: 0.05               # [m per m]
+loop_drift_angular_growth: 0.0034907  # [rad per m] (0.2 deg)
+# group: loops (closures to old submaps) found within this travel are checked pairwise; the
+# largest consistent set is accepted when it has at least loop_min_group_size members
+loop_group_distance: 5.0              # [m]
+loop_min_group_size: 2
+loop_consistency_translation: 0.3     # [m], plus loop_drift_growth per metre between the closures
+loop_consistency_rotation: 0.0349066  # [rad] (2 deg), plus loop_drift_angular_growth per metre
+
+# Pose graph (sparse Levenberg-Marquardt; loop closures get a Huber loss, then dynamic covariance
+# scaling, which switches off a closure that disagrees with the rest of the graph)
 optimize_every_n_nodes: 90
 intra_translation_sigma: 0.02         # node-submap constraints from local SLAM [m]
 intra_rotation_sigma: 0.0087266       # [rad]
@@ -54,4 +73,5 @@ odometry_rotation_sigma: 0.0052360    # [rad]
 loop_translation_sigma: 0.02          # [m]
 loop_rotation_sigma: 0.0087266        # [rad]
 huber_scale: 3.0                      # in sigmas of the whitened residual
+dcs_phi: 9.0                          # DCS Phi, in units of the whitened squared residual (3 sigma)
 optimizer_max_iterations: 20
