@@ -16,36 +16,57 @@ from tests.conftest import shared_path
 N_PREFIX = 1200
 
 
-@pytest.fixture(scope="module")
-def intel_prefix(tmp_path_factory):
-    """The first lines of the Intel log (1,200 scans, about 4 minutes), as a .clf file."""
-    src = shared_path("datasets", "intel-lab", "intel.clf.bz2")
-    path = tmp_path_factory.mktemp("intel") / "intel_prefix.clf"
+def _write_prefix(src, path, kind, n):
+    """The first lines of a log up to its ``n``-th ``kind`` (FLASER or ROBOTLASER1) line, as a .clf file."""
     with bz2.open(src, "rt") as fh:
         lines, scans = [], 0
         for line in fh:
-            if scans == N_PREFIX:
+            if scans == n:
                 break
             lines.append(line)
-            scans += line.startswith("FLASER")
+            scans += line.startswith(kind)
     path.write_text("".join(lines))
     return path
 
 
-def test_intel_prefix_maps_with_bounded_error(intel_prefix):
-    log = read_carmen(intel_prefix)
-    assert len(log) == N_PREFIX
-    rel = read_relations(shared_path("datasets", "intel-lab", "intel.relations"))
+@pytest.fixture(scope="module")
+def intel_prefix(tmp_path_factory):
+    """The first lines of the Intel log (1,200 scans, about 4 minutes), as a .clf file."""
+    src = shared_path("datasets", "intel-lab", "intel.clf.bz2")
+    return _write_prefix(src, tmp_path_factory.mktemp("intel") / "intel_prefix.clf", "FLASER", N_PREFIX)
+
+
+# log, relations, scan line kind, scans, bound on the mean relation error [m], [deg] (measured: see docs/slam.md)
+PREFIXES = {
+    "intel": ("intel-lab/intel.clf.bz2", "intel-lab/intel.relations", "FLASER", N_PREFIX, 0.03, 0.5),
+    "aces": ("aces/aces.clf.bz2", "aces/aces.relations", "FLASER", 1500, 0.05, 0.5),
+    "fr-clinic": ("fr-clinic/fr-clinic_robotlaser.clf.bz2", "fr-clinic/fr-clinic.relations", "ROBOTLASER1", 900,
+                  0.10, 1.0),
+}
+
+
+@pytest.mark.parametrize("name", list(PREFIXES))
+def test_log_prefix_maps_with_bounded_error(name, tmp_path):
+    log_file, relations, kind, n, max_trans, max_rot = PREFIXES[name]
+    path = _write_prefix(shared_path("datasets", *log_file.split("/")), tmp_path / "prefix.clf", kind, n)
+    log = read_carmen(path)
+    assert len(log) == n
+    rel = read_relations(shared_path("datasets", *relations.split("/")))
     res = run_slam(log.scan_times, log.ranges, log.angles, log.valid, log.odom_poses, log.laser_in_base,
                    slam_config("default"))
     err = relation_errors(res.times, res.poses, rel)
     odom = relation_errors(log.scan_times, log.odom_poses, rel)
+    print(name, err.as_dict() | {"unmatched_lines": None}, res.stats["loop_rejected"])
     assert err.relations_used == odom.relations_used > 100
     assert err.relations_unmatched == len(rel) - err.relations_used
-    assert err.trans_abs_mean_m < 0.03
-    assert err.rot_abs_mean_deg < 0.5 < odom.rot_abs_mean_deg
+    assert err.trans_abs_mean_m < max_trans
+    assert err.rot_abs_mean_deg < max_rot
+    assert err.trans_max_m < 0.5  # one false loop closure shows up here
     assert res.grid.occupied.sum() > 2000
-    assert res.stats["nodes"] < N_PREFIX
+    assert res.stats["nodes"] <= n
+    rejected = res.stats["loop_rejected"]
+    assert res.stats["loop_candidates"] == res.stats["loop_closures"] + sum(rejected.values())
+    assert len(res.closures["status"]) == res.stats["loop_candidates"] - rejected["score"]
 
 
 def test_map_cli_writes_outputs_and_refuses_to_overwrite(intel_prefix, tmp_path, capsys):

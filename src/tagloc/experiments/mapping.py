@@ -135,6 +135,34 @@ def marker_sightings(run, scan_times, scan_poses, scan_odom, progress: bool = Fa
     return np.array(ids, int), np.array(xy, float).reshape(-1, 2), summary
 
 
+def wall_point_errors(base_poses, scans: SimScans, scan_ids, segments: np.ndarray, max_dist: float = 1.0) -> dict:
+    """Distances [m] from the LiDAR end points of the scans ``scan_ids``, placed at ``base_poses``, to the true walls.
+
+    Unlike :func:`wall_errors` this does not depend on the grid: with the ground-truth poses it
+    measures only the LiDAR's range noise, and anything above that is pose error, for example a
+    corridor that bows. ``base_poses`` (K, 3) are base_link in the world frame for the K scans.
+    """
+    from tagloc.sim.world import point_segment_distance
+
+    laser = compose(np.asarray(base_poses, float), scans.laser_in_base)
+    pts = []
+    for pose, k in zip(laser, scan_ids, strict=True):
+        ok = scans.valid[k]
+        r, a = scans.ranges[k][ok], scans.angles[ok]
+        pts.append(compose(pose, np.column_stack([r * np.cos(a), r * np.sin(a), np.zeros(len(r))]))[:, :2])
+    xy = np.concatenate(pts) if pts else np.zeros((0, 2))
+    d = np.empty(len(xy))
+    for k in range(0, len(xy), 2048):
+        d[k:k + 2048] = point_segment_distance(xy[k:k + 2048], segments).min(axis=-1)
+    d = np.minimum(d, max_dist)
+    return {
+        "rms_m": float(np.sqrt(np.mean(d**2))),
+        "p99_m": float(np.percentile(d, 99)),
+        "max_m": float(d.max()),
+        "points": int(len(d)),
+    }
+
+
 def wall_errors(grid: OccupancyGrid, segments: np.ndarray, max_dist: float = 1.0) -> dict:
     """Distances [m] from the centre of each occupied cell of ``grid`` to the nearest true wall segment.
 
@@ -155,6 +183,7 @@ def wall_errors(grid: OccupancyGrid, segments: np.ndarray, max_dist: float = 1.0
         "wall_rms_m": float(np.sqrt(np.mean(d**2))),
         "wall_median_m": float(np.median(d)),
         "wall_p95_m": float(np.percentile(d, 95)),
+        "wall_max_m": float(d.max()),
         "wall_far_fraction": float(np.mean(d >= max_dist)),
         "wall_cells": int(len(d)),
     }
@@ -287,6 +316,9 @@ def _align_sim_run(run, scans, result: SlamResult, progress: bool) -> dict:
         out["trajectory_yaw_rms_deg"] = float(np.degrees(np.sqrt(np.mean(wrap_angle(err[:, 2]) ** 2))))
         world = load_world(run.meta["world"])
         out["walls"] = wall_errors(result.grid, world.segments)
+        nodes = result.node_scans
+        out["wall_points"] = wall_point_errors(result.poses[nodes], scans, nodes, world.segments)
+        out["wall_points_truth"] = wall_point_errors(scans.truth[nodes], scans, nodes, world.segments)
     else:
         out["alignment"] = None
     return out
