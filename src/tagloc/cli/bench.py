@@ -65,6 +65,7 @@ except ModuleNotFoundError as _exc:
         raise
 else:
     BENCH_REGISTRARS.append(_markers.register_bench)
+BENCH_REGISTRARS.append(importlib.import_module("tagloc.cli.bench_localizer").register_bench)
 
 
 def register(subparsers) -> None:
@@ -94,7 +95,7 @@ def amcl_bench(args) -> dict:
 
     from tqdm import tqdm
 
-    from tagloc.filters.benchmark import TABLE_NOTES, format_table, load_peer_summary, run_benchmark
+    from tagloc.bench.amcl import TABLE_NOTES, format_table, load_peer_summary, run_benchmark
     from tagloc.models.lidar import LASER_MODELS
 
     models = _str_list(args.model)

@@ -23,7 +23,8 @@ import numpy as np
 
 from tagloc.config import check_range
 from tagloc.errors import InputError
-from tagloc.geometry import wrap_angle
+from tagloc.filters.resampling import checked_cov, sample_gaussian_poses, systematic_resample
+from tagloc.models.marker import gaussian_log_peak, mahalanobis2, marker_log_likelihood
 
 POLICIES = ("reset", "fuse", "fuse+inject")
 
@@ -37,8 +38,8 @@ class PolicyConfig:
     policy : str
         ``reset``, ``fuse`` or ``fuse+inject``.
     min_std_xy, min_std_yaw : float
-        Floors [m], [rad] on the marker's standard deviations before use, so that a very sharp
-        fix does not collapse the particle set onto one particle.
+        Floors [m], [rad] (> 0) on the marker's standard deviations before use, so that a very
+        sharp fix does not collapse the particle set onto one particle (:func:`floored_cov`).
     resample_neff_ratio : float
         After fusing, resample when N_eff < ratio · N.
     mahalanobis_threshold : float
@@ -62,8 +63,10 @@ class PolicyConfig:
     def __post_init__(self):
         if self.policy not in POLICIES:
             raise ValueError(f"policy={self.policy!r} is not one of {', '.join(POLICIES)}")
-        check_range("min_std_xy", self.min_std_xy, 0.0)
-        check_range("min_std_yaw", self.min_std_yaw, 0.0)
+        for name in ("min_std_xy", "min_std_yaw"):
+            check_range(name, getattr(self, name), 0.0)
+            if getattr(self, name) <= 0.0:
+                raise ValueError(f"{name}={getattr(self, name)} must be > 0")
         check_range("resample_neff_ratio", self.resample_neff_ratio, 0.0, 1.0)
         check_range("mahalanobis_threshold", self.mahalanobis_threshold, 0.0)
         check_range("collapse_likelihood", self.collapse_likelihood, 0.0, 1.0)
@@ -86,52 +89,30 @@ class PolicyResult:
     likelihood: float
 
 
-def _check_fix(pose, cov) -> tuple[np.ndarray, np.ndarray]:
+def _check_pose(pose) -> np.ndarray:
     p = np.asarray(pose, float)
-    c = np.asarray(cov, float)
     if p.shape != (3,) or not np.all(np.isfinite(p)):
         raise InputError(f"marker pose must be 3 finite numbers, got {pose!r}")
-    if c.shape != (3, 3) or not np.all(np.isfinite(c)):
-        raise InputError(f"marker covariance must be a finite 3x3 matrix, got shape {c.shape}")
-    return p, c
+    return p
 
 
 def floored_cov(cov, min_std_xy: float, min_std_yaw: float) -> np.ndarray:
-    """``cov`` (3, 3) with its diagonal raised to at least the squared floors."""
-    c = np.array(cov, float)
-    floor = np.array([min_std_xy, min_std_xy, min_std_yaw]) ** 2
-    d = np.diag(c)
-    return c + np.diag(np.maximum(floor - d, 0.0))
+    """``cov`` (3, 3) of (x, y, yaw) with no direction's standard deviation below the floors.
 
-
-def pose_residuals(particles, pose) -> np.ndarray:
-    """``particles - pose`` (N, 3) with the yaw difference wrapped to [-pi, pi)."""
-    d = np.asarray(particles, float) - np.asarray(pose, float)
-    d[:, 2] = wrap_angle(d[:, 2])
-    return d
-
-
-def marker_log_likelihood(particles, pose, cov) -> np.ndarray:
-    """log p(z | x_i) (N,) of a marker fix N(pose, cov) for each particle, yaw wrapped."""
-    d = pose_residuals(particles, pose)
-    info = np.linalg.inv(cov)
-    maha = np.einsum("ni,ij,nj->n", d, info, d)
-    return -0.5 * maha - 0.5 * math.log(np.linalg.det(2.0 * math.pi * np.asarray(cov)))
-
-
-def mahalanobis2(estimate_pose, estimate_cov, pose, cov) -> float:
-    """Squared Mahalanobis distance between two SE(2) Gaussians (covariances summed), yaw wrapped."""
-    d = pose_residuals(np.asarray(estimate_pose, float)[None, :], pose)[0]
-    s = np.asarray(estimate_cov, float) + np.asarray(cov, float)
-    return float(d @ np.linalg.solve(s, d))
-
-
-def systematic_resample(weights, rng: np.random.Generator) -> np.ndarray:
-    """Indices (N,) drawn by systematic resampling of normalised ``weights`` (N,)."""
-    n = len(weights)
-    c = np.cumsum(weights)
-    c[-1] = 1.0
-    return np.minimum(np.searchsorted(c, (rng.random() + np.arange(n)) / n), n - 1)
+    The eigenvalues are floored in the units of the floors, ``F = diag(min_std_xy,
+    min_std_xy, min_std_yaw)`` (> 0): with ``F⁻¹ cov F⁻¹ = V diag(λ) Vᵀ`` the result is
+    ``F V diag(max(λ, 1)) Vᵀ F``. So it is ⪰ F² (as sharp as the floors at most, in every
+    direction, not only along the axes), it is ⪰ ``cov`` for a PSD ``cov`` and equals it when
+    ``cov`` ⪰ F² already, and for a diagonal ``cov`` it raises each variance to its squared
+    floor. A rank-deficient or indefinite (symmetric) ``cov`` from outside comes out positive
+    definite. InputError unless ``cov`` is a finite, symmetric 3 × 3 matrix.
+    """
+    c = checked_cov(cov, "marker covariance")
+    floors = np.array([min_std_xy, min_std_xy, min_std_yaw])
+    scale = np.outer(floors, floors)
+    vals, vecs = np.linalg.eigh(c / scale)
+    out = (vecs * np.maximum(vals, 1.0)) @ vecs.T * scale
+    return 0.5 * (out + out.T)
 
 
 def effective_sample_size(weights) -> float:
@@ -140,21 +121,12 @@ def effective_sample_size(weights) -> float:
     return float(1.0 / np.sum(w * w))
 
 
-def sample_poses(pose, cov, n: int, rng: np.random.Generator) -> np.ndarray:
-    """``n`` poses (n, 3) from N(pose, cov), yaw wrapped."""
-    vals, vecs = np.linalg.eigh(np.asarray(cov, float))
-    z = rng.standard_normal((n, 3)) * np.sqrt(np.clip(vals, 0.0, None))
-    out = np.asarray(pose, float) + z @ vecs.T
-    out[:, 2] = wrap_angle(out[:, 2])
-    return out
-
-
 def _fuse(filt, particles, weights, log_l, config, rng, force_resample=False) -> None:
     log_w = np.log(np.maximum(weights, 1e-300)) + log_l
     w = np.exp(log_w - log_w.max())
     w /= w.sum()
     if force_resample or effective_sample_size(w) < config.resample_neff_ratio * len(w):
-        idx = systematic_resample(w, rng)
+        idx = systematic_resample(w, len(w), rng)
         filt.set_particles(particles[idx], np.full(len(w), 1.0 / len(w)))
     else:
         filt.set_particles(particles, w)
@@ -162,14 +134,14 @@ def _fuse(filt, particles, weights, log_l, config, rng, force_resample=False) ->
 
 def apply_policy(filt, pose, cov, config: PolicyConfig, rng: np.random.Generator) -> PolicyResult:
     """Correct ``filt`` with one marker fix ``pose`` (3,) [m, m, rad] and ``cov`` (3, 3) in map."""
-    pose, cov = _check_fix(pose, cov)
+    pose = _check_pose(pose)
     cov = floored_cov(cov, config.min_std_xy, config.min_std_yaw)
     est = filt.estimate()
     maha = mahalanobis2(est.pose, est.cov, pose, cov)
     particles = np.array(filt.particles, float)
     weights = np.array(filt.weights, float)
     log_l = marker_log_likelihood(particles, pose, cov)
-    log_peak = -0.5 * math.log(np.linalg.det(2.0 * math.pi * cov))
+    log_peak = gaussian_log_peak(cov)
     like = float(np.exp(log_l.max() - log_peak))
     if config.policy == "reset":
         filt.reset(pose, cov)
@@ -189,7 +161,7 @@ def _inject(filt, particles, weights, log_l, log_peak, pose, cov, config, rng) -
     n = len(particles)
     m = max(1, int(round(config.inject_fraction * n)))
     worst = np.argsort(log_l)[:m]
-    injected = sample_poses(pose, cov, m, rng)
+    injected = sample_gaussian_poses(pose, cov, m, rng)
     particles[worst] = injected
     log_inj = marker_log_likelihood(injected, pose, cov)
     # Injected poses were drawn from the fix itself: give them all the same (mean) likelihood,

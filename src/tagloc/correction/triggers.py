@@ -11,6 +11,7 @@ Every trigger works with every policy (:mod:`tagloc.correction.policies`).
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -26,13 +27,15 @@ TRIGGERS = ("start+waypoint", "always", "request")
 class CorrectorConfig:
     """Trigger, policy and consistency-check parameters of :class:`MarkerCorrector`.
 
-    ``lidar_support``: see :meth:`MarkerCorrector.screen`.
+    ``lidar_support``: see :meth:`MarkerCorrector.screen`. ``screen``: run that consistency
+    check on every fix that may correct (False for the dissertation's system, which had none).
     """
 
     trigger: str = "always"
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     consistency: ConsistencyConfig = field(default_factory=ConsistencyConfig)
     lidar_support: float = 0.8
+    screen: bool = True
 
     def __post_init__(self):
         if not 0.0 < self.lidar_support:
@@ -85,6 +88,14 @@ class MarkerCorrector:
         """Ask for a correction (``request``: with the next fix that arrives)."""
         self._request_pending = True
 
+    def wants_fix(self) -> bool:
+        """True when a fix arriving now would be applied (if it passes the checks)."""
+        if self.config.trigger == "always":
+            return True
+        if self.config.trigger == "request":
+            return self._request_pending
+        return self._start_pending or self._waypoint_pending
+
     def _triggered(self, has_fix: bool) -> bool:
         trigger = self.config.trigger
         if trigger == "always":
@@ -100,18 +111,20 @@ class MarkerCorrector:
             self._start_pending = False
         return fire
 
-    def screen(self, filt, observations, scan_likelihood=None) -> list:
+    def screen(self, filt, observations, scan_log_likelihood=None) -> list:
         """The accepted observations of one frame that may correct ``filt``; runs the consistency check.
 
         Each accepted :class:`~tagloc.markers.localize.MarkerObservation` is checked on its own
         against the filter while the filter is well localized. A flagged marker is dropped. A
         marker that disagrees with the filter is weighed against it with the LiDAR when
-        ``scan_likelihood`` (callable: poses (K, 3) → likelihoods (K,) of the latest scan) is
-        given: if the scan fits the marker's pose at least ``lidar_support`` times as well as
-        the filter's estimate, the filter is the one that is wrong (a kidnapped robot) and the
-        marker is kept without counting against it; otherwise the disagreement is counted and
-        the marker is held back. Without ``scan_likelihood`` a disagreeing marker is counted
-        and kept.
+        ``scan_log_likelihood`` (callable: poses (K, 3) → log-likelihoods (K,) of the latest
+        scan, e.g. :meth:`Amcl.scan_log_likelihood <tagloc.filters.amcl.Amcl.scan_log_likelihood>`)
+        is given: if the scan fits the marker's pose at least ``lidar_support`` times as well
+        as the filter's estimate (``log at_marker ≥ log lidar_support + log at_estimate``, in
+        log space, where ``likelihood_field_prob``'s products would underflow), the filter is
+        the one that is wrong (a kidnapped robot) and the marker is kept without counting
+        against it; otherwise the disagreement is counted and the marker is held back. Without
+        ``scan_log_likelihood`` a disagreeing marker is counted and kept.
         """
         est = filt.estimate()
         kept = []
@@ -128,9 +141,9 @@ class MarkerCorrector:
             policy = self.config.policy
             cov = floored_cov(obs.cov, policy.min_std_xy, policy.min_std_yaw)
             agrees = self.monitor.agrees(obs.base_in_map, cov, est.pose, est.cov)
-            if not agrees and scan_likelihood is not None:
-                at_estimate, at_marker = scan_likelihood(np.stack([est.pose, obs.base_in_map]))
-                if at_marker >= self.config.lidar_support * at_estimate:
+            if not agrees and scan_log_likelihood is not None:
+                at_estimate, at_marker = scan_log_likelihood(np.stack([est.pose, obs.base_in_map]))
+                if at_marker >= math.log(self.config.lidar_support) + at_estimate:
                     kept.append(obs)
                     continue
                 self.monitor.record(marker_id, obs.base_in_map, est.pose, agrees)

@@ -17,7 +17,7 @@ import numpy as np
 from tagloc.errors import ConfigError, InputError
 from tagloc.filters.clusters import all_near_mean, cluster_stats
 from tagloc.filters.kld import BinTable, count_bins, kld_limits
-from tagloc.filters.resampling import fill_random, kld_resample
+from tagloc.filters.resampling import fill_random, kld_resample, sample_gaussian_poses
 from tagloc.maps import OccupancyGrid
 from tagloc.models.beam import BeamModel
 from tagloc.models.lidar import LASER_MODELS, LaserSetup, grid_frame
@@ -117,14 +117,18 @@ class AmclConfig:
 
 @dataclass(frozen=True, eq=False)
 class Estimate:
-    """A pose estimate: the heaviest cluster's weighted mean and covariance.
+    """A pose estimate as ROS amcl publishes it: the heaviest cluster's weighted mean, with the
+    covariance of the whole particle set (:mod:`tagloc.filters.clusters`).
 
     Attributes
     ----------
     pose : ndarray, shape (3,)
-        base_link in map: x [m], y [m], yaw [rad].
+        The heaviest cluster's mean, base_link in map: x [m], y [m], yaw [rad].
     cov : ndarray, shape (3, 3)
-        Covariance of (x, y, yaw) [m², m·rad, rad²].
+        Covariance of (x, y, yaw) [m², m·rad, rad²] of the whole weighted particle set, about
+        its own mean (ROS's ``amcl_pose`` covariance): large while several clusters remain.
+    cluster_cov : ndarray, shape (3, 3)
+        Covariance of the heaviest cluster alone, about ``pose``.
     weight : float
         Total weight of that cluster (0 … 1).
     n_clusters : int
@@ -133,6 +137,7 @@ class Estimate:
 
     pose: np.ndarray
     cov: np.ndarray
+    cluster_cov: np.ndarray
     weight: float = 1.0
     n_clusters: int = 1
 
@@ -248,11 +253,14 @@ class Amcl:
         self._estimate = None
 
     def _restart(self):
-        """What ROS does after pf_init / pf_init_model: reset averages, next scan re-anchors odometry."""
+        """What ROS does after pf_init / pf_init_model: uniform weights, averages and ``converged``
+        reset (``pf_init_converged``), the resample counter zeroed (``laserReceived`` on the first
+        scan after ``pf_init_ = false``); the next scan re-anchors odometry."""
         self._w[: self._n] = 1.0 / self._n
         self.w_slow = self.w_fast = 0.0
         self._odom_ref = None
-        self._update_converged()
+        self._resample_count = 0
+        self.converged = False
         self._changed()
 
     def reset(self, pose, cov) -> None:
@@ -263,21 +271,11 @@ class Amcl:
         pose : array_like, shape (3,)
             base_link in map: x [m], y [m], yaw [rad].
         cov : array_like, shape (3, 3)
-            Symmetric positive semi-definite covariance of (x, y, yaw).
+            Symmetric positive semi-definite covariance of (x, y, yaw)
+            (:func:`tagloc.filters.resampling.sample_gaussian_poses`).
         """
-        mean = _finite_pose(pose, "pose")
-        c = np.asarray(cov, dtype=np.float64)
-        if c.shape != (3, 3) or not np.isfinite(c).all():
-            raise InputError(f"cov must be a finite 3x3 matrix, got shape {c.shape}")
-        if not np.allclose(c, c.T, atol=1e-12):
-            raise InputError("cov must be symmetric")
-        vals, vecs = np.linalg.eigh(c)
-        if vals.min() < -1e-12 * max(1.0, abs(vals.max())):
-            raise InputError(f"cov must be positive semi-definite, has eigenvalue {vals.min():.3g}")
         n = self.cfg.max_particles
-        z = self.rng.standard_normal((n, 3)) * np.sqrt(np.clip(vals, 0.0, None))
-        self._parts[:n] = mean + z @ vecs.T
-        self._parts[:n, 2] = (self._parts[:n, 2] + math.pi) % (2.0 * math.pi) - math.pi
+        self._parts[:n] = sample_gaussian_poses(_finite_pose(pose, "pose"), cov, n, self.rng)
         self._n = n
         self._restart()
 
@@ -316,16 +314,23 @@ class Amcl:
         self._force = True
 
     # -- the steps -----------------------------------------------------------------------
-    def advance(self, odom_pose) -> None:
-        """Move the particles to ``odom_pose`` (3,) with the motion model alone, without a scan.
+    @property
+    def odom_ref(self) -> np.ndarray | None:
+        """base_link in odom (3,) at the particles' instant (the last weighed scan), or None.
 
-        Used before a marker correction, so that the fix and the particles refer to the same
-        instant. Before the first scan it only anchors the odometry.
+        ROS's ``pf_odom_pose_``: it moves only when a scan is weighed, or by :meth:`anchor`.
         """
-        odom = _finite_pose(odom_pose, "odom_pose")
-        if self._odom_ref is not None:
-            self.predict(self._odom_ref, odom)
-        self._odom_ref = odom
+        return None if self._odom_ref is None else self._odom_ref.copy()
+
+    def anchor(self, odom_pose) -> None:
+        """Declare that the particles stand at ``odom_pose`` (3,) (base_link in odom) and force an update.
+
+        After :meth:`reset` at a pose known at some odometry instant (``/initialpose``, a marker
+        reset), the next scan moves the particles from there by the motion model and is always
+        weighed, as the first scan after ``/initialpose`` is in ROS.
+        """
+        self._odom_ref = _finite_pose(odom_pose, "odom_pose")
+        self._force = True
 
     def predict(self, odom_prev, odom_now) -> None:
         """Move every particle by one sampled step of the odometry motion model.
@@ -374,18 +379,17 @@ class Amcl:
             self.n_effective = float(n)
         self._changed()
 
-    def scan_likelihood(self, poses, ranges) -> np.ndarray:
-        """The sensor model's likelihood (K,) of one scan at each of ``poses`` (K, 3) [base_link in map].
+    def scan_log_likelihood(self, poses, ranges) -> np.ndarray:
+        """The sensor model's log-likelihood (K,) of one scan at each of ``poses`` (K, 3) [base_link in map].
 
-        The factor :meth:`weigh` would multiply a particle's weight by; only ratios between
-        poses are meaningful. The particles are not touched.
+        The log of the factor :meth:`weigh` would multiply a particle's weight by (every beam:
+        no beam skipping); only differences between poses are meaningful. Finite even where the
+        linear likelihood underflows (``likelihood_field_prob``). The particles are not touched.
         """
         p = np.ascontiguousarray(np.asarray(poses, dtype=np.float64).reshape(-1, 3))
         if not np.isfinite(p).all():
             raise InputError("poses contain NaN or inf")
-        w = np.ones(len(p))
-        log_scale = self.model.weigh(p, len(p), w, ranges, False)
-        return w * math.exp(log_scale)
+        return self.model.log_likelihood(p, ranges)
 
     def resample(self) -> None:
         """KLD low-variance resampling with random injection (``pf_update_resample``).
@@ -415,14 +419,15 @@ class Amcl:
         self.converged = bool(all_near_mean(self._parts, self._w, self._n, 0.5))
 
     def estimate(self) -> Estimate:
-        """The heaviest cluster's mean and covariance (:mod:`tagloc.filters.clusters`)."""
+        """The heaviest cluster's mean, the whole set's covariance and the cluster's (:class:`Estimate`)."""
         if self._estimate is None:
             pose = np.zeros(3)
+            cluster_cov = np.zeros((3, 3))
             cov = np.zeros((3, 3))
             t = self._bins
             weight, k = cluster_stats(self._parts, self._w, self._n, t.keys, t.stamps, t.values, t.next_generation(),
-                                      *self._scratch, pose, cov)
-            self._estimate = Estimate(pose, cov, float(weight), int(k))
+                                      *self._scratch, pose, cluster_cov, cov)
+            self._estimate = Estimate(pose, cov, cluster_cov, float(weight), int(k))
         return self._estimate
 
     def bin_count(self) -> int:
