@@ -60,11 +60,7 @@ SAME_LAYER = {
 IO_USERS = ("slam", "eval", "experiments", "bench")
 #: Imports that break the table today, each with the issue that removes it. The move that fixes one
 #: deletes its entry here (a stale entry fails) and rewrites docs/architecture.md.
-KNOWN = {
-    ("tagloc.slam.pipeline", "sim"): "issue 9: slam/pipeline.py moves up to experiments/",
-    ("tagloc.slam.simrun", "sim"): "issue 9: slam/simrun.py moves up to experiments/",
-    ("tagloc.slam.simrun", "markers"): "issue 9: slam/simrun.py moves up to experiments/",
-}
+KNOWN: dict[tuple[str, str], str] = {}
 ROS = ("rospy", "genpy", "roslib", "rosgraph", "rosbag", "tf", "tf2_ros", "message_filters", "cv_bridge")
 #: Top-level modules a package may not import (message packages ``*_msgs``/``*_srvs`` count as ROS).
 FORBIDDEN = {"core": ROS + ("rosbags", "matplotlib"), "world": ROS + ("matplotlib",), "study": ROS}
