@@ -2,7 +2,8 @@
 
 Runs the same library call as ``tagloc map`` (``tagloc.experiments.mapping.map_log``) on each log, scores
 ``trajectory.tum`` with ``tagloc.eval.relation_errors``, prints a table and writes
-``OUT/summary.json`` plus each run's folder. ``--png`` draws the Intel map with the trajectory.
+``OUT/summary.json`` plus each run's folder, with ``closures.png`` (the accepted and rejected loop
+closures, ``tagloc map --debug-png``). ``--png`` draws the Intel map with the trajectory.
 
     python benchmarks/slam_relations.py --out /tmp/slam_bench --png docs/img/intel_map.png
 """
@@ -12,7 +13,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import sys
+import time
 from pathlib import Path
 
 from tagloc.eval import relation_errors
@@ -73,18 +76,24 @@ def main() -> int:
     for name in args.datasets:
         folder, log_name, relations_name = DATASETS[name]
         run_dir = args.out / name
-        _, stats = map_log(root / folder / log_name, run_dir, cfg, force=True, progress=True)
+        cpu0 = time.process_time()
+        _, stats = map_log(root / folder / log_name, run_dir, cfg, force=True, progress=True,
+                           debug_png=run_dir / "closures.png")
+        cpu = time.process_time() - cpu0
         from tagloc.io import read_tum
 
         times, poses = read_tum(run_dir / "trajectory.tum")
         err = relation_errors(times, poses, read_relations(root / folder / relations_name))
         row = {**err.as_dict(), "wall_s": stats["wall_s"], "realtime_factor": stats["realtime_factor"],
-               "duration_s": stats["duration_s"], "nodes": stats["nodes"], "loop_closures": stats["loop_closures"]}
+               "duration_s": stats["duration_s"], "cpu_s": cpu, "nodes": stats["nodes"],
+               "loop_closures": stats["loop_closures"], "loop_rejected": stats["loop_rejected"],
+               "peak_rss_mb_so_far": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
         row.pop("unmatched_lines")
         summary[name] = row
         print(f"{name}: trans {err.trans_abs_mean_m:.4f} ± {err.trans_abs_std_m:.4f} m, "
               f"rot {err.rot_abs_mean_deg:.3f} ± {err.rot_abs_std_deg:.3f} deg, used {err.relations_used}, "
-              f"unmatched {err.relations_unmatched}; wall {stats['wall_s']:.1f} s "
+              f"max {err.trans_max_m:.3f} m, unmatched {err.relations_unmatched}; "
+              f"wall {stats['wall_s']:.1f} s, cpu {cpu:.1f} s "
               f"({stats['realtime_factor']:.1f}x real time)   [published: {PUBLISHED[name]}]", flush=True)
         if name == "intel" and args.png is not None:
             draw(run_dir, args.png)
