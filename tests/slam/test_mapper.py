@@ -108,3 +108,10 @@ def test_unsupported_log(tmp_path):
     path.write_text("x")
     with pytest.raises(FormatError, match="unsupported log format"):
         map_log(path, tmp_path / "out")
+
+
+def test_mines_log_is_recognised_and_refused_clearly(tmp_path):
+    from tagloc.experiments.mapping import map_log
+
+    with pytest.raises(FormatError, match="BreezySLAM Mines log .* needs the robot's wheel geometry"):
+        map_log(shared_path("datasets", "breezyslam-mines", "exp1.dat"), tmp_path / "out")

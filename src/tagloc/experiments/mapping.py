@@ -48,6 +48,16 @@ class SimScans:
     duration: float
 
 
+def is_mines_log(path: Path) -> bool:
+    """True for a BreezySLAM "Mines" log: lines of 707 numbers (24 header fields, 682 ranges [mm], one more)."""
+    try:
+        with open(path) as fh:
+            tok = fh.readline().split()
+    except (OSError, UnicodeDecodeError):
+        return False
+    return len(tok) == 707 and all(t.replace(".", "", 1).lstrip("-").isdigit() for t in tok)
+
+
 def is_sim_run(path: str | Path) -> bool:
     """True for a directory holding a simulator ``meta.json``."""
     return (Path(path) / "meta.json").is_file()
@@ -255,6 +265,9 @@ def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None
     else:
         name = log_path.name
         if not (name.endswith(".clf") or name.endswith(".clf.bz2") or name.endswith(".clf.gz")):
+            if is_mines_log(log_path):
+                raise FormatError(f"{log_path}: a BreezySLAM Mines log (wheel ticks and URG-04LX scans); not supported "
+                                  "yet: its odometry needs the robot's wheel geometry, which the log does not carry")
             raise FormatError(f"{log_path}: unsupported log format (expected a CARMEN .clf, .clf.bz2 or .clf.gz, "
                               "or a simulator run directory)")
         run = None
