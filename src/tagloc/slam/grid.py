@@ -106,6 +106,8 @@ class ProbabilityGrid:
 
     def insert(self, sensor_xy, hits_xy, misses_xy) -> None:
         """Insert a scan: sensor position (2,), hit and no-return ray ends (K, 2), (M, 2) in the parent frame [m]."""
+        if self.lo is None:
+            raise ValueError("the grid is frozen (a finished submap takes no more scans)")
         o = self.origin
         l_hit, l_miss, lo_min, lo_max = self._model
         insert_rays(self.lo, self.prob, self.stamp, self.inserted, sensor_xy[0] - o[0], sensor_xy[1] - o[1],
@@ -126,6 +128,11 @@ class ProbabilityGrid:
         self.prob = np.ascontiguousarray(self.prob[r0:r1, c0:c1])
         self.stamp = np.ascontiguousarray(self.stamp[r0:r1, c0:c1])
         self.origin = self.origin + self.resolution * np.array([c0, r0])
+
+    def freeze(self) -> None:
+        """Keep only :attr:`prob` (for matching) and drop the update state; the grid takes no more scans."""
+        self.lo = None
+        self.stamp = None
 
     def occupancy(self) -> np.ndarray:
         """int8 (H, W) occupancy 0…100 from the probabilities, -1 where never observed."""

@@ -434,6 +434,7 @@ def _finish(graph: _Graph, s: int) -> None:
     sm = graph.submaps[s]
     old = sm.pose_local
     sm.grid.crop()
+    sm.grid.freeze()
     shift = sm.pose_local - old
     sm.finished = True
     centre = np.mean([graph.node_local[i][:2] for i in sm.nodes], axis=0)
