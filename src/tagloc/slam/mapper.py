@@ -178,15 +178,14 @@ class _Graph:
         wide_ang = min(cfg.max_loop_angular_search_window,
                        max(cfg.loop_angular_search_window, cfg.loop_angular_window_growth * since))
         recent_limit = node - 2 * cfg.submaps_num_range_data
-        node_xy = np.array(self.node_global)[:, :2]
         candidates = []
         for s, sm in enumerate(self.submaps):
             if not sm.finished or node in sm.nodes:
                 continue
             old = sm.nodes[-1] < recent_limit
             lin = wide_lin if old else cfg.loop_linear_search_window
-            # Distance to the nearest node the submap was built from, whatever the submap's length.
-            d = float(np.min(np.hypot(*(node_xy[sm.nodes] - g[:2]).T)))
+            center = compose(self.submap_global[s], sm.center_in_submap)
+            d = math.hypot(center[0] - g[0], center[1] - g[1])
             if d <= cfg.max_constraint_distance + lin - cfg.loop_linear_search_window:
                 candidates.append((d, s, old, lin))
         candidates.sort()

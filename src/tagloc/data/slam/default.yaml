@@ -32,7 +32,7 @@ refine_max_iterations: 20
 
 # Loop closure: branch-and-bound search of every n-th node against nearby finished submaps
 constraint_sampling: 8
-max_constraint_distance: 6.0          # node to the nearest node of the submap [m]
+max_constraint_distance: 6.0          # node to submap centre [m]
 max_submaps_per_node: 6
 loop_linear_search_window: 3.0        # [m]
 loop_angular_search_window: 0.3490659 # [rad] (20 deg)
