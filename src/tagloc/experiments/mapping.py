@@ -295,13 +295,17 @@ def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None
     }
     (out_dir / "stats.json").write_text(json.dumps(stats, indent=2) + "\n")
     if debug_png is not None:
-        from tagloc.experiments.plots import draw_slam_debug
-
-        rej = ", ".join(f"{k} {v}" for k, v in result.stats["loop_rejected"].items())
-        draw_slam_debug(result.grid, result.poses, result.closures,
-                        f"{log_path.name}: {result.stats['loop_closures']} loop closures; rejected: {rej}",
-                        Path(debug_png))
+        draw_closures(result, log_path.name, debug_png)
     return result, stats
+
+
+def draw_closures(result: SlamResult, name: str, png: str | Path) -> None:
+    """Draw ``result``'s map with its accepted and rejected loop closures (``tagloc map --debug-png``)."""
+    from tagloc.experiments.plots import draw_slam_debug
+
+    rej = ", ".join(f"{k} {v}" for k, v in result.stats["loop_rejected"].items())
+    draw_slam_debug(result.grid, result.poses, result.closures,
+                    f"{name}: {result.stats['loop_closures']} loop closures; rejected: {rej}", Path(png))
 
 
 def _align_sim_run(run, scans, result: SlamResult, progress: bool) -> dict:
