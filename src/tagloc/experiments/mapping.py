@@ -1,0 +1,341 @@
+"""Mapping runs (``tagloc map``): a log in (CARMEN or simulator run), a map, a trajectory and run statistics out.
+
+:func:`map_log` runs :func:`tagloc.slam.run_slam` on a log and writes its outputs. For a simulator
+run (``tagloc simulate --out RUN``) it also detects the markers in the ceiling-camera frames with
+``tagloc.markers`` (the run's camera model, mount and marker dictionary). Each accepted marker
+yields its position in base_link. Chained with the SLAM pose at the frame time (the nearest earlier
+scan plus the odometry increment), that is a sighting in the SLAM frame for
+:func:`tagloc.slam.align.align_to_markers`. The run's ground truth (``base_in_map`` of the scans,
+the world's walls) is used only to report errors, never by SLAM.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from tagloc.config import config_from_mapping
+from tagloc.errors import ConfigError, FormatError, InputError
+from tagloc.geometry import compose, relative, wrap_angle
+from tagloc.io.carmen import read_carmen
+from tagloc.io.tum import write_tum
+from tagloc.maps import OccupancyGrid, save_map
+from tagloc.slam.align import align_to_markers, transform_grid
+from tagloc.slam.config import SlamConfig
+from tagloc.slam.mapper import SlamResult, run_slam
+from tagloc.yamlio import parse_yaml
+
+OUTPUTS = ("map.yaml", "map.pgm", "trajectory.tum", "stats.json")
+
+
+@dataclass(frozen=True, eq=False)
+class SimScans:
+    """Scans of a run, ready for :func:`tagloc.slam.run_slam` (arrays as its parameters)."""
+
+    times: np.ndarray
+    ranges: np.ndarray
+    angles: np.ndarray
+    valid: np.ndarray
+    odom_poses: np.ndarray
+    laser_in_base: np.ndarray
+    truth: np.ndarray
+    duration: float
+
+
+def is_mines_log(path: Path) -> bool:
+    """True for a BreezySLAM "Mines" log: lines of 707 numbers (24 header fields, 682 ranges [mm], one more)."""
+    try:
+        with open(path) as fh:
+            tok = fh.readline().split()
+    except (OSError, UnicodeDecodeError):
+        return False
+    return len(tok) == 707 and all(t.replace(".", "", 1).lstrip("-").isdigit() for t in tok)
+
+
+def is_sim_run(path: str | Path) -> bool:
+    """True for a directory holding a simulator ``meta.json``."""
+    return (Path(path) / "meta.json").is_file()
+
+
+def sim_scans(run) -> SimScans:
+    """The LiDAR stream of a :class:`tagloc.sim.log.RunLog`; no-return beams (inf) are invalid."""
+    s = run.scans
+    if s is None or len(s["stamp"]) < 2:
+        raise FormatError(f"{run.path}: the run has no LiDAR scans to map")
+    ranges = np.asarray(s["ranges"], float)
+    n = ranges.shape[1]
+    angles = float(s["angle_min"]) + float(s["angle_increment"]) * np.arange(n)
+    valid = np.isfinite(ranges) & (ranges >= float(s["range_min"])) & (ranges <= float(s["range_max"]))
+    times = np.asarray(s["stamp"], float)
+    return SimScans(times=times, ranges=np.where(np.isfinite(ranges), ranges, 0.0), angles=angles, valid=valid,
+                    odom_poses=np.asarray(s["base_in_odom"], float),
+                    laser_in_base=np.asarray(s["laser_in_base"], float),
+                    truth=np.asarray(s["base_in_map"], float), duration=float(times[-1] - times[0]))
+
+
+def marker_database(meta: dict):
+    """The run's marker table as a :class:`tagloc.markers.database.MarkerDatabase`."""
+    from tagloc.markers.database import Marker, MarkerDatabase
+
+    return MarkerDatabase(
+        [Marker(id=int(m["id"]), x=m["x"], y=m["y"], z=m["z"], yaw=m["yaw"], size=m["size"],
+                dictionary=meta["marker_dictionary"]) for m in meta["markers"]],
+        source=f"markers of run {meta.get('world')}",
+    )
+
+
+def marker_sightings(run, scan_times, scan_poses, scan_odom, progress: bool = False):
+    """Detect markers in every camera frame and place them in the SLAM frame.
+
+    Parameters
+    ----------
+    run : RunLog
+    scan_times : ndarray, shape (N,)
+    scan_poses : ndarray, shape (N, 3)
+        base_link in the SLAM frame at each scan.
+    scan_odom : ndarray, shape (N, 3)
+        base_link in odom at each scan.
+
+    Returns
+    -------
+    ids : ndarray of int, shape (K,)
+    xy_in_slam : ndarray, shape (K, 2)
+    summary : dict
+        Frames, frames with an accepted marker, accepted/rejected counts.
+    """
+    from tagloc.markers.camera import load_camera
+    from tagloc.markers.detection import DetectorConfig, MarkerDetector
+    from tagloc.markers.localize import MarkerLocalizer, MarkerLocalizerConfig
+
+    if run.camera is None or not run.meta.get("camera"):
+        return np.zeros(0, int), np.zeros((0, 2)), {"frames": 0}
+    cam_cfg = run.meta["camera"]
+    camera = load_camera(cam_cfg["camera"])
+    db = marker_database(run.meta)
+    detector = MarkerDetector(DetectorConfig(dictionary=run.meta["marker_dictionary"]), camera)
+    loc = MarkerLocalizer(MarkerLocalizerConfig(), camera, cam_cfg["camera_in_base"], db, detector)
+    stamps = np.asarray(run.camera["stamp"], float)
+    frame_odom = np.asarray(run.camera["base_in_odom"], float)
+    frames = range(len(stamps))
+    if progress:
+        from tqdm import tqdm
+
+        frames = tqdm(frames, desc="markers", unit="frame", mininterval=1.0)
+    ids, xy, seen = [], [], 0
+    for k in frames:
+        obs, _ = loc.locate(run.camera_frame(k), f"frame {k}")
+        accepted = [o for o in obs if o.accepted]
+        if not accepted:
+            continue
+        seen += 1
+        j = int(np.clip(np.searchsorted(scan_times, stamps[k], side="right") - 1, 0, len(scan_times) - 1))
+        base_in_slam = compose(scan_poses[j], relative(scan_odom[j], frame_odom[k]))
+        for o in accepted:
+            m = o.marker
+            marker_in_base = relative(o.base_in_map, np.array([m.x, m.y, m.yaw]))
+            ids.append(m.id)
+            xy.append(compose(base_in_slam, marker_in_base)[:2])
+    summary = {"frames": len(stamps), "frames_with_markers": seen, **loc.rejection_summary()}
+    return np.array(ids, int), np.array(xy, float).reshape(-1, 2), summary
+
+
+def wall_point_errors(base_poses, scans: SimScans, scan_ids, segments: np.ndarray, max_dist: float = 1.0) -> dict:
+    """Distances [m] from the LiDAR end points of the scans ``scan_ids``, placed at ``base_poses``, to the true walls.
+
+    Unlike :func:`wall_errors` this does not depend on the grid: with the ground-truth poses it
+    measures only the LiDAR's range noise, and anything above that is pose error, for example a
+    corridor that bows. ``base_poses`` (K, 3) are base_link in the world frame for the K scans.
+    """
+    from tagloc.sim.world import point_segment_distance
+
+    laser = compose(np.asarray(base_poses, float), scans.laser_in_base)
+    pts = []
+    for pose, k in zip(laser, scan_ids, strict=True):
+        ok = scans.valid[k]
+        r, a = scans.ranges[k][ok], scans.angles[ok]
+        pts.append(compose(pose, np.column_stack([r * np.cos(a), r * np.sin(a), np.zeros(len(r))]))[:, :2])
+    xy = np.concatenate(pts) if pts else np.zeros((0, 2))
+    d = np.empty(len(xy))
+    for k in range(0, len(xy), 2048):
+        d[k:k + 2048] = point_segment_distance(xy[k:k + 2048], segments).min(axis=-1)
+    d = np.minimum(d, max_dist)
+    return {
+        "rms_m": float(np.sqrt(np.mean(d**2))),
+        "p99_m": float(np.percentile(d, 99)),
+        "max_m": float(d.max()),
+        "points": int(len(d)),
+    }
+
+
+def wall_errors(grid: OccupancyGrid, segments: np.ndarray, max_dist: float = 1.0) -> dict:
+    """Distances [m] from the centre of each occupied cell of ``grid`` to the nearest true wall segment.
+
+    ``segments`` (S, 4) are every edge the LiDAR can hit (walls, doors, obstacles, rooms behind
+    doors), in the grid's frame. A perfect map scores about ``resolution / sqrt(12)`` (the spread
+    of cell centres around a wall).
+    Distances are capped at ``max_dist``; ``wall_far_fraction`` is the share of cells at the cap.
+    """
+    from tagloc.sim.world import point_segment_distance
+
+    rows, cols = np.nonzero(grid.occupied)
+    xy = grid.cell_to_world(rows, cols)
+    d = np.empty(len(xy))
+    for k in range(0, len(xy), 2048):
+        d[k:k + 2048] = point_segment_distance(xy[k:k + 2048], segments).min(axis=-1)
+    d = np.minimum(d, max_dist)
+    return {
+        "wall_rms_m": float(np.sqrt(np.mean(d**2))),
+        "wall_median_m": float(np.median(d)),
+        "wall_p95_m": float(np.percentile(d, 95)),
+        "wall_max_m": float(d.max()),
+        "wall_far_fraction": float(np.mean(d >= max_dist)),
+        "wall_cells": int(len(d)),
+    }
+
+
+def preset_names() -> list[str]:
+    """Names of the parameter presets shipped in ``tagloc/data/slam``."""
+    folder = resources.files("tagloc") / "data" / "slam"
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".yaml"))
+
+
+def _yaml_mapping(text: str, source: str) -> dict:
+    data = parse_yaml(text, source, ConfigError) or {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{source}: expected a mapping of SLAM parameters")
+    return dict(data)
+
+
+def slam_config(preset: str = "default", config_path: str | Path | None = None,
+                overrides: Mapping[str, Any] | None = None) -> SlamConfig:
+    """SlamConfig from a preset, then the keys of ``config_path``, then ``overrides`` (later wins)."""
+    if preset not in preset_names():
+        raise ConfigError(f"unknown SLAM preset {preset!r}; choose one of {', '.join(preset_names())}")
+    res = resources.files("tagloc") / "data" / "slam" / f"{preset}.yaml"
+    values = _yaml_mapping(res.read_text(), f"preset {preset}")
+    source = f"preset {preset}"
+    if config_path is not None:
+        path = Path(config_path)
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
+        values.update(_yaml_mapping(text, str(path)))
+        source = str(path)
+    values.update(overrides or {})
+    return config_from_mapping(SlamConfig, values, source)
+
+
+def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None = None, force: bool = False,
+            progress: bool = False, debug_png: str | Path | None = None) -> tuple[SlamResult, dict]:
+    """Run SLAM on a log and write ``map.yaml``/``map.pgm``, ``trajectory.tum`` and ``stats.json``.
+
+    ``log_path`` is a CARMEN log (``.clf``, ``.clf.bz2``, ``.clf.gz``) or a simulator run directory
+    (``tagloc simulate --out``). The trajectory holds base_link in map at every scan, stamped with
+    the scan time (for CARMEN the FLASER ``ipc_timestamp``). ``stats.json`` has ``wall_s``
+    (reading + SLAM + writing) and ``realtime_factor`` (log duration / wall time). For a simulator
+    run whose camera sighted at least two markers, map and trajectory are aligned to the marker
+    frame (:func:`tagloc.slam.align.align_to_markers`) and ``stats.json`` reports the alignment
+    and the errors against the run's ground truth. Existing outputs are an error unless ``force``.
+    ``debug_png`` draws the map with the accepted and rejected loop closures
+    (:func:`tagloc.experiments.plots.draw_slam_debug`).
+    """
+    t0 = time.perf_counter()
+    log_path = Path(log_path)
+    out_dir = Path(out_dir)
+    existing = [name for name in OUTPUTS if (out_dir / name).exists()]
+    if existing and not force:
+        raise InputError(f"{out_dir}: would overwrite {', '.join(existing)} (use --force)")
+    cfg = config or SlamConfig()
+    extra: dict = {}
+    if log_path.is_dir() and is_sim_run(log_path):
+        from tagloc.sim.log import load_run
+
+        run = load_run(log_path)
+        scans = sim_scans(run)
+        times, ranges, angles, valid = scans.times, scans.ranges, scans.angles, scans.valid
+        odom, laser_in_base, duration = scans.odom_poses, scans.laser_in_base, scans.duration
+        header = f"base_link in map from simulator run {log_path.name}; stamps = scan stamps"
+    else:
+        name = log_path.name
+        if not (name.endswith(".clf") or name.endswith(".clf.bz2") or name.endswith(".clf.gz")):
+            if is_mines_log(log_path):
+                raise FormatError(f"{log_path}: a BreezySLAM Mines log (wheel ticks and URG-04LX scans); not supported "
+                                  "yet: its odometry needs the robot's wheel geometry, which the log does not carry")
+            raise FormatError(f"{log_path}: unsupported log format (expected a CARMEN .clf, .clf.bz2 or .clf.gz, "
+                              "or a simulator run directory)")
+        run = None
+        log = read_carmen(log_path)
+        if len(log) < 2:
+            raise FormatError(f"{log_path}: needs at least 2 scans, got {len(log)}")
+        times, ranges, angles, valid = log.scan_times, log.ranges, log.angles, log.valid
+        odom, laser_in_base, duration = log.odom_poses, log.laser_in_base, log.duration
+        header = f"base_link in map from {log_path.name}; stamps = FLASER ipc_timestamp"
+    result = run_slam(times, ranges, angles, valid, odom, laser_in_base, cfg, progress=progress)
+    if run is not None:
+        extra = _align_sim_run(run, scans, result, progress)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    save_map(result.grid, out_dir / "map.yaml")
+    write_tum(out_dir / "trajectory.tum", result.times, result.poses, header=header)
+    wall = time.perf_counter() - t0
+    stats = {
+        "log": str(log_path),
+        "duration_s": duration,
+        "wall_s": wall,
+        "realtime_factor": duration / wall if wall > 0 else float("inf"),
+        **result.stats,
+        **extra,
+        "config": dict(cfg.__dict__),
+    }
+    (out_dir / "stats.json").write_text(json.dumps(stats, indent=2) + "\n")
+    if debug_png is not None:
+        draw_closures(result, log_path.name, debug_png)
+    return result, stats
+
+
+def draw_closures(result: SlamResult, name: str, png: str | Path) -> None:
+    """Draw ``result``'s map with its accepted and rejected loop closures (``tagloc map --debug-png``)."""
+    from tagloc.experiments.plots import draw_slam_debug
+
+    rej = ", ".join(f"{k} {v}" for k, v in result.stats["loop_rejected"].items())
+    draw_slam_debug(result.grid, result.poses, result.closures,
+                    f"{name}: {result.stats['loop_closures']} loop closures; rejected: {rej}", Path(png))
+
+
+def _align_sim_run(run, scans, result: SlamResult, progress: bool) -> dict:
+    """Align ``result`` (in place) to the marker frame and measure it against the run's ground truth."""
+    from tagloc.sim.world import load_world
+
+    ids, xy, seen = marker_sightings(run, result.times, result.poses, scans.odom_poses, progress)
+    out: dict = {"marker_frames": seen}
+    db = marker_database(run.meta)
+    if len(set(ids.tolist())) >= 2:
+        al = align_to_markers(ids, xy, {m.id: (m.x, m.y) for m in db})
+        result.poses = compose(al.slam_in_markers, result.poses)
+        result.grid = transform_grid(result.grid, al.slam_in_markers)
+        aligned = {i: compose(al.slam_in_markers, np.append(xy[ids == i].mean(axis=0), 0.0))[:2]
+                   for i in al.marker_ids}
+        out["alignment"] = {
+            "slam_in_markers": [float(v) for v in al.slam_in_markers],
+            "rms_residual_m": al.rms_residual,
+            "marker_ids": list(al.marker_ids),
+            "sightings": [int(v) for v in al.sightings],
+            "marker0_offset_m": float(np.hypot(*(aligned[0] - [db[0].x, db[0].y]))) if 0 in aligned else None,
+        }
+        err = result.poses - scans.truth
+        out["trajectory_rms_m"] = float(np.sqrt(np.mean(err[:, 0] ** 2 + err[:, 1] ** 2)))
+        out["trajectory_yaw_rms_deg"] = float(np.degrees(np.sqrt(np.mean(wrap_angle(err[:, 2]) ** 2))))
+        world = load_world(run.meta["world"])
+        out["walls"] = wall_errors(result.grid, world.segments)
+        nodes = result.node_scans
+        out["wall_points"] = wall_point_errors(result.poses[nodes], scans, nodes, world.segments)
+        out["wall_points_truth"] = wall_point_errors(scans.truth[nodes], scans, nodes, world.segments)
+    else:
+        out["alignment"] = None
+    return out
