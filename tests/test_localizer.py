@@ -313,3 +313,17 @@ def test_a_writer_killed_mid_write_leaves_a_whole_file(tmp_path, corridor):
     big = make(corridor, amcl=dict(max_particles=50000, min_particles=500))
     big.load_state(path)
     assert len(big.particles) == len(state["particles"])
+
+
+def test_malformed_calls_raise_input_errors_and_are_counted(corridor, markers):
+    """Minimal failing examples of the fuzz: text or None where numbers belong raised ValueError/TypeError."""
+    loc = make(corridor, markers)
+    loc.on_odom(0.0, [0.0, 0.0, 0.0])
+    calls = [(loc.on_scan, (0.0, "ranges")), (loc.on_scan, (0.0, None)), (loc.on_scan, (None, np.ones(181))),
+             (loc.on_odom, ("t", [0, 0, 0])), (loc.on_odom, (0.1, "pose")), (loc.on_fix, (0.0, [(1,)])),
+             (loc.on_fix, (0.0, [("a", np.eye(4))])), (loc.set_pose, ("pose", np.eye(3)))]
+    for method, args in calls:
+        with pytest.raises(InputError):
+            method(*args)
+    assert loc.status().drops == {"scan_invalid": 3, "odom_invalid": 2, "frame_invalid": 2, "pose_invalid": 1}
+    assert loc.status().laser_scans == 0 and loc.status().frames == 0

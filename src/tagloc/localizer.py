@@ -18,6 +18,9 @@ Timing (what ``experiments/runner.py`` used to handle by hand):
   its own odometry (``base_in_odom=``), as CARMEN logs and the simulator do.
 - Stamps going backwards (odometry, scans, frames, each against its own stream) are dropped and
   counted, never used.
+- A malformed call (NaN or inf, a wrong size, not numbers, a bad covariance, map or state file)
+  raises tagloc's own error, changes nothing, and is counted as ``<stream>_invalid`` in
+  ``status().drops`` (``odom``, ``scan``, ``frame``, ``pose``, ``map``, ``state``).
 - The particles stand at one odometry instant, that of the last weighed scan (ROS
   ``pf_odom_pose_``). A marker fix taken at another instant is carried to that instant along
   the odometry before it is compared with or applied to the particles, so a camera frame never
@@ -31,6 +34,7 @@ Timing (what ``experiments/runner.py`` used to handle by hand):
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -46,7 +50,7 @@ from tagloc.config import config_from_mapping
 from tagloc.correction.consistency import ConsistencyConfig
 from tagloc.correction.policies import PolicyConfig
 from tagloc.correction.triggers import CorrectorConfig, MarkerCorrector
-from tagloc.errors import ConfigError, FormatError, InputError
+from tagloc.errors import ConfigError, FormatError, InputError, TaglocError
 from tagloc.filters.amcl import Amcl, AmclConfig, Estimate
 from tagloc.geometry import compose, inverse, relative, wrap_angle
 from tagloc.maps import OccupancyGrid
@@ -290,18 +294,43 @@ def _carry(pose, cov, delta) -> tuple[np.ndarray, np.ndarray]:
     return moved, jac @ np.asarray(cov, float) @ jac.T
 
 
+def _floats(value, name: str) -> np.ndarray:
+    """``value`` as a float64 array; InputError when it is not numbers."""
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be numbers, got {type(value).__name__}") from None
+
+
 def _check_pose(pose, name: str) -> np.ndarray:
-    p = np.asarray(pose, dtype=np.float64)
+    p = _floats(pose, name)
     if p.shape != (3,) or not np.isfinite(p).all():
-        raise InputError(f"{name} must be 3 finite values (x, y, yaw), got {np.asarray(pose).tolist()!r}")
+        raise InputError(f"{name} must be 3 finite values (x, y, yaw), got {p.tolist()!r}")
     return p
 
 
 def _check_stamp(stamp, name: str) -> float:
-    t = float(stamp)
-    if not math.isfinite(t):
-        raise InputError(f"{name} stamp must be finite, got {stamp!r}")
-    return t
+    t = _floats(stamp, f"{name} stamp")
+    if t.shape != () or not math.isfinite(t):
+        raise InputError(f"{name} stamp must be one finite number, got {stamp!r}")
+    return float(t)
+
+
+def _counted(kind: str):
+    """Count each tagloc error the wrapped call raises in ``status().drops["<kind>_invalid"]``."""
+
+    def wrap(method):
+        @functools.wraps(method)
+        def counted(self, *args, **kwargs):
+            try:
+                return method(self, *args, **kwargs)
+            except TaglocError:
+                self._drops[f"{kind}_invalid"] += 1
+                raise
+
+        return counted
+
+    return wrap
 
 
 class Localizer:
@@ -416,6 +445,7 @@ class Localizer:
         self._odom_in_map = compose(self._amcl.estimate().pose, inverse(ref))
 
     # -- events --------------------------------------------------------------------------
+    @_counted("odom")
     def on_odom(self, stamp: float, base_in_odom) -> None:
         """Odometry: base_link in odom (3,) at ``stamp`` [s]. An older stamp than the last is dropped."""
         t = _check_stamp(stamp, "odometry")
@@ -426,6 +456,7 @@ class Localizer:
             return
         self._odom.add(t, pose)
 
+    @_counted("scan")
     def on_scan(self, stamp: float, ranges, base_in_odom=None) -> bool:
         """One LiDAR scan (B,) [m]; True when the filter updated (ROS ``laserReceived``'s gates).
 
@@ -434,7 +465,7 @@ class Localizer:
         an InputError; one out of order or without odometry is dropped and counted.
         """
         t = _check_stamp(stamp, "scan")
-        r = np.asarray(ranges, dtype=np.float64)
+        r = _floats(ranges, "scan")
         if r.shape != self.laser.angles.shape:
             raise InputError(f"scan has {r.size} ranges, the laser has {self.laser.angles.size}")
         if t < self._last_scan_stamp:
@@ -454,6 +485,7 @@ class Localizer:
         self._publish()
         return True
 
+    @_counted("frame")
     def on_image(self, stamp: float, image) -> FixOutcome | None:
         """Detect the markers in one camera image and correct as the trigger and policy say.
 
@@ -469,13 +501,18 @@ class Localizer:
             return None
         return self._observe(stamp, [self._markers.observe_one(d) for d in detections])
 
+    @_counted("frame")
     def on_fix(self, stamp: float, poses: Iterable) -> FixOutcome | None:
         """Detections made elsewhere: ``(marker_id, marker_in_camera (4, 4))`` pairs, optical frame.
 
         This is how aruco_detect's FiducialTransformArray or ar_track_alvar's markers come in.
         """
         self._require_markers()
-        obs = [self._markers.observe_pose(int(i), t) for i, t in poses]
+        try:
+            pairs = [(int(i), t) for i, t in poses]
+        except (TypeError, ValueError):
+            raise InputError("detections must be (marker_id, marker_in_camera (4, 4)) pairs") from None
+        obs = [self._markers.observe_pose(i, t) for i, t in pairs]
         if not obs:
             return None
         return self._observe(stamp, obs)
@@ -557,20 +594,22 @@ class Localizer:
         """``/navigation_request`` (trigger ``request``): the next fix that arrives corrects."""
         self._corrector.request()
 
+    @_counted("pose")
     def set_pose(self, pose, cov, stamp: float | None = None) -> None:
         """Re-draw the particles from N(pose, cov) (ROS ``/initialpose``).
 
         ``pose`` (3,) is base_link in map at ``stamp`` (default: the latest odometry); the
         particles are anchored at the odometry of that instant and the next scan is weighed.
         """
-        odom = self._odom.latest if stamp is None else self._odom.at(_check_stamp(stamp, "pose"))
+        t = None if stamp is None else _check_stamp(stamp, "pose")
+        odom = self._odom.latest if t is None else self._odom.at(t)
         if isinstance(odom, str):
             raise InputError(f"set_pose: no odometry at stamp {stamp} ({odom})")
         self._amcl.reset(_check_pose(pose, "pose"), cov)
         if odom is not None:
             self._amcl.anchor(odom)
         latest = self._odom.latest_stamp
-        self._stamp = float(stamp) if stamp is not None else math.nan if latest is None else latest
+        self._stamp = t if t is not None else math.nan if latest is None else latest
         self._publish()
 
     def global_localization(self) -> None:
@@ -582,6 +621,7 @@ class Localizer:
         """Weigh the next scan even without motion (ROS ``request_nomotion_update``)."""
         self._amcl.force_update()
 
+    @_counted("map")
     def set_map(self, grid: OccupancyGrid) -> None:
         """Localize on a new map from now on; the particle set and its odometry instant carry over."""
         old = self._amcl
@@ -609,6 +649,7 @@ class Localizer:
             state["weights"] = self._amcl.weights.tolist()
         write_atomic(path, json.dumps(state, indent=1) + "\n")
 
+    @_counted("state")
     def load_state(self, path) -> None:
         """Restore a :meth:`save_state` file: the particle set when it has one, else N(pose, cov).
 
