@@ -315,6 +315,16 @@ def test_a_writer_killed_mid_write_leaves_a_whole_file(tmp_path, corridor):
     assert len(big.particles) == len(state["particles"])
 
 
+def test_set_pose_with_a_stamp_before_any_odometry(corridor):
+    """Minimal failing example of the event-stream fuzz: a stamped /initialpose before odometry raised."""
+    loc = make(corridor)
+    loc.set_pose([1.0, 0.0, 0.0], np.diag([0.05**2, 0.05**2, 0.03**2]), stamp=0.0)
+    assert loc.stamp == 0.0 and np.hypot(*(loc.estimate().pose[:2] - [1.0, 0.0])) < 0.01
+    loc.on_odom(0.0, [0.0, 0.0, 0.0])
+    with pytest.raises(InputError, match="no odometry at stamp"):
+        loc.set_pose([1.0, 0.0, 0.0], np.eye(3) * 0.01, stamp=50.0)
+
+
 def test_malformed_calls_raise_input_errors_and_are_counted(corridor, markers):
     """Minimal failing examples of the fuzz: text or None where numbers belong raised ValueError/TypeError."""
     loc = make(corridor, markers)

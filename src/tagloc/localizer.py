@@ -600,9 +600,10 @@ class Localizer:
 
         ``pose`` (3,) is base_link in map at ``stamp`` (default: the latest odometry); the
         particles are anchored at the odometry of that instant and the next scan is weighed.
+        Before any odometry the stamp is only recorded (the first scan anchors the particles).
         """
         t = None if stamp is None else _check_stamp(stamp, "pose")
-        odom = self._odom.latest if t is None else self._odom.at(t)
+        odom = self._odom.latest if t is None or self._odom.latest is None else self._odom.at(t)
         if isinstance(odom, str):
             raise InputError(f"set_pose: no odometry at stamp {stamp} ({odom})")
         self._amcl.reset(_check_pose(pose, "pose"), cov)
