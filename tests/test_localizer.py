@@ -337,3 +337,29 @@ def test_malformed_calls_raise_input_errors_and_are_counted(corridor, markers):
             method(*args)
     assert loc.status().drops == {"scan_invalid": 3, "odom_invalid": 2, "frame_invalid": 2, "pose_invalid": 1}
     assert loc.status().laser_scans == 0 and loc.status().frames == 0
+
+
+def test_poses_and_spreads_beyond_max_coord_are_input_errors(corridor, tmp_path):
+    """Minimal failing example of the fuzz: set_pose at 1e200 m gave an inf covariance (float spacing 1e184)."""
+    from tagloc.localizer import MAX_COORD
+
+    loc = make(corridor)
+    loc.set_pose([1.0, 0.0, 0.0], np.diag([0.05**2, 0.05**2, 0.03**2]))
+    before = loc.particles.copy()
+    for pose, cov in (([1e200, 1e200, 0.0], np.eye(3) * 0.04), ([1.0, 0.0, 0.0], np.eye(3) * 1e300)):
+        with pytest.raises(InputError, match="1e\\+09"):
+            loc.set_pose(pose, cov)
+    with pytest.raises(InputError, match="from the origin"):
+        loc.on_odom(0.0, [2 * MAX_COORD, 0.0, 0.0])
+    np.testing.assert_array_equal(loc.particles, before)
+    path = tmp_path / "state.json"
+    loc.save_state(path, particles=True)
+    state = json.loads(path.read_text())
+    state["particles"][0][0] = 1e200
+    path.write_text(json.dumps(state))
+    with pytest.raises(FormatError, match="from the origin"):
+        loc.load_state(path)
+    np.testing.assert_array_equal(loc.particles, before)
+    loc.set_pose([MAX_COORD, -MAX_COORD, 0.0], np.eye(3) * MAX_COORD)  # the bound itself is accepted
+    assert np.isfinite(loc.estimate().cov).all()
+    assert loc.status().drops == {"pose_invalid": 2, "odom_invalid": 1, "state_invalid": 1}

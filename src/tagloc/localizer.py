@@ -62,6 +62,10 @@ from tagloc.yamlio import read_yaml
 FATES = ("applied", "not_triggered", "gated", "held", "skipped", "dropped")
 #: Format tag of :meth:`Localizer.save_state` files.
 STATE_FORMAT = "tagloc-localizer-state"
+#: Largest |x|, |y| [m] of a pose or odometry, and standard deviation [m, rad] of a covariance,
+#: handed in. Beyond about 1e150 the particle covariance overflows to inf, and far before that
+#: float spacing makes a particle cloud meaningless; no map is a million kilometres wide.
+MAX_COORD = 1e9
 
 
 @dataclass(frozen=True)
@@ -306,7 +310,15 @@ def _check_pose(pose, name: str) -> np.ndarray:
     p = _floats(pose, name)
     if p.shape != (3,) or not np.isfinite(p).all():
         raise InputError(f"{name} must be 3 finite values (x, y, yaw), got {p.tolist()!r}")
+    if max(abs(p[0]), abs(p[1])) > MAX_COORD:
+        raise InputError(f"{name} {p.tolist()!r} is more than {MAX_COORD:g} m from the origin")
     return p
+
+
+def _check_spread(cov, name: str) -> None:
+    c = _floats(cov, name)
+    if c.shape == (3, 3) and (np.abs(np.diag(c)) > MAX_COORD**2).any():
+        raise InputError(f"{name} has a variance above {MAX_COORD:g}^2")
 
 
 def _check_stamp(stamp, name: str) -> float:
@@ -606,7 +618,9 @@ class Localizer:
         odom = self._odom.latest if t is None or self._odom.latest is None else self._odom.at(t)
         if isinstance(odom, str):
             raise InputError(f"set_pose: no odometry at stamp {stamp} ({odom})")
-        self._amcl.reset(_check_pose(pose, "pose"), cov)
+        pose = _check_pose(pose, "pose")
+        _check_spread(cov, "pose covariance")
+        self._amcl.reset(pose, cov)
         if odom is not None:
             self._amcl.anchor(odom)
         latest = self._odom.latest_stamp
@@ -669,6 +683,8 @@ class Localizer:
             parts = None
             if "particles" in state:
                 parts = (np.asarray(state["particles"], float), np.asarray(state["weights"], float))
+                if parts[0].ndim == 2 and parts[0].shape[1] == 3 and (np.abs(parts[0][:, :2]) > MAX_COORD).any():
+                    raise InputError(f"particles more than {MAX_COORD:g} m from the origin")
             if parts is not None:
                 self._amcl.set_particles(*parts)
                 odom = self._odom.latest
