@@ -293,3 +293,18 @@ def test_amcl_config_has_only_ros_parameters_and_the_documented_additions():
     names = {f.name for f in dataclasses.fields(cfg)}
     assert names == set(ROS_AMCL_DEFAULTS) | set(TAGLOC_ADDITIONS)
     assert all(getattr(cfg, k) == v for k, v in TAGLOC_ADDITIONS.items())
+
+
+def test_set_particles_keeps_wrapped_yaws_bit_identical(room):
+    """Minimal failing example of the event stream: save_state/load_state moved yaws by an ulp.
+
+    The wrap ``(y + pi) % 2pi - pi`` is not the identity on [-pi, pi) in floating point
+    (0.0490385950235525 comes back as 0.04903859502355257), so a set handed back changed.
+    """
+    f = make(room, max_particles=1000, min_particles=100)
+    rng = np.random.default_rng(5)
+    yaws = np.concatenate([[0.0490385950235525, -math.pi], rng.uniform(-math.pi, math.pi, 996), [math.pi, 4.0]])
+    parts = np.column_stack([np.full(1000, 2.0), np.full(1000, 1.5), yaws])
+    f.set_particles(parts, np.ones(1000))
+    np.testing.assert_array_equal(f.particles[:998, 2], yaws[:998])
+    np.testing.assert_allclose(f.particles[998:, 2], [-math.pi, 4.0 - 2 * math.pi], atol=1e-15)

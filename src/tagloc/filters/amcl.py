@@ -303,7 +303,9 @@ class Amcl:
             raise InputError("weights must be finite, >= 0 and not all 0")
         n = p.shape[0]
         self._parts[:n] = p
-        self._parts[:n, 2] = (p[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
+        yaw = p[:, 2]
+        outside = (yaw < -math.pi) | (yaw >= math.pi)  # wrap only these: the wrap moves others by an ulp
+        self._parts[:n, 2] = np.where(outside, (yaw + math.pi) % (2.0 * math.pi) - math.pi, yaw)
         self._w[:n] = w / w.sum()
         self._n = n
         self._update_converged()
