@@ -154,3 +154,21 @@ def test_rendered_accuracy_realistic_with_1deg_tilt():
     assert np.median(pos) == pytest.approx(2.2 * math.tan(math.radians(1.0)), abs=0.01)  # the tilt's lever arm
     pos, yaw = _accuracy(config, tilt, "ippe", 15, 42)
     assert np.median(pos) < 0.03 and yaw.max() < 1.0
+
+
+def test_observe_pose_rejects_a_transform_that_is_not_rigid():
+    """Minimal failing example of the event stream: a marker_in_camera with its rotation scaled by 1e6
+    was accepted, and put the robot 3.8e5 m away; all zeros or a bad last row are as malformed."""
+    marker = Marker(3, 1.0, 2.0, 2.5)
+    loc = MarkerLocalizer(MarkerLocalizerConfig(), CAM, CAMERA_IN_BASE, MarkerDatabase([marker]))
+    base = np.array([1.2, 1.9, 0.3])
+    seen = invert(transform_from_se2(base) @ CAMERA_IN_BASE) @ marker.marker_in_map()
+    ok = loc.observe_pose(3, seen)
+    assert ok.accepted and np.allclose(ok.base_in_map, base, atol=1e-9)
+    scaled, mirrored, projective = seen.copy(), seen.copy(), seen.copy()
+    scaled[:3, :3] *= 1e6
+    mirrored[:3, 0] *= -1.0
+    projective[3, 0] = 0.1
+    for bad in (scaled, mirrored, projective, np.zeros((4, 4))):
+        with pytest.raises(InputError, match="rigid"):
+            loc.observe_pose(3, bad)
