@@ -363,3 +363,21 @@ def test_poses_and_spreads_beyond_max_coord_are_input_errors(corridor, tmp_path)
     loc.set_pose([MAX_COORD, -MAX_COORD, 0.0], np.eye(3) * MAX_COORD)  # the bound itself is accepted
     assert np.isfinite(loc.estimate().cov).all()
     assert loc.status().drops == {"pose_invalid": 2, "odom_invalid": 1, "state_invalid": 1}
+
+
+def test_a_fix_off_the_map_is_rejected(corridor, markers):
+    """Minimal failing example of the event stream: after global localization a marker seen 1e100 times
+    too far along its line of sight (a valid rigid transform) reset the particles to x = -3.8e99."""
+    loc = make(corridor, markers)
+    loc.on_odom(0.0, [0.0, 0.0, 0.0])
+    loc.global_localization()
+    pose = np.array([3.0, 0.0, 0.0])
+    far = marker_seen(markers, 3, pose)
+    far[:3, 3] *= 1e100
+    out = loc.on_fix(0.0, [(3, far)])
+    assert (out.fate, out.reason) == ("gated", "off_map")
+    assert np.abs(loc.particles[:, :2]).max() < 20.0
+    assert loc.marker_localizer.rejection_summary()["off_map"] == 1
+    near_edge = marker_seen(markers, 3, pose)
+    near_edge[:3, 3] *= 1.5  # the same marker, farther up along the ray: the fix stays on the map
+    assert loc.on_fix(0.05, [(3, near_edge)]).fate == "applied"

@@ -66,6 +66,8 @@ STATE_FORMAT = "tagloc-localizer-state"
 #: handed in. Beyond about 1e150 the particle covariance overflows to inf, and far before that
 #: float spacing makes a particle cloud meaningless; no map is a million kilometres wide.
 MAX_COORD = 1e9
+#: A marker fix farther than this [m] outside the map's rectangle is rejected (``off_map``).
+OFF_MAP_MARGIN = 1.0
 
 
 @dataclass(frozen=True)
@@ -538,8 +540,20 @@ class Localizer:
         self._last_fix = outcome
         return outcome
 
+    def _on_map(self, o: MarkerObservation) -> MarkerObservation:
+        """``o``, or ``o`` rejected as ``off_map`` when its fix lies off the map (by OFF_MAP_MARGIN)."""
+        if not o.accepted:
+            return o
+        grid = self._amcl.grid
+        col, row = grid.world_to_grid(o.base_in_map[:2])
+        m = OFF_MAP_MARGIN / grid.resolution
+        if -m <= col <= grid.width + m and -m <= row <= grid.height + m:
+            return o
+        return dataclasses.replace(o, accepted=False, reason="off_map", base_in_map=None, cov=None)
+
     def _observe(self, stamp, observations: list[MarkerObservation]) -> FixOutcome:
         t = _check_stamp(stamp, "frame")
+        observations = [self._on_map(o) for o in observations]
         self._markers.count(observations)
         self._frames += 1
         if t < self._last_frame_stamp:

@@ -42,8 +42,9 @@ from tagloc.markers.pose import MarkerPose, base_from_marker, solve_ippe, solve_
 
 SOLVERS = ("planar", "ippe")
 COMBINE = ("fused", "closest")
-#: Rejection reasons, in the order they are checked.
-REASONS = ("unknown_id", "image_edge", "solver_failed", "reprojection", "ambiguity", "viewing_angle")
+#: Rejection reasons, in the order they are checked (``off_map``: by :class:`tagloc.localizer.Localizer`,
+#: a fix outside the map).
+REASONS = ("unknown_id", "image_edge", "solver_failed", "reprojection", "ambiguity", "viewing_angle", "off_map")
 
 
 @dataclass(frozen=True)
