@@ -280,8 +280,8 @@ def allowed_error(event) -> bool:
     if kind == "image":
         return args[1] in ("tiny", "wrong_size", "float", "empty")
     if kind == "set_pose":  # a stamp may lie outside the odometry (the clock jumps)
-        return args[0] in ("nan", "short", "text", "enormous") or args[1] in ("nan", "inf", "negative", "asymmetric", "enormous",
-                                                                     "wrong_shape") or args[2] != "none"
+        bad_cov = ("nan", "inf", "negative", "asymmetric", "enormous", "wrong_shape")
+        return args[0] in ("nan", "short", "text", "enormous") or args[1] in bad_cov or args[2] != "none"
     if kind == "set_map":
         return args[0] == "no_free"
     if kind == "state":
@@ -405,8 +405,8 @@ def _add_stats(runner, config, stream) -> None:
     tally = json.loads(path.read_text()) if path.exists() else {}
     status = runner.loc.status()
     rows = [("streams", config), *((f"event:{e[0]}", str(e[1:])) for e in stream),
-            *((f"fate", k) for k, v in status.fixes.items() for _ in range(v)),
-            *((f"drop", k) for k, v in status.drops.items() for _ in range(v))]
+            *(("fate", k) for k, v in status.fixes.items() for _ in range(v)),
+            *(("drop", k) for k, v in status.drops.items() for _ in range(v))]
     for group, key in rows:
         tally.setdefault(group, {}).setdefault(key, 0)
         tally[group][key] += 1

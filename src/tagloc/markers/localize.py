@@ -283,7 +283,7 @@ class MarkerLocalizer:
         r = t[:3, :3]
         if not (np.allclose(r.T @ r, np.eye(3), atol=1e-3) and np.linalg.det(r) > 0
                 and np.array_equal(t[3], [0.0, 0.0, 0.0, 1.0])):
-            raise InputError(f"marker {marker_id}: marker_in_camera is not a rigid transform (rotation and translation)")
+            raise InputError(f"marker {marker_id}: marker_in_camera is not a rigid transform")
         marker = self.markers.get(int(marker_id))
         if marker is None:
             return MarkerObservation(None, None, False, "unknown_id", marker_in_camera=t)
