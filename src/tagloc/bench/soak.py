@@ -1,0 +1,179 @@
+"""A soak of :class:`tagloc.localizer.Localizer` (``tagloc bench soak``, issue 16 part 4).
+
+The simulated CeDRI robot drives one route back and forth (out, then back along the same
+nodes, again and again) for hours of robot time, with people walking and the ceiling markers
+in view, through one Localizer: odometry at 50 Hz, 1081-beam UST-10LX scans at 40 Hz and
+640×480 frames at ``camera_hz`` (our policy, ``fuse+inject`` on every frame). The robot steers
+from ground truth, so a lost filter cannot end the run early. Per window of ``window_s``
+seconds of robot time it records:
+
+- ``rss_mb``: the process's resident memory at the window's end (``/proc/self/statm``; the
+  simulator included, so an upper bound on the Localizer's);
+- ``p99_ms`` / ``max_ms``: the wall time of the Localizer calls of the window (all kinds);
+- ``err_mean_m`` / ``err_max_m``: the distance from the estimate to ground truth at each scan;
+- the laser updates, applied fixes and drops of the window.
+
+``summary`` has ``rss_growth`` (RSS at the end of the last window over that at the end of the
+first, minus 1), ``p99_ms`` and ``err_mean_m`` (one value per window), and the totals.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import sys
+import time
+from collections import Counter
+
+import numpy as np
+
+from tagloc.errors import InputError
+
+#: The issue's bar on memory growth after the first window.
+RSS_GROWTH_BAR = 0.05
+
+
+def current_rss_mb() -> float:
+    """Resident memory of this process now [MiB] (Linux ``/proc/self/statm``)."""
+    with open("/proc/self/statm") as f:
+        pages = int(f.read().split()[1])
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def loop_route(nodes: list[int], repeats: int) -> list[int]:
+    """``nodes`` out and back ``repeats`` times: [a, b, c, b, a, b, c, b, a, ...]."""
+    back = nodes[-2::-1]
+    route = list(nodes)
+    for _ in range(repeats):
+        route += back + nodes[1:]
+    return route
+
+
+def _window_record(t_end, rss, lat, errors, updates, fixes, drops) -> dict:
+    v = np.asarray(lat, float)
+    return {"t_end_s": float(t_end), "rss_mb": rss, "events": int(v.size),
+            "p50_ms": float(np.percentile(v, 50)) if v.size else None,
+            "p99_ms": float(np.percentile(v, 99)) if v.size else None,
+            "max_ms": float(v.max()) if v.size else None,
+            "err_mean_m": float(np.mean(errors)) if errors else None,
+            "err_max_m": float(np.max(errors)) if errors else None,
+            "laser_updates": int(updates), "fixes": dict(fixes), "drops": dict(drops)}
+
+
+def run_soak(hours: float = 2.0, route: int = 1, particles: int = 1000, people: int = 4, camera_hz: float = 10.0,
+             window_s: float = 600.0, seed: int = 0, progress: bool = True, json_path=None) -> dict:
+    """Drive ``hours`` of robot time through one Localizer and measure it per window (module docstring).
+
+    With ``json_path`` the result so far is written there (atomically) after every window, so an
+    interrupted soak keeps its complete windows. A last window shorter than half of ``window_s``
+    is not reported.
+    """
+    import json
+
+    from tagloc.experiments.runner import cedri_world, localizer_config
+    from tagloc.experiments.scenarios import SCENARIOS
+    from tagloc.localizer import LaserSpec, Localizer, write_atomic
+    from tagloc.markers.camera import camera_preset
+    from tagloc.sim.camera import CeilingCameraConfig
+    from tagloc.sim.lidar import lidar_preset
+    from tagloc.sim.people import PeopleConfig
+    from tagloc.sim.robot import RobotConfig
+    from tagloc.sim.simulation import CameraFrame, Odometry, Scan, SimConfig, Simulation, start_pose
+    from tagloc.sim.world import rasterize
+
+    if not (hours > 0 and window_s > 0):
+        raise InputError(f"hours={hours} and window_s={window_s} must be > 0")
+    duration = 3600.0 * hours
+    world = cedri_world()
+    nodes = world.waypoints.route(str(route))
+    leg_s = world.waypoints.path_length(nodes) / (0.3 * RobotConfig().max_vel_x)
+    route_nodes = loop_route(nodes, int(math.ceil(duration / (2.0 * leg_s))) + 1)
+    lidar = lidar_preset("ust10lx")
+    camera_cfg = CeilingCameraConfig(camera="d435i_480", rate_hz=camera_hz)
+    sim = Simulation(world, route_nodes, lidar=lidar, camera=camera_cfg, people=PeopleConfig(count=people), seed=seed,
+                     config=SimConfig(max_duration=duration, steer_from="ground_truth"))
+    cfg = localizer_config(SCENARIOS["S2+"], camera_cfg.dictionary)
+    cfg = dataclasses.replace(cfg, amcl=dataclasses.replace(cfg.amcl, min_particles=particles,
+                                                            max_particles=particles))
+    loc = Localizer(cfg, rasterize(world, 0.05), LaserSpec(lidar.angles, lidar.range_min, lidar.range_max,
+                                                           tuple(lidar.laser_in_base)),
+                    markers=world.marker_database(), camera=camera_preset(camera_cfg.camera),
+                    camera_in_base=camera_cfg.camera_in_base, rng=np.random.default_rng(seed))
+    loc.set_pose(start_pose(world, route_nodes), np.diag([0.05**2, 0.05**2, math.radians(3.0) ** 2]))
+    loc.on_navigation_start()
+    config = {"hours": hours, "route": route, "route_nodes": len(route_nodes), "particles": particles,
+              "people": people, "camera_hz": camera_hz, "window_s": window_s, "seed": seed, "lidar": "ust10lx",
+              "lidar_hz": lidar.rate_hz, "odom_hz": 50.0, "scenario": "S2+", "steer_from": "ground_truth"}
+    windows = []
+    lat: list[float] = []
+    errors: list[float] = []
+    base = loc.status()
+    next_window = window_s
+    wall0 = time.perf_counter()
+
+    def result() -> dict:
+        return {"config": config, "summary": _summary(windows, loc, sim, time.perf_counter() - wall0),
+                "windows": windows}
+
+    def close(t_end):
+        nonlocal lat, errors, base
+        s = loc.status()
+        fixes = Counter(s.fixes)
+        fixes.subtract(base.fixes)
+        drops = Counter(s.drops)
+        drops.subtract(base.drops)
+        windows.append(_window_record(t_end, current_rss_mb(), lat, errors, s.laser_updates - base.laser_updates,
+                                      +fixes, +drops))
+        lat, errors, base = [], [], s
+        if json_path is not None:
+            write_atomic(json_path, json.dumps(result(), indent=1) + "\n")
+        if progress:
+            w = windows[-1]
+            print(f"bench soak: {t_end:6.0f} s robot time, {time.perf_counter() - wall0:6.0f} s wall, "
+                  f"RSS {w['rss_mb']:.0f} MB, p99 {w['p99_ms']:.2f} ms, error {w['err_mean_m']:.3f} m",
+                  file=sys.stderr)
+
+    for ev in sim.run():
+        if ev.stamp >= next_window:
+            close(next_window)
+            next_window += window_s
+            if next_window > duration + 1e-9:
+                break
+        if isinstance(ev, Odometry):
+            t0 = time.perf_counter()
+            loc.on_odom(ev.stamp, ev.base_in_odom)
+        elif isinstance(ev, Scan):
+            t0 = time.perf_counter()
+            loc.on_scan(ev.stamp, ev.ranges)
+        elif isinstance(ev, CameraFrame):
+            t0 = time.perf_counter()
+            loc.on_image(ev.stamp, ev.image)
+        else:
+            continue
+        lat.append(1e3 * (time.perf_counter() - t0))
+        if isinstance(ev, Scan):
+            errors.append(float(np.hypot(*(loc.base_in_map()[:2] - ev.base_in_map[:2]))))
+    if next_window <= duration + 1e-9 and (float(sim.time) - (next_window - window_s) >= 0.5 * window_s
+                                           or not windows):
+        close(float(sim.time))
+    return result()
+
+
+def _summary(windows, loc, sim, wall) -> dict:
+    """The soak's summary (module docstring) from its windows so far."""
+    first, last = windows[0]["rss_mb"], windows[-1]["rss_mb"]
+    status = loc.status()
+    events = sum(w["events"] for w in windows)
+    robot_time = windows[-1]["t_end_s"]
+    return {
+        "robot_time_s": robot_time, "wall_s": wall, "windows": len(windows),
+        "rss_first_mb": first, "rss_last_mb": last, "rss_growth": last / first - 1.0,
+        "p99_ms": [w["p99_ms"] for w in windows], "err_mean_m": [w["err_mean_m"] for w in windows],
+        "err_max_m": max(w["err_max_m"] for w in windows if w["err_max_m"] is not None),
+        "events": events, "events_per_robot_s": events / robot_time, "events_per_wall_s": events / wall,
+        "laser_updates": status.laser_updates, "fixes": status.fixes, "drops": status.drops,
+        "collision": bool(sim.collision_ticks > 0), "bar_rss_growth": RSS_GROWTH_BAR,
+        "meets_rss_bar": last / first - 1.0 < RSS_GROWTH_BAR,
+    }
+

@@ -1,0 +1,30 @@
+"""The soak harness (tagloc bench soak) on a short run: its windows, summary and bars are real numbers."""
+
+import json
+
+import pytest
+
+from tagloc.bench.soak import loop_route, run_soak
+from tagloc.errors import InputError
+
+
+def test_loop_route_goes_out_and_back():
+    assert loop_route([1, 2, 3], 2) == [1, 2, 3, 2, 1, 2, 3, 2, 1, 2, 3]
+
+
+def test_a_short_soak_meets_the_bars(tmp_path):
+    """18 s of robot time in three 6 s windows (the full soak: benchmarks/soak.py --hours 2)."""
+    out = tmp_path / "soak.json"
+    r = run_soak(hours=18 / 3600, window_s=6.0, particles=500, people=2, progress=False, json_path=out)
+    s = r["summary"]
+    assert json.loads(out.read_text())["windows"] == json.loads(json.dumps(r["windows"]))
+    assert s["windows"] == len(s["p99_ms"]) == len(s["err_mean_m"]) == 3
+    assert s["robot_time_s"] == pytest.approx(18.0)
+    assert 0 < min(s["p99_ms"]) and max(s["p99_ms"]) < 1000.0
+    assert max(s["err_mean_m"]) < 0.1 and s["err_max_m"] < 0.3
+    assert abs(s["rss_growth"]) < 0.05 and s["meets_rss_bar"]
+    assert s["drops"] == {} and s["fixes"].get("applied", 0) > 10
+    # 50 Hz odometry + 40 Hz scans + 10 Hz frames
+    assert s["events_per_robot_s"] == pytest.approx(100.0, rel=0.02)
+    with pytest.raises(InputError):
+        run_soak(hours=0.0)
