@@ -170,7 +170,7 @@ def test_timing_drops_are_counted_never_used(corridor, markers):
     assert not loc.on_scan(0.0, scan)  # no odometry yet
     for k in range(100):
         loc.on_odom(0.05 * k, [0.0, 0.0, 0.0])
-    loc.on_odom(1.0, [0.0, 0.0, 0.0])  # backwards
+    loc.on_odom(4.0, [0.0, 0.0, 0.0])  # backwards (by less than odom_history: not a clock reset)
     assert loc.on_scan(4.95, scan)
     assert not loc.on_scan(4.9, scan)  # backwards
     assert not loc.on_scan(5.2, scan)  # 0.25 s past the latest odometry
@@ -381,3 +381,22 @@ def test_a_fix_off_the_map_is_rejected(corridor, markers):
     near_edge = marker_seen(markers, 3, pose)
     near_edge[:3, 3] *= 1.5  # the same marker, farther up along the ray: the fix stays on the map
     assert loc.on_fix(0.05, [(3, near_edge)]).fate == "applied"
+
+
+def test_a_clock_reset_starts_the_timeline_anew(corridor):
+    """Minimal failing example of the event stream: after the clock jumped back 30 s every later
+    odometry reading, scan and frame was dropped as out of order until the clock caught up."""
+    loc = make(corridor)
+    loc.set_pose([1.0, 0.0, 0.0], np.diag([0.05**2, 0.05**2, 0.03**2]))
+    for k in range(40):
+        loc.on_odom(30.0 + 0.05 * k, [0.0, 0.0, 0.0])
+    assert loc.on_scan(31.95, scan_at(corridor, [1.0, 0.0, 0.0]))
+    loc.on_odom(31.0, [0.0, 0.0, 0.0])  # 0.95 s back: out of order
+    updated = []
+    for k in range(30):  # the clock restarts at 0 while the robot drives on
+        x = 0.01 * k
+        loc.on_odom(0.05 * k, [x, 0.0, 0.0])
+        updated.append(loc.on_scan(0.05 * k, scan_at(corridor, [1.0 + x, 0.0, 0.0])))
+    assert loc.status().drops == {"odom_backwards": 1, "clock_reset": 1}
+    assert updated.index(True) == 21 and sum(updated) == 1  # |dx| > update_min_d = 0.2 m at x = 0.21
+    assert np.hypot(*(loc.base_in_map()[:2] - [1.29, 0.0])) < 0.03

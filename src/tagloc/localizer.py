@@ -18,6 +18,10 @@ Timing (what ``experiments/runner.py`` used to handle by hand):
   its own odometry (``base_in_odom=``), as CARMEN logs and the simulator do.
 - Stamps going backwards (odometry, scans, frames, each against its own stream) are dropped and
   counted, never used.
+- Odometry more than ``odom_history`` older than the last means the clock was reset (a bag
+  replayed from the start, a restarted simulator; tf2 clears its buffer on such a jump): the
+  odometry history and the scan and frame order start anew, the particles and their odometry
+  reference are kept, and ``status().drops["clock_reset"]`` counts it (nothing is dropped).
 - A malformed call (NaN or inf, a wrong size, not numbers, a bad covariance, map or state file)
   raises tagloc's own error, changes nothing, and is counted as ``<stream>_invalid`` in
   ``status().drops`` (``odom``, ``scan``, ``frame``, ``pose``, ``map``, ``state``).
@@ -461,13 +465,21 @@ class Localizer:
     # -- events --------------------------------------------------------------------------
     @_counted("odom")
     def on_odom(self, stamp: float, base_in_odom) -> None:
-        """Odometry: base_link in odom (3,) at ``stamp`` [s]. An older stamp than the last is dropped."""
+        """Odometry: base_link in odom (3,) at ``stamp`` [s].
+
+        A stamp older than the last by up to ``odom_history`` is dropped (out of order); older by
+        more, the clock was reset (module docstring).
+        """
         t = _check_stamp(stamp, "odometry")
         pose = _check_pose(base_in_odom, "base_in_odom")
         last = self._odom.latest_stamp
         if last is not None and t < last:
-            self._drops["odom_backwards"] += 1
-            return
+            if last - t <= self.config.odom_history:
+                self._drops["odom_backwards"] += 1
+                return
+            self._drops["clock_reset"] += 1
+            self._odom = _OdomHistory(self.config.odom_history, self.config.odom_tolerance)
+            self._last_scan_stamp = self._last_frame_stamp = -math.inf
         self._odom.add(t, pose)
 
     @_counted("scan")
