@@ -7,13 +7,14 @@ marker transforms, bad covariances and maps swapped mid-run. After every event:
 - the weights are finite, >= 0 and sum to 1; the particles are finite, yaw in [-pi, pi);
 - the estimate (pose and covariance) and map->odom are finite;
 - every rejected input is counted in ``status()`` (each scan is a laser scan or a drop, each
-  frame has a fate, each raised InputError is counted);
+  frame with a fix has a fate, each raised tagloc error is counted as ``<stream>_invalid``);
 - the only exceptions are tagloc's InputError / ConfigError / FormatError, and only for the
-  plainly malformed calls the stream marks as such; a call that raises changes nothing.
+  plainly malformed calls that :func:`allowed_error` names; a call that raises changes nothing;
+- a state saved with its particles loads back bit-identical.
 
-Case counts: ``TAGLOC_FUZZ_EXAMPLES`` (default 60 streams of up to 60 events in the suite;
-``benchmarks/localizer_events.py`` runs the full count and prints the table of
-docs/reliability_localizer.md).
+Case counts: ``TAGLOC_FUZZ_EXAMPLES`` streams of 10 to 80 events (60 in the suite;
+``benchmarks/localizer_events.py`` runs 2000 and prints the tables of
+docs/reliability_localizer.md). Derandomized: the suite runs the same streams every time.
 """
 
 from __future__ import annotations
@@ -98,10 +99,10 @@ def make_localizer(name: str, seed: int) -> Localizer:
 STAMPS = ("next", "next", "next", "dup", "back", "jump_fwd", "jump_back", "far_future", "tiny_step")
 stamps = st.sampled_from(STAMPS)
 MOVES = ("still", "forward", "turn", "slip", "reverse", "teleport")
-SCANS = ("true", "true", "nan", "inf", "max", "zero", "negative", "mixed", "short", "long", "empty", "2d",
-         "text", "none", "huge")
-FIXES = ("exact", "exact", "unknown_id", "negative_id", "identity", "zeros", "scaled", "far", "high", "behind", "nan",
-         "wrong_shape", "empty", "not_pairs", "two_markers")
+SCANS = ("true", "true", "nan", "inf", "max", "zero", "negative", "mixed", "huge", "short", "long", "empty",
+         "2d", "text", "none")
+FIXES = ("exact", "exact", "unknown_id", "negative_id", "identity", "zeros", "scaled", "far", "distant", "high",
+         "behind", "nan", "wrong_shape", "empty", "not_pairs", "two_markers")
 POSES = ("near", "nan", "short", "far", "enormous", "text")
 COVS = ("diag", "zero", "nan", "inf", "negative", "asymmetric", "huge", "enormous", "wrong_shape", "rank1")
 POSE_STAMPS = ("none", "now", "old", "future")
@@ -116,7 +117,8 @@ events = st.one_of(
     st.tuples(st.just("fix"), stamps, st.sampled_from(FIXES)),
     st.tuples(st.just("image"), stamps, st.sampled_from(IMAGES), st.integers(0, 2**16)),
     st.tuples(st.just("set_pose"), st.sampled_from(POSES), st.sampled_from(COVS), st.sampled_from(POSE_STAMPS)),
-    st.tuples(st.just("command"), st.sampled_from(("global", "nomotion", "navigation", "waypoint", "request"))),
+    st.tuples(st.just("command"), st.sampled_from(("global", "global", "nomotion", "navigation", "waypoint",
+                                                   "request"))),
     st.tuples(st.just("set_map"), st.sampled_from((*MAPS, "no_free"))),
     st.tuples(st.just("state"), st.sampled_from(STATES)),
 )
@@ -326,14 +328,16 @@ def _fix_poses(kind, truth):
     scaled = exact.copy()
     scaled[:3, :3] *= 1e6
     far = exact.copy()
-    far[:3, 3] *= 1e199  # along the same line of sight: passes the viewing-angle gate
+    far[:3, 3] *= 1e199  # along the same line of sight: the norm overflows
+    distant = exact.copy()
+    distant[:3, 3] *= 1e100  # rigid, passes the viewing-angle gate, puts the robot off the map
     behind = exact.copy()
     behind[2, 3] = -behind[2, 3]
     table = {
         "unknown_id": [(999, exact)], "negative_id": [(-3, exact)], "identity": [(near, np.eye(4))],
         "zeros": [(near, np.zeros((4, 4)))], "scaled": [(near, scaled)], "far": [(near, far)],
-        "high": [(near, exact * [1, 1, 1, 1e3])],
-        "behind": [(near, behind)], "nan": [(near, np.full((4, 4), np.nan))], "wrong_shape": [(near, np.eye(3))],
+        "distant": [(near, distant)], "high": [(near, exact * [1, 1, 1, 1e3])], "behind": [(near, behind)],
+        "nan": [(near, np.full((4, 4), np.nan))], "wrong_shape": [(near, np.eye(3))],
         "empty": [], "not_pairs": [(near,)],
     }
     return table[kind]
