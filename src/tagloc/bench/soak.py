@@ -87,7 +87,7 @@ def run_soak(hours: float = 2.0, route: int = 1, particles: int = 1000, people: 
     duration = 3600.0 * hours
     world = cedri_world()
     nodes = world.waypoints.route(str(route))
-    leg_s = world.waypoints.path_length(nodes) / (0.3 * RobotConfig().max_vel_x)
+    leg_s = world.waypoints.path_length(nodes) / RobotConfig().max_vel_x  # at top speed: enough legs for sure
     route_nodes = loop_route(nodes, int(math.ceil(duration / (2.0 * leg_s))) + 1)
     lidar = lidar_preset("ust10lx")
     camera_cfg = CeilingCameraConfig(camera="d435i_480", rate_hz=camera_hz)
