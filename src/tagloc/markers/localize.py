@@ -42,8 +42,9 @@ from tagloc.markers.pose import MarkerPose, base_from_marker, solve_ippe, solve_
 
 SOLVERS = ("planar", "ippe")
 COMBINE = ("fused", "closest")
-#: Rejection reasons, in the order they are checked.
-REASONS = ("unknown_id", "image_edge", "solver_failed", "reprojection", "ambiguity", "viewing_angle")
+#: Rejection reasons, in the order they are checked (``off_map``: by :class:`tagloc.localizer.Localizer`,
+#: a fix outside the map).
+REASONS = ("unknown_id", "image_edge", "solver_failed", "reprojection", "ambiguity", "viewing_angle", "off_map")
 
 
 @dataclass(frozen=True)
@@ -279,6 +280,10 @@ class MarkerLocalizer:
         t = np.asarray(marker_in_camera, float)
         if t.shape != (4, 4) or not np.isfinite(t).all():
             raise InputError(f"marker {marker_id}: marker_in_camera must be a finite 4x4 transform")
+        r = t[:3, :3]
+        if not (np.allclose(r.T @ r, np.eye(3), atol=1e-3) and np.linalg.det(r) > 0
+                and np.array_equal(t[3], [0.0, 0.0, 0.0, 1.0])):
+            raise InputError(f"marker {marker_id}: marker_in_camera is not a rigid transform")
         marker = self.markers.get(int(marker_id))
         if marker is None:
             return MarkerObservation(None, None, False, "unknown_id", marker_in_camera=t)
