@@ -391,7 +391,7 @@ class Localizer:
         self._corrector = MarkerCorrector(config.corrector, rng)
         self._last_scan_stamp = -math.inf
         self._last_frame_stamp = -math.inf
-        self._weighed_scan: np.ndarray | None = None
+        self._latest_scan: tuple[np.ndarray, np.ndarray] | None = None  # ranges, base_in_odom
         self._scans = 0
         self._updates = 0
         self._frames = 0
@@ -503,10 +503,10 @@ class Localizer:
             return False
         self._last_scan_stamp = t
         self._scans += 1
+        self._latest_scan = (r, odom)
         if not self._amcl.update(odom, r):
             return False
         self._updates += 1
-        self._weighed_scan = r
         self._stamp = t
         self._publish()
         return True
@@ -593,9 +593,11 @@ class Localizer:
                 pose, cov = _carry(o.base_in_map, o.cov, delta)
                 moved.append(dataclasses.replace(o, base_in_map=pose, cov=cov))
             scan_fit = None
-            if self._weighed_scan is not None:
-                scan = self._weighed_scan
-                scan_fit = lambda poses: self._amcl.scan_log_likelihood(poses, scan)  # noqa: E731
+            if self._latest_scan is not None:
+                # The latest scan, weighed at the poses (particles' instant) carried to its own instant.
+                scan, odom_scan = self._latest_scan
+                to_scan = relative(ref, odom_scan)
+                scan_fit = lambda poses: self._amcl.scan_log_likelihood(compose(poses, to_scan), scan)  # noqa: E731
             keep = {id(o) for o in self._corrector.screen(self._amcl, moved, scan_fit)}
             kept = [o for o, m in zip(accepted, moved, strict=True) if id(m) in keep]
             if not kept:
