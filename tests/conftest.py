@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import os
+from datetime import timedelta
 from pathlib import Path
 
 import pytest
+from hypothesis import Phase, settings
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -27,3 +29,13 @@ def shared_path(*parts: str) -> Path:
     if not path.exists():
         pytest.skip(f"{path} is absent from shared/")
     return path
+
+
+# Property-based tests (tests/**/test_*_fuzz.py, see docs/reliability.md). The default profile "ci" is
+# reproducible (derandomized: the same cases on every run) and runs 1000 cases per test; "deep" draws new
+# random cases, 20 times as many: `pytest tests -k fuzz --hypothesis-profile=deep`. The deadline flags a
+# slow case (a hard time limit per case lives in tests/fuzzing.py).
+_common = dict(database=None, deadline=timedelta(seconds=1), phases=[p for p in Phase if p is not Phase.explain])
+settings.register_profile("ci", max_examples=1000, derandomize=True, print_blob=True, **_common)
+settings.register_profile("deep", max_examples=20000, **_common)
+settings.load_profile("ci")

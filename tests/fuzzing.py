@@ -1,0 +1,211 @@
+"""Shared pieces of the property-based reader tests (``tests/**/test_*_fuzz.py``, docs/reliability.md).
+
+Each fuzz test has two halves: a round trip (write, read, compare) and a mutation half, which
+damages a valid file (bytes, tokens or the parsed YAML tree) and hands it to the reader through
+:func:`read_or_error`. The reader may accept the damaged file (then the test checks what it returned)
+or raise one of tagloc's own errors with a one-line message; any other exception, a warning or a
+call that outlives :data:`LIMIT_S` fails the test.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import signal
+import warnings
+from contextlib import contextmanager
+
+from hypothesis import strategies as st
+
+from tagloc.errors import TaglocError
+
+#: Hard wall-clock limit of one reader call [s] (the hypothesis deadline flags slow cases earlier).
+LIMIT_S = 10.0
+
+
+class ReaderHang(AssertionError):
+    """A reader call ran longer than :data:`LIMIT_S`."""
+
+
+@contextmanager
+def time_limit(seconds: float):
+    """Raise ReaderHang in the block once it has run ``seconds`` (SIGALRM; main thread only)."""
+
+    def expire(signum, frame):
+        raise ReaderHang(f"reader still running after {seconds} s")
+
+    previous = signal.signal(signal.SIGALRM, expire)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+def read_or_error(reader, *args, **kwargs):
+    """``reader(*args, **kwargs)``, or None when it raised a TaglocError with a one-line message.
+
+    Any other exception propagates (and fails the test), and so does a warning (turned into an
+    error) or a call longer than :data:`LIMIT_S`.
+    """
+    with time_limit(LIMIT_S), warnings.catch_warnings():
+        warnings.simplefilter("error")
+        try:
+            return reader(*args, **kwargs)
+        except TaglocError as exc:
+            message = str(exc)
+            assert message.strip() and "\n" not in message and "\r" not in message, (
+                f"{type(exc).__name__} message is not one line: {message!r}"
+            )
+            return None
+
+
+# --- byte mutations -------------------------------------------------------------------------------
+
+_INSERTS = [b"\x00", b"\xff\xfe", b"\xc3", b"\n", b"\r", b"\t", b"#", b" ", b"-", b"9" * 40, b"nan", b"[", b"{",
+            b":", b"&a [*a, *a]", b"!!binary", b"\"", b"'", b"e999"]
+
+
+@st.composite
+def mutated_bytes(draw, raw: bytes) -> bytes:
+    """``raw`` truncated, with bytes flipped, inserted, deleted or a slice repeated."""
+    n = len(raw)
+    op = draw(st.sampled_from(["truncate", "flip", "insert", "delete", "repeat"]))
+    if op == "truncate" or n == 0:
+        return raw[: draw(st.integers(0, max(n - 1, 0)))]
+    if op == "flip":
+        out = bytearray(raw)
+        for _ in range(draw(st.integers(1, 4))):
+            out[draw(st.integers(0, n - 1))] ^= draw(st.integers(1, 255))
+        return bytes(out)
+    i = draw(st.integers(0, n))
+    if op == "insert":
+        return raw[:i] + draw(st.sampled_from(_INSERTS) | st.binary(min_size=1, max_size=8)) + raw[i:]
+    j = draw(st.integers(i, min(n, i + 64)))
+    if op == "delete":
+        return raw[:i] + raw[j:]
+    return raw[:j] + raw[i:j] + raw[j:]
+
+
+# --- token mutations (line-oriented text formats) ---------------------------------------------------
+
+BAD_TOKENS = ["nan", "NaN", "inf", "-inf", "1e400", "-1e400", "1e-400", "-1", "0", "-0", "1e308", "abc", "",
+              "99999999999999999999999", "0x10", "1_0", "\u0663", "1.5", "--1", "+", "."]
+
+
+@st.composite
+def mutated_text(draw, text: str) -> str:
+    """``text`` with a token replaced, dropped, added or two swapped, or lines swapped, repeated, dropped."""
+    lines = text.splitlines()
+    if not lines:
+        return draw(st.sampled_from(BAD_TOKENS))
+    k = draw(st.integers(0, len(lines) - 1))
+    tokens = lines[k].split(" ")
+    op = draw(st.sampled_from(["replace", "drop", "add", "swap", "swap_lines", "repeat_line", "drop_line"]))
+    if op in ("swap_lines", "repeat_line", "drop_line"):
+        m = draw(st.integers(0, len(lines) - 1))
+        if op == "swap_lines":
+            lines[k], lines[m] = lines[m], lines[k]
+        elif op == "repeat_line":
+            lines.insert(m, lines[k])
+        else:
+            del lines[k]
+        return "\n".join(lines) + "\n"
+    i = draw(st.integers(0, len(tokens) - 1))
+    if op == "replace":
+        tokens[i] = draw(st.sampled_from(BAD_TOKENS) | st.floats().map(repr) | st.text(max_size=4))
+    elif op == "drop":
+        del tokens[i]
+    elif op == "add":
+        tokens.insert(i, draw(st.sampled_from(BAD_TOKENS)))
+    else:
+        j = draw(st.integers(0, len(tokens) - 1))
+        tokens[i], tokens[j] = tokens[j], tokens[i]
+    lines[k] = " ".join(tokens)
+    return "\n".join(lines) + "\n"
+
+
+# --- tree mutations (parsed YAML) -------------------------------------------------------------------
+
+#: Values a hand-edited file may hold where a number (or anything else) belongs.
+BAD_VALUES = st.one_of(
+    st.sampled_from([math.nan, math.inf, -math.inf, 1e308, -1e308, 10**400, -(10**400), -1, -1.0, 0, 0.0, 5e-324,
+                     2**63, True, False, None, "", "x", "1.0", "nan", [], {}, [1, 2], [1.0, 2.0, 3.0], {"a": 1}]),
+    st.floats(),
+    st.integers(),
+    st.text(max_size=6),
+)
+#: Keys a reader does not know (and a few it does, in the wrong place).
+UNKNOWN_KEYS = st.one_of(
+    st.text(min_size=1, max_size=8), st.integers(), st.none(), st.booleans(), st.sampled_from(["id", "x", "name"])
+)
+
+
+def _containers(tree, path=()):
+    """Paths of every dict and list in ``tree`` (the root first)."""
+    if isinstance(tree, dict):
+        yield path
+        for key, value in tree.items():
+            yield from _containers(value, (*path, key))
+    elif isinstance(tree, list):
+        yield path
+        for i, value in enumerate(tree):
+            yield from _containers(value, (*path, i))
+
+
+def _at(tree, path):
+    for key in path:
+        tree = tree[key]
+    return tree
+
+
+@st.composite
+def mutated_tree(draw, tree):
+    """A deep copy of ``tree`` (parsed YAML) with one to three edits: unknown keys, a key deleted or
+    renamed, two fields swapped, a value replaced by a bad one (huge, negative, NaN, inf, wrong type),
+    list items dropped, repeated or swapped; or the whole document replaced."""
+    tree = copy.deepcopy(tree)
+    if draw(st.integers(0, 49)) == 0:
+        return draw(BAD_VALUES)
+    for _ in range(draw(st.integers(1, 3))):
+        paths = list(_containers(tree))
+        if not paths:
+            break
+        node = _at(tree, draw(st.sampled_from(paths)))
+        if isinstance(node, dict):
+            keys = list(node)
+            op = draw(st.sampled_from(["add", "delete", "rename", "swap", "bad"] if keys else ["add"]))
+            if op == "add":
+                node[draw(UNKNOWN_KEYS)] = draw(BAD_VALUES)
+                continue
+            key = draw(st.sampled_from(keys))
+            if op == "delete":
+                del node[key]
+            elif op == "rename":
+                node[draw(UNKNOWN_KEYS)] = node.pop(key)
+            elif op == "swap":
+                other = draw(st.sampled_from(keys))
+                node[key], node[other] = node[other], node[key]
+            else:
+                node[key] = draw(BAD_VALUES)
+        else:
+            op = draw(st.sampled_from(["append", "delete", "repeat", "swap", "bad"] if node else ["append"]))
+            if op == "append":
+                node.append(draw(BAD_VALUES))
+                continue
+            i = draw(st.integers(0, len(node) - 1))
+            if op == "delete":
+                del node[i]
+            elif op == "repeat":
+                node.insert(i, copy.deepcopy(node[i]))
+            elif op == "swap":
+                j = draw(st.integers(0, len(node) - 1))
+                node[i], node[j] = node[j], node[i]
+            else:
+                node[i] = draw(BAD_VALUES)
+    return tree
+
+
+#: Finite floats a valid file may hold (no subnormals: they survive a round trip, but nothing real has them).
+finite_floats = st.floats(min_value=-1e9, max_value=1e9, allow_nan=False, allow_subnormal=False)
