@@ -11,18 +11,29 @@ from tagloc.errors import FormatError, TaglocError
 
 
 def parse_yaml(text: str, source: str, error: type[TaglocError] = FormatError) -> Any:
-    """Parse YAML ``text``; ``error`` naming ``source`` when it is not valid YAML."""
+    """Parse YAML ``text``; ``error`` naming ``source`` when it is not valid YAML.
+
+    PyYAML raises ValueError for a scalar its tag cannot convert (``2001-02-30``, ``!!float x``) and
+    RecursionError for very deep nesting; both count as invalid YAML here.
+    """
     try:
         return yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise error(f"{source}: not valid YAML: {str(exc).splitlines()[0]}") from None
+    except (yaml.YAMLError, ValueError) as exc:
+        first = next((line for line in str(exc).splitlines() if line.strip()), type(exc).__name__)
+        raise error(f"{source}: not valid YAML: {first}") from None
+    except RecursionError:
+        raise error(f"{source}: not valid YAML: nested too deeply") from None
 
 
 def read_yaml(path: str | Path, what: str, error: type[TaglocError] = FormatError) -> Any:
     """Read and parse a YAML file; ``error`` naming the file and ``what`` it should hold."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise error(f"{path}: cannot read {what}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: {what} is not UTF-8 text (byte {exc.start})") from None
+    except ValueError:
+        raise error(f"{str(path)!r}: not a valid file name for {what}") from None
     return parse_yaml(text, str(path), error)

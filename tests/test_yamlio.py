@@ -1,0 +1,34 @@
+"""tagloc.yamlio: every way a YAML file can be bad ends in one one-line FormatError."""
+
+import pytest
+
+from tagloc.errors import ConfigError, FormatError
+from tagloc.yamlio import parse_yaml, read_yaml
+
+# Regressions found by the reader fuzzing (docs/reliability.md).
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "a: 2001-02-30",  # a timestamp PyYAML cannot build: ValueError
+        "a: !!float abc",  # an explicit tag on a bad scalar: ValueError
+        "a: !!int 0x",
+        "[" * 5000 + "]" * 5000,  # RecursionError
+    ],
+)
+def test_unconvertible_yaml_is_a_format_error(text):
+    with pytest.raises(FormatError, match=r"^src: not valid YAML: [^\n]+$"):
+        parse_yaml(text, "src")
+
+
+def test_non_utf8_file_is_a_format_error(tmp_path):
+    path = tmp_path / "m.yaml"
+    path.write_bytes(b"\xe9mage: m.pgm\n")
+    with pytest.raises(ConfigError, match="config is not UTF-8 text"):
+        read_yaml(path, "config", ConfigError)
+
+
+def test_file_name_with_nul_is_a_format_error():
+    with pytest.raises(FormatError, match="not a valid file name for map YAML"):
+        read_yaml("a\0b.yaml", "map YAML")
