@@ -3,7 +3,7 @@
 import pytest
 
 from tagloc.errors import ConfigError, FormatError
-from tagloc.yamlio import parse_yaml, read_yaml
+from tagloc.yamlio import key_names, parse_yaml, read_yaml
 
 # Regressions found by the reader fuzzing (docs/reliability.md).
 
@@ -32,3 +32,7 @@ def test_non_utf8_file_is_a_format_error(tmp_path):
 def test_file_name_with_nul_is_a_format_error():
     with pytest.raises(FormatError, match="not a valid file name for map YAML"):
         read_yaml("a\0b.yaml", "map YAML")
+
+
+def test_key_names_sorts_keys_of_mixed_types_on_one_line():
+    assert key_names({"b", None, 3, "a", "x\ny", ""}) == r"'', 'x\ny', 3, None, a, b"

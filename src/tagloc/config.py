@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any, Mapping, TypeVar
 
 from tagloc.errors import ConfigError
-from tagloc.yamlio import read_yaml
+from tagloc.yamlio import key_names, read_yaml
 
 T = TypeVar("T")
 
@@ -26,9 +26,9 @@ def config_from_mapping(cls: type[T], values: Mapping[str, Any], source: str = "
     if not isinstance(values, Mapping):
         raise ConfigError(f"{source}: expected a mapping of parameters, got {type(values).__name__}")
     fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(values) - set(fields))
+    unknown = set(values) - set(fields)
     if unknown:
-        raise ConfigError(f"{source}: unknown parameter(s) {', '.join(map(str, unknown))} for {cls.__name__}")
+        raise ConfigError(f"{source}: unknown parameter(s) {key_names(unknown)} for {cls.__name__}")
     kwargs = {}
     for key, value in values.items():
         kwargs[key] = _coerce(value, fields[key], source)

@@ -37,3 +37,8 @@ def read_yaml(path: str | Path, what: str, error: type[TaglocError] = FormatErro
     except ValueError:
         raise error(f"{str(path)!r}: not a valid file name for {what}") from None
     return parse_yaml(text, str(path), error)
+
+
+def key_names(keys) -> str:
+    """Mapping keys of any YAML type (str, int, None, ...) sorted and comma-separated, on one line."""
+    return ", ".join(sorted(k if isinstance(k, str) and k.isprintable() and k else repr(k) for k in keys))

@@ -29,7 +29,7 @@ import numpy as np
 import yaml
 
 from tagloc.errors import FormatError
-from tagloc.yamlio import read_yaml
+from tagloc.yamlio import key_names, read_yaml
 
 FREE = 0
 OCCUPIED = 100
@@ -163,9 +163,9 @@ def load_map(yaml_path: str | Path) -> OccupancyGrid:
     if not isinstance(meta, dict):
         raise FormatError(f"{yaml_path}: map YAML must be a mapping of fields")
     known = {"image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode"}
-    unknown = sorted(set(meta) - known)
+    unknown = set(meta) - known
     if unknown:
-        raise FormatError(f"{yaml_path}: unknown map field(s) {', '.join(map(str, unknown))}")
+        raise FormatError(f"{yaml_path}: unknown map field(s) {key_names(unknown)}")
     if "image" not in meta or not isinstance(meta["image"], str):
         raise FormatError(f"{yaml_path}: missing field 'image' (the PGM/PNG file name)")
     resolution = _field(meta, "resolution", yaml_path, float)

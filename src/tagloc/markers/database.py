@@ -37,7 +37,7 @@ import yaml
 from tagloc.errors import FormatError, InputError
 from tagloc.markers.dictionaries import DEFAULT_DICTIONARY, check_dictionary, dictionary_length
 from tagloc.markers.se3 import matrix_from_rpy, rot_x, transform
-from tagloc.yamlio import parse_yaml, read_yaml
+from tagloc.yamlio import key_names, parse_yaml, read_yaml
 
 BUILTIN_DATABASES = ("cedri",)
 _MARKER_KEYS = ("id", "x", "y", "z", "roll", "pitch", "yaw", "size", "dictionary")
@@ -177,9 +177,9 @@ def marker_db_from_mapping(data: Mapping[str, Any], source: str = "marker databa
     """Build a database from the YAML layout; FormatError names ``source``, entry and field."""
     if not isinstance(data, Mapping):
         raise FormatError(f"{source}: expected a mapping with a 'markers' list")
-    unknown = sorted(set(data) - {"markers", "dictionary", "size"})
+    unknown = set(data) - {"markers", "dictionary", "size"}
     if unknown:
-        raise FormatError(f"{source}: unknown key(s) {', '.join(map(str, unknown))}")
+        raise FormatError(f"{source}: unknown key(s) {key_names(unknown)}")
     entries = data.get("markers")
     if not isinstance(entries, list):
         raise FormatError(f"{source}: 'markers' must be a list")
@@ -189,9 +189,9 @@ def marker_db_from_mapping(data: Mapping[str, Any], source: str = "marker databa
         where = f"{source}: markers[{index}]"
         if not isinstance(entry, Mapping):
             raise FormatError(f"{where}: expected a mapping with id, x, y, z")
-        bad = sorted(set(entry) - set(_MARKER_KEYS))
+        bad = set(entry) - set(_MARKER_KEYS)
         if bad:
-            raise FormatError(f"{where}: unknown key(s) {', '.join(map(str, bad))}")
+            raise FormatError(f"{where}: unknown key(s) {key_names(bad)}")
         missing = [k for k in ("id", "x", "y", "z") if k not in entry]
         if missing:
             raise FormatError(f"{where}: missing {', '.join(missing)}")

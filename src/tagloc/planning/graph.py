@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from tagloc.errors import FormatError, InputError
-from tagloc.yamlio import read_yaml
+from tagloc.yamlio import key_names, read_yaml
 
 
 @dataclass(frozen=True, eq=False)
@@ -163,9 +163,9 @@ def graph_from_mapping(data, source: str = "waypoint graph") -> WaypointGraph:
     """Build a :class:`WaypointGraph` from the parsed YAML ``data``; FormatError names ``source``."""
     if not isinstance(data, Mapping):
         raise FormatError(f"{source}: expected a mapping with 'nodes' and 'edges'")
-    unknown = sorted(set(data) - {"nodes", "edges", "routes"})
+    unknown = set(data) - {"nodes", "edges", "routes"}
     if unknown:
-        raise FormatError(f"{source}: unknown key(s) {', '.join(map(str, unknown))}")
+        raise FormatError(f"{source}: unknown key(s) {key_names(unknown)}")
     nodes = data.get("nodes")
     if not isinstance(nodes, list) or not nodes:
         raise FormatError(f"{source}: 'nodes' must be a non-empty list")

@@ -19,7 +19,7 @@ import numpy as np
 from tagloc.errors import ConfigError, FormatError
 from tagloc.maps.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 from tagloc.planning.graph import WaypointGraph, floats_field, graph_from_mapping
-from tagloc.yamlio import read_yaml
+from tagloc.yamlio import key_names, read_yaml
 
 #: Segment kinds in :attr:`World.segment_kind`.
 WALL, DOOR, OBSTACLE, ROOM = 0, 1, 2, 3
@@ -235,9 +235,9 @@ def _points(value, where: str, min_points: int) -> np.ndarray:
 def _record(value, keys: set[str], required: set[str], where: str) -> Mapping:
     if not isinstance(value, Mapping):
         raise FormatError(f"{where}: expected a mapping, got {value!r}")
-    unknown = sorted(set(value) - keys)
+    unknown = set(value) - keys
     if unknown:
-        raise FormatError(f"{where}: unknown key(s) {', '.join(map(str, unknown))}")
+        raise FormatError(f"{where}: unknown key(s) {key_names(unknown)}")
     missing = sorted(required - set(value))
     if missing:
         raise FormatError(f"{where}: missing key(s) {', '.join(missing)}")

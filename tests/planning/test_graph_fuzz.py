@@ -1,0 +1,17 @@
+"""Property-based tests of the waypoint graph YAML reader (docs/reliability.md)."""
+
+from __future__ import annotations
+
+import pytest
+
+from tagloc.errors import FormatError
+from tagloc.planning.graph import graph_from_mapping
+
+NODES = [{"id": 1, "pose": [0.0, 0.0, 0.0]}, {"id": 2, "pose": [1.0, 0.0, 0.0]}]
+
+# Regressions: the smallest failing cases the fuzzing found.
+
+
+def test_unknown_keys_of_mixed_types():
+    with pytest.raises(FormatError, match=r"g: unknown key\(s\) None, x$"):
+        graph_from_mapping({"nodes": NODES, None: 1, "x": 2}, "g")
