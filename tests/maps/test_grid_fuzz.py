@@ -6,6 +6,7 @@ import pytest
 
 from tagloc.errors import FormatError
 from tagloc.maps import load_map
+from tagloc.maps.grid import read_image
 
 # Regressions: the smallest failing cases the fuzzing found.
 
@@ -14,3 +15,18 @@ def test_unknown_keys_of_mixed_types(tmp_path):
     (tmp_path / "m.yaml").write_text("image: m.pgm\nresolution: 0.05\norigin: [0, 0, 0]\nnull: 1\nfoo: 2\n")
     with pytest.raises(FormatError, match=r"unknown map field\(s\) None, foo$"):
         load_map(tmp_path / "m.yaml")
+
+
+@pytest.mark.parametrize(
+    "body, match",
+    [
+        (b"P2\n1 1\n255\n99999999999999999999999999\n", "non-numeric PGM data"),  # was OverflowError
+        (b"P2\n1 1\n255\n300\n", "PGM value 300 exceeds maxval 255"),  # was read as 300 % 256 = 44
+        (b"P2\n1 1\n255\n-5\n", "PGM value -5 is negative"),
+        (b"P5\n2 1\n100\n\x00\xc8", "PGM value 200 exceeds maxval 100"),  # was scaled to 510 % 256
+    ],
+)
+def test_pgm_values_outside_0_maxval(tmp_path, body, match):
+    (tmp_path / "m.pgm").write_bytes(body)
+    with pytest.raises(FormatError, match=match):
+        read_image(tmp_path / "m.pgm")

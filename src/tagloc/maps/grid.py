@@ -270,14 +270,18 @@ def _parse_pgm(raw: bytes, path: Path) -> np.ndarray:
     else:
         try:
             values = np.array(raw[pos:].split(), dtype=np.int64)
-        except ValueError:
+        except (ValueError, OverflowError):
             raise FormatError(f"{path}: non-numeric PGM data") from None
         if values.size != width * height:
             raise FormatError(f"{path}: PGM data has {values.size} of {width * height} values")
-        img = values.reshape(height, width).astype(np.uint8)
+        if values.size and values.min() < 0:
+            raise FormatError(f"{path}: PGM value {values.min()} is negative")
+        img = values.reshape(height, width)
+    if img.max() > maxval:
+        raise FormatError(f"{path}: PGM value {img.max()} exceeds maxval {maxval}")
     if maxval != 255:
-        img = np.rint(img.astype(np.float64) * 255.0 / maxval).astype(np.uint8)
-    return img
+        return np.rint(img.astype(np.float64) * 255.0 / maxval).astype(np.uint8)
+    return img.astype(np.uint8, copy=False)
 
 
 def save_map(grid: OccupancyGrid, yaml_path: str | Path) -> Path:
