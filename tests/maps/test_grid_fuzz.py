@@ -30,3 +30,9 @@ def test_pgm_values_outside_0_maxval(tmp_path, body, match):
     (tmp_path / "m.pgm").write_bytes(body)
     with pytest.raises(FormatError, match=match):
         read_image(tmp_path / "m.pgm")
+
+
+def test_empty_image_file(tmp_path):
+    (tmp_path / "m.pgm").write_bytes(b"")  # OpenCV's imdecode asserted on the empty buffer (cv2.error)
+    with pytest.raises(FormatError, match="not a readable image"):
+        read_image(tmp_path / "m.pgm")

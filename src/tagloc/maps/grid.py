@@ -229,7 +229,10 @@ def read_image(path: Path) -> np.ndarray:
         return _parse_pgm(raw, path)
     import cv2
 
-    img = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED)
+    try:
+        img = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED) if raw else None
+    except cv2.error:
+        img = None
     if img is None:
         raise FormatError(f"{path}: not a readable image")
     if img.dtype != np.uint8:
