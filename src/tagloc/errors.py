@@ -2,7 +2,14 @@
 
 
 class TaglocError(Exception):
-    """Base class: an error in the user's input or environment, not a bug."""
+    """Base class: an error in the user's input or environment, not a bug.
+
+    The message is always one line: line breaks that came in with file content (a camera name, a
+    YAML key, a file name) are shown as ``\\n``.
+    """
+
+    def __str__(self) -> str:
+        return "\\n".join(super().__str__().splitlines())
 
 
 class ConfigError(TaglocError, ValueError):
