@@ -64,7 +64,7 @@ class CameraModel:
             raise ValueError(f"camera {self.name}: focal length fx={k[0, 0]}, fy={k[1, 1]} must be > 0")
         if abs(k[2, 2] - 1.0) > 1e-9 or np.any(k[1:, 0] != 0) or k[2, 1] != 0:
             raise ValueError(f"camera {self.name}: K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]]")
-        if self.distortion_model not in DISTORTION_MODELS:
+        if not isinstance(self.distortion_model, str) or self.distortion_model not in DISTORTION_MODELS:
             raise ValueError(
                 f"camera {self.name}: distortion_model={self.distortion_model!r} is not one of "
                 f"{', '.join(DISTORTION_MODELS)}"
@@ -188,7 +188,7 @@ def _matrix(data, key: str, rows: int, cols: int | None, source: str) -> np.ndar
         raise FormatError(f"{source}: field {key} must be a mapping with rows, cols and data")
     try:
         values = np.array(entry["data"], dtype=float).ravel()
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise FormatError(f"{source}: field {key}.data is not a list of numbers") from None
     if cols is not None and values.size != rows * cols:
         raise FormatError(f"{source}: field {key} has {values.size} values, expected {rows * cols}")
