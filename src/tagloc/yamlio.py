@@ -10,14 +10,14 @@ import yaml
 from tagloc.errors import FormatError, TaglocError
 
 
-def parse_yaml(text: str, source: str, error: type[TaglocError] = FormatError) -> Any:
-    """Parse YAML ``text``; ``error`` naming ``source`` when it is not valid YAML.
+def parse_yaml(text: str, source: str, error: type[TaglocError] = FormatError, loader=yaml.SafeLoader) -> Any:
+    """Parse YAML ``text`` with ``loader`` (a safe loader); ``error`` naming ``source`` when it is not valid YAML.
 
     PyYAML raises ValueError for a scalar its tag cannot convert (``2001-02-30``, ``!!float x``) and
     RecursionError for very deep nesting; both count as invalid YAML here.
     """
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=loader)
     except (yaml.YAMLError, ValueError) as exc:
         first = next((line for line in str(exc).splitlines() if line.strip()), type(exc).__name__)
         raise error(f"{source}: not valid YAML: {first}") from None

@@ -10,16 +10,16 @@ Distortion follows OpenCV: ``plumb_bob`` (k1, k2, p1, p2, k3) or ``rational_poly
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from xml.etree import ElementTree
 
 import cv2
 import numpy as np
 import yaml
 
 from tagloc.errors import ConfigError, FormatError, InputError
-from tagloc.yamlio import read_yaml
+from tagloc.yamlio import parse_yaml, read_yaml
 
 DISTORTION_MODELS = {"plumb_bob": 5, "rational_polynomial": 8}
 
@@ -237,6 +237,80 @@ def save_camera_info(camera: CameraModel, path: str | Path) -> None:
     Path(path).write_text(yaml.safe_dump(data, sort_keys=False))
 
 
+class _OpenCvYamlLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, reading OpenCV's ``!!opencv-matrix`` nodes as plain mappings."""
+
+
+_OpenCvYamlLoader.add_constructor(
+    "tag:yaml.org,2002:opencv-matrix", lambda loader, node: loader.construct_mapping(node, deep=True)
+)
+
+
+def _filestorage_entries(path: Path) -> dict:
+    """Top-level entries of an OpenCV ``FileStorage`` file (YAML or XML), read without OpenCV.
+
+    OpenCV 5.1's reader corrupts the heap on a matrix without ``cols`` (the process aborts: see
+    tests/markers/test_camera_fuzz.py), so tagloc parses the two formats itself. Scalars come back
+    as int, float or str, matrices as mappings with ``rows``, ``cols``, ``dt`` and ``data``.
+    """
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise FormatError(f"{path}: cannot read camera calibration: {exc.strerror}") from None
+    if raw.lstrip().startswith(b"<"):
+        try:
+            root = ElementTree.fromstring(raw)
+        except ElementTree.ParseError as exc:
+            raise FormatError(f"{path}: not valid XML: {exc}") from None
+        if root.tag != "opencv_storage":
+            raise FormatError(f"{path}: expected an <opencv_storage> document, got <{root.tag}>")
+        entries = {}
+        for node in root:
+            if node.get("type_id") == "opencv-matrix":
+                entries[node.tag] = {part.tag: (part.text or "").strip() for part in node}
+            else:
+                entries[node.tag] = _number((node.text or "").strip())
+        return entries
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise FormatError(f"{path}: camera calibration is not UTF-8 text (byte {exc.start})") from None
+    if text.startswith("%YAML"):  # OpenCV writes "%YAML:1.0", which PyYAML cannot parse
+        text = text.partition("\n")[2]
+    data = parse_yaml(text, str(path), loader=_OpenCvYamlLoader)
+    if not isinstance(data, dict):
+        raise FormatError(f"{path}: expected a mapping of calibration entries")
+    return data
+
+
+def _number(text: str):
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def _opencv_matrix(entry, name: str, path: Path) -> np.ndarray:
+    """The (rows, cols) float array of an ``opencv-matrix`` entry (see :func:`_filestorage_entries`)."""
+    if not isinstance(entry, dict) or not {"rows", "cols", "data"} <= set(entry):
+        raise FormatError(f"{path}: {name} must be an opencv-matrix with rows, cols and data")
+    rows, cols = (_number(v) if isinstance(v, str) else v for v in (entry["rows"], entry["cols"]))
+    if not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in (rows, cols)):
+        raise FormatError(f"{path}: {name} rows and cols must be positive integers")
+    if entry.get("dt", "d") not in ("u", "c", "w", "s", "i", "f", "d"):
+        raise FormatError(f"{path}: {name} must have one channel of numbers, got dt={entry.get('dt')!r}")
+    data = entry["data"]
+    try:
+        values = np.array(data.split() if isinstance(data, str) else data, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise FormatError(f"{path}: {name} data is not a list of numbers") from None
+    if values.ndim != 1 or values.size != rows * cols:
+        raise FormatError(f"{path}: {name} has {values.size} values, expected {rows}x{cols}")
+    return values.reshape(rows, cols)
+
+
 def load_opencv_calibration(path: str | Path) -> CameraModel:
     """Load an OpenCV ``FileStorage`` calibration (YAML or XML).
 
@@ -244,37 +318,27 @@ def load_opencv_calibration(path: str | Path) -> CameraModel:
     ``cameraMatrix``/``distCoeffs``) and ``image_width``/``image_height``.
     """
     path = Path(path)
-    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    try:
-        if not fs.isOpened():
-            raise FormatError(f"{path}: cannot open as an OpenCV calibration file")
+    entries = _filestorage_entries(path)
 
-        def first(*names):
-            for n in names:
-                node = fs.getNode(n)
-                if not node.empty():
-                    return node
-            return None
+    def first(*names):
+        return next((entries[n] for n in names if n in entries), None)
 
-        k_node = first("camera_matrix", "cameraMatrix", "K")
-        if k_node is None:
-            raise FormatError(f"{path}: missing camera_matrix")
-        k = k_node.mat()
-        d_node = first("distortion_coefficients", "distCoeffs", "D")
-        dist = d_node.mat().ravel() if d_node is not None else np.zeros(5)
-        w_node, h_node = first("image_width"), first("image_height")
-        if w_node is None or h_node is None:
-            raise FormatError(f"{path}: missing image_width/image_height")
-        width, height = w_node.real(), h_node.real()
-    finally:
-        fs.release()
-    if k is None or k.shape != (3, 3):
+    k_entry = first("camera_matrix", "cameraMatrix", "K")
+    if k_entry is None:
+        raise FormatError(f"{path}: missing camera_matrix")
+    k = _opencv_matrix(k_entry, "camera_matrix", path)
+    if k.shape != (3, 3):
         raise FormatError(f"{path}: camera_matrix must be a 3x3 matrix")
-    model = "rational_polynomial" if dist.size == 8 else "plumb_bob"
-    if not (math.isfinite(width) and math.isfinite(height) and width.is_integer() and height.is_integer()):
+    d_entry = first("distortion_coefficients", "distCoeffs", "D")
+    dist = np.zeros(5) if d_entry is None else _opencv_matrix(d_entry, "distortion_coefficients", path).ravel()
+    width, height = first("image_width"), first("image_height")
+    if width is None or height is None:
+        raise FormatError(f"{path}: missing image_width/image_height")
+    if not all(isinstance(v, int) and not isinstance(v, bool) for v in (width, height)):
         raise FormatError(f"{path}: image_width/image_height must be integers")
+    model = "rational_polynomial" if dist.size == 8 else "plumb_bob"
     try:
-        return CameraModel(int(width), int(height), k, dist, model, path.stem)
+        return CameraModel(width, height, k, dist, model, path.stem)
     except ValueError as exc:
         raise FormatError(f"{path}: {exc}") from None
 
