@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tagloc.atomic import atomic_path
 from tagloc.errors import FormatError, InputError
 
 
@@ -19,7 +20,7 @@ def write_tum(path: str | Path, times, poses, header: str | None = None) -> Path
     Parameters
     ----------
     path : path-like
-        Output file (overwritten).
+        Output file, replaced atomically.
     times : array_like, shape (N,)
         Timestamps [s], written with 6 decimals.
     poses : array_like, shape (N, 3)
@@ -37,7 +38,7 @@ def write_tum(path: str | Path, times, poses, header: str | None = None) -> Path
     zeros = np.zeros(len(poses))
     table = np.column_stack([times, poses[:, 0], poses[:, 1], zeros, zeros, zeros, np.sin(half), np.cos(half)])
     path = Path(path)
-    with open(path, "w") as fh:
+    with atomic_path(path) as tmp, open(tmp, "w") as fh:
         if header:
             fh.write(f"# {header}\n")
         np.savetxt(fh, table, fmt=["%.6f"] + ["%.9f"] * 7)

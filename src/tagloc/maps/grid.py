@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from tagloc.atomic import atomic_path
 from tagloc.errors import FormatError
 from tagloc.yamlio import key_names, read_yaml
 
@@ -288,7 +289,7 @@ def _parse_pgm(raw: bytes, path: Path) -> np.ndarray:
 
 
 def save_map(grid: OccupancyGrid, yaml_path: str | Path) -> Path:
-    """Write ``grid`` as map_server YAML + binary PGM beside it (same stem). Returns the YAML path."""
+    """Write ``grid`` as map_server YAML + binary PGM beside it (same stem), each atomically. Returns the YAML path."""
     yaml_path = Path(yaml_path)
     pgm_path = yaml_path.with_suffix(".pgm")
     d = grid.data.astype(np.int16)
@@ -298,7 +299,6 @@ def save_map(grid: OccupancyGrid, yaml_path: str | Path) -> Path:
     img = img[::-1]
     yaml_path.parent.mkdir(parents=True, exist_ok=True)
     header = f"P5\n# tagloc map, resolution {grid.resolution} m\n{grid.width} {grid.height}\n255\n".encode()
-    pgm_path.write_bytes(header + np.ascontiguousarray(img).tobytes())
     meta = {
         "image": pgm_path.name,
         "resolution": float(grid.resolution),
@@ -308,5 +308,8 @@ def save_map(grid: OccupancyGrid, yaml_path: str | Path) -> Path:
         "free_thresh": 0.196,
         "mode": "trinary",
     }
-    yaml_path.write_text(yaml.safe_dump(meta, sort_keys=False))
+    # Both files are complete before either replaces its old version.
+    with atomic_path(pgm_path) as pgm_tmp, atomic_path(yaml_path) as yaml_tmp:
+        pgm_tmp.write_bytes(header + np.ascontiguousarray(img).tobytes())
+        yaml_tmp.write_text(yaml.safe_dump(meta, sort_keys=False))
     return yaml_path

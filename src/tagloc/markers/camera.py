@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 import yaml
 
+from tagloc.atomic import write_text_atomic
 from tagloc.errors import ConfigError, FormatError, InputError
 from tagloc.yamlio import parse_yaml, read_yaml
 
@@ -217,7 +218,7 @@ def load_camera_info(path: str | Path) -> CameraModel:
 
 
 def save_camera_info(camera: CameraModel, path: str | Path) -> None:
-    """Write a ROS ``camera_info`` YAML (identity rectification, projection = [K | 0])."""
+    """Write a ROS ``camera_info`` YAML (identity rectification, projection = [K | 0]), atomically."""
     p = np.hstack([camera.K, np.zeros((3, 1))])
 
     def mat(m):
@@ -234,7 +235,7 @@ def save_camera_info(camera: CameraModel, path: str | Path) -> None:
         "rectification_matrix": mat(np.eye(3)),
         "projection_matrix": mat(p),
     }
-    Path(path).write_text(yaml.safe_dump(data, sort_keys=False))
+    write_text_atomic(path, yaml.safe_dump(data, sort_keys=False))
 
 
 class _OpenCvYamlLoader(yaml.SafeLoader):
@@ -344,10 +345,13 @@ def load_opencv_calibration(path: str | Path) -> CameraModel:
 
 
 def save_opencv_calibration(camera: CameraModel, path: str | Path) -> None:
-    """Write an OpenCV ``FileStorage`` calibration (YAML, or XML when ``path`` ends in .xml)."""
-    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    """Write an OpenCV ``FileStorage`` calibration (YAML, or XML when ``path`` ends in .xml), atomically.
+
+    OpenCV formats it in memory (its own file writes ignore errors such as a full disk).
+    """
+    fs = cv2.FileStorage(Path(path).name, cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY)
     fs.write("image_width", int(camera.width))
     fs.write("image_height", int(camera.height))
     fs.write("camera_matrix", np.asarray(camera.K, float))
     fs.write("distortion_coefficients", np.asarray(camera.dist, float).reshape(1, -1))
-    fs.release()
+    write_text_atomic(path, fs.releaseAndGetString())

@@ -34,6 +34,7 @@ from typing import Any, Iterator, Mapping
 import numpy as np
 import yaml
 
+from tagloc.atomic import write_text_atomic
 from tagloc.errors import FormatError, InputError
 from tagloc.markers.dictionaries import DEFAULT_DICTIONARY, check_dictionary, dictionary_length
 from tagloc.markers.se3 import matrix_from_rpy, rot_x, transform
@@ -215,5 +216,5 @@ def load_marker_db(path_or_name: str | Path) -> MarkerDatabase:
 
 
 def save_marker_db(db: MarkerDatabase, path: str | Path) -> None:
-    """Write ``db`` as YAML (loadable by :func:`load_marker_db`)."""
-    Path(path).write_text(yaml.safe_dump(db.to_mapping(), sort_keys=False))
+    """Write ``db`` as YAML (loadable by :func:`load_marker_db`), atomically."""
+    write_text_atomic(path, yaml.safe_dump(db.to_mapping(), sort_keys=False))
