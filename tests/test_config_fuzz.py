@@ -7,6 +7,7 @@ import pytest
 from tagloc.config import config_from_mapping
 from tagloc.errors import ConfigError
 from tagloc.filters.amcl import AmclConfig
+from tagloc.slam.config import SlamConfig
 
 # Regressions: the smallest failing cases the fuzzing found.
 
@@ -14,3 +15,10 @@ from tagloc.filters.amcl import AmclConfig
 def test_unknown_keys_of_mixed_types():
     with pytest.raises(ConfigError, match=r"unknown parameter\(s\) 1, None, foo for AmclConfig$"):
         config_from_mapping(AmclConfig, {None: 1, "foo": 2, 1: 3})
+
+
+def test_numbers_beyond_the_float_range():
+    with pytest.raises(ConfigError, match=r"parameter kld_err=1000\d+ is not a float"):  # was OverflowError
+        config_from_mapping(AmclConfig, {"kld_err": 10**400})
+    with pytest.raises(ValueError, match="must be finite"):
+        SlamConfig(resolution=10**400)  # check_range: OverflowError

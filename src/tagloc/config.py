@@ -7,12 +7,11 @@ dataclass fields; an unknown key is an error, and so is a value of the wrong typ
 from __future__ import annotations
 
 import dataclasses
-import math
 from pathlib import Path
 from typing import Any, Mapping, TypeVar
 
 from tagloc.errors import ConfigError
-from tagloc.yamlio import key_names, read_yaml
+from tagloc.yamlio import finite_number, key_names, read_yaml
 
 T = TypeVar("T")
 
@@ -44,7 +43,7 @@ def _coerce(value: Any, field: dataclasses.Field, source: str) -> Any:
         if kind == "float":
             if isinstance(value, bool):
                 raise TypeError
-            return float(value)
+            return float(value)  # OverflowError for an integer beyond the float range
         if kind == "int":
             if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
                 raise TypeError
@@ -57,7 +56,7 @@ def _coerce(value: Any, field: dataclasses.Field, source: str) -> Any:
             if not isinstance(value, str):
                 raise TypeError
             return value
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ConfigError(f"{source}: parameter {field.name}={value!r} is not a {kind}") from None
     return value
 
@@ -75,7 +74,7 @@ def load_config(cls: type[T], path: str | Path, section: str | None = None) -> T
 
 def check_finite(name: str, value: float) -> None:
     """Raise ValueError unless ``value`` is a finite number (for ``__post_init__``)."""
-    if not math.isfinite(value):
+    if not finite_number(value):
         raise ValueError(f"{name}={value} must be finite")
 
 

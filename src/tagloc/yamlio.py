@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import numbers
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +39,19 @@ def read_yaml(path: str | Path, what: str, error: type[TaglocError] = FormatErro
     except ValueError:
         raise error(f"{str(path)!r}: not a valid file name for {what}") from None
     return parse_yaml(text, str(path), error)
+
+
+def finite_number(value) -> bool:
+    """True for a real number (not a bool) that is finite as a float.
+
+    NaN, ±inf and integers beyond the float range (YAML allows ``1000…0`` with 400 digits) are not.
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
 
 
 def key_names(keys) -> str:

@@ -36,3 +36,16 @@ def test_empty_image_file(tmp_path):
     (tmp_path / "m.pgm").write_bytes(b"")  # OpenCV's imdecode asserted on the empty buffer (cv2.error)
     with pytest.raises(FormatError, match="not a readable image"):
         read_image(tmp_path / "m.pgm")
+
+
+@pytest.mark.parametrize(
+    "fields, match",
+    [
+        ("resolution: 1" + "0" * 400, "field 'resolution' has invalid value"),  # was OverflowError
+        ("resolution: 0.05\nnegate: .inf", "field 'negate' has invalid value inf"),  # int(inf): OverflowError
+    ],
+)
+def test_numbers_beyond_the_float_range(tmp_path, fields, match):
+    (tmp_path / "m.yaml").write_text(f"image: m.pgm\norigin: [0, 0, 0]\n{fields}\n")
+    with pytest.raises(FormatError, match=match):
+        load_map(tmp_path / "m.yaml")

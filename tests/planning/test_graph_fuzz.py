@@ -15,3 +15,9 @@ NODES = [{"id": 1, "pose": [0.0, 0.0, 0.0]}, {"id": 2, "pose": [1.0, 0.0, 0.0]}]
 def test_unknown_keys_of_mixed_types():
     with pytest.raises(FormatError, match=r"g: unknown key\(s\) None, x$"):
         graph_from_mapping({"nodes": NODES, None: 1, "x": 2}, "g")
+
+
+def test_pose_beyond_the_float_range():
+    nodes = [{"id": 1, "pose": [10**400, 0.0, 0.0]}]
+    with pytest.raises(FormatError, match=r"nodes\[0\].pose: 1000\d+ is not a finite number"):  # was OverflowError
+        graph_from_mapping({"nodes": nodes}, "g")

@@ -30,7 +30,7 @@ import yaml
 
 from tagloc.atomic import atomic_path
 from tagloc.errors import FormatError
-from tagloc.yamlio import key_names, read_yaml
+from tagloc.yamlio import finite_number, key_names, read_yaml
 
 FREE = 0
 OCCUPIED = 100
@@ -153,7 +153,7 @@ def _field(meta: dict, key: str, path: Path, kind, default=None):
                 raise TypeError
             return int(value)
         return kind(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise FormatError(f"{path}: field '{key}' has invalid value {value!r}") from None
 
 
@@ -176,7 +176,7 @@ def load_map(yaml_path: str | Path) -> OccupancyGrid:
     if (
         not isinstance(origin, (list, tuple))
         or len(origin) != 3
-        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in origin)
+        or not all(isinstance(v, (int, float)) and finite_number(v) for v in origin)
     ):
         raise FormatError(f"{yaml_path}: field 'origin' must be [x, y, yaw], got {origin!r}")
     negate = _field(meta, "negate", yaml_path, int, 0)

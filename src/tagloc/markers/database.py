@@ -24,7 +24,6 @@ YAML layout::
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
 from importlib import resources
@@ -38,7 +37,7 @@ from tagloc.atomic import write_text_atomic
 from tagloc.errors import FormatError, InputError
 from tagloc.markers.dictionaries import DEFAULT_DICTIONARY, check_dictionary, dictionary_length
 from tagloc.markers.se3 import matrix_from_rpy, rot_x, transform
-from tagloc.yamlio import key_names, parse_yaml, read_yaml
+from tagloc.yamlio import finite_number, key_names, parse_yaml, read_yaml
 
 BUILTIN_DATABASES = ("cedri",)
 _MARKER_KEYS = ("id", "x", "y", "z", "roll", "pitch", "yaw", "size", "dictionary")
@@ -66,7 +65,7 @@ class Marker:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
                 raise ValueError(f"marker {self.id}: {name}={value!r} is not a number")
-            if not math.isfinite(value):
+            if not finite_number(value):
                 raise ValueError(f"marker {self.id}: {name}={value} must be finite")
         if self.size <= 0:
             raise ValueError(f"marker {self.id}: size={self.size} must be > 0")

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from tagloc.errors import FormatError, InputError
-from tagloc.yamlio import key_names, read_yaml
+from tagloc.yamlio import finite_number, key_names, read_yaml
 
 
 @dataclass(frozen=True, eq=False)
@@ -245,7 +245,7 @@ def floats_field(value, n: int, where: str) -> list[float]:
         raise FormatError(f"{where}: expected {n} numbers, got {value!r}")
     out = []
     for v in value:
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        if not isinstance(v, (int, float)) or not finite_number(v):
             raise FormatError(f"{where}: {v!r} is not a finite number")
         out.append(float(v))
     return out
