@@ -21,3 +21,8 @@ def test_pose_beyond_the_float_range():
     nodes = [{"id": 1, "pose": [10**400, 0.0, 0.0]}]
     with pytest.raises(FormatError, match=r"nodes\[0\].pose: 1000\d+ is not a finite number"):  # was OverflowError
         graph_from_mapping({"nodes": nodes}, "g")
+
+
+def test_edges_not_a_list():
+    with pytest.raises(FormatError, match="g: 'edges' must be a list$"):  # was TypeError: not iterable
+        graph_from_mapping({"nodes": NODES, "edges": float("nan")}, "g")

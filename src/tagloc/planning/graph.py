@@ -186,7 +186,10 @@ def graph_from_mapping(data, source: str = "waypoint graph") -> WaypointGraph:
     poses_arr = np.array(poses, float)
     index = {i: k for k, i in enumerate(ids)}
     edges, costs = [], []
-    for k, edge in enumerate(data.get("edges") or []):
+    raw_edges = data.get("edges") or []
+    if not isinstance(raw_edges, list):
+        raise FormatError(f"{source}: 'edges' must be a list")
+    for k, edge in enumerate(raw_edges):
         where = f"{source}: edges[{k}]"
         cost = None
         if isinstance(edge, Mapping):
