@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import warnings
+
+import numpy as np
 import pytest
 
 from tagloc.errors import FormatError
-from tagloc.sim.world import world_from_mapping
+from tagloc.sim.world import WALL, world_from_mapping
 
 BOX = {"name": "box", "ceiling_height": 2.5, "outline": [[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [0.0, 3.0]]}
 
@@ -15,3 +18,16 @@ BOX = {"name": "box", "ceiling_height": 2.5, "outline": [[0.0, 0.0], [4.0, 0.0],
 def test_unknown_keys_of_mixed_types():
     with pytest.raises(FormatError, match=r"w: unknown key\(s\) 1, zz$"):
         world_from_mapping({**BOX, 1: 2, "zz": 3}, "w")
+
+
+def test_repeated_outline_point_with_a_door():
+    # The zero-length wall from the repeated corner took the door (0/0 in its normal, a RuntimeWarning),
+    # and the real wall kept its full length.
+    outline = [[0.0, 0.0], [0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]]
+    door = {"name": "d0", "points": [[1.0, 0.0], [1.5, 0.0]]}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        world = world_from_mapping({**BOX, "outline": outline, "doors": [door]}, "w")
+    walls = world.segments[world.segment_kind == WALL]
+    assert np.hypot(*(walls[:, 2:] - walls[:, :2]).T).sum() == pytest.approx(8.0 - 0.5, abs=1e-12)
+    assert len(walls) == 5  # four sides, the bottom one cut in two

@@ -188,10 +188,11 @@ def _min_segment_distance(px, py, segs):
 
 
 def polyline_segments(points: np.ndarray, closed: bool) -> np.ndarray:
-    """Segments ``(K or K-1, 4)`` of a polyline ``(K, 2)``."""
+    """Segments ``(≤ K or ≤ K-1, 4)`` of a polyline ``(K, 2)``; a repeated point gives no zero-length segment."""
     end = np.roll(points, -1, axis=0) if closed else points[1:]
     start = points if closed else points[:-1]
-    return np.concatenate([start, end], axis=1)
+    segments = np.concatenate([start, end], axis=1)
+    return segments[np.any(start != end, axis=1)]
 
 
 def _cut_doors(walls: np.ndarray, doors: list[Door], source: str) -> np.ndarray:
