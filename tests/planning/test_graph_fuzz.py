@@ -26,3 +26,16 @@ def test_pose_beyond_the_float_range():
 def test_edges_not_a_list():
     with pytest.raises(FormatError, match="g: 'edges' must be a list$"):  # was TypeError: not iterable
         graph_from_mapping({"nodes": NODES, "edges": float("nan")}, "g")
+
+
+@pytest.mark.parametrize(
+    "extra, match",
+    [
+        ({"edges": [[[], 2]]}, r"edges\[0\]: unknown node id \[\]"),  # was TypeError: unhashable type: 'list'
+        ({"routes": {"r": {"start": {}, "goal": 2}}}, r"routes.r.start: unknown node id \{\}"),
+        ({"edges": [[True, 2]]}, r"edges\[0\]: unknown node id True"),  # True == 1 was node 1
+    ],
+)
+def test_node_references_that_are_not_ids(extra, match):
+    with pytest.raises(FormatError, match=match):
+        graph_from_mapping({"nodes": NODES, **extra}, "g")

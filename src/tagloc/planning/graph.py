@@ -201,7 +201,7 @@ def graph_from_mapping(data, source: str = "waypoint graph") -> WaypointGraph:
         if not isinstance(pair, list) or len(pair) != 2:
             raise FormatError(f"{where}: expected [from, to], got {edge!r}")
         for node_id in pair:
-            if node_id not in index:
+            if not _known_id(node_id, index):
                 raise FormatError(f"{where}: unknown node id {node_id!r}")
         a, b = index[pair[0]], index[pair[1]]
         if a == b:
@@ -222,7 +222,7 @@ def graph_from_mapping(data, source: str = "waypoint graph") -> WaypointGraph:
         if not isinstance(spec, Mapping) or set(spec) != {"start", "goal"}:
             raise FormatError(f"{where}: expected {{start, goal}}, got {spec!r}")
         for key in ("start", "goal"):
-            if spec[key] not in index:
+            if not _known_id(spec[key], index):
                 raise FormatError(f"{where}.{key}: unknown node id {spec[key]!r}")
         if str(name) == "mapping":
             raise FormatError(f"{where}: the name 'mapping' is reserved for the coverage tour")
@@ -235,6 +235,11 @@ def graph_from_mapping(data, source: str = "waypoint graph") -> WaypointGraph:
         costs=np.array(costs, float),
         routes=routes,
     )
+
+
+def _known_id(value, index: dict) -> bool:
+    """True when ``value`` is an integer node id in ``index`` (a list or mapping is not an id)."""
+    return isinstance(value, int) and not isinstance(value, bool) and value in index
 
 
 def load_graph(path: str | Path) -> WaypointGraph:
