@@ -31,3 +31,9 @@ def test_repeated_outline_point_with_a_door():
     walls = world.segments[world.segment_kind == WALL]
     assert np.hypot(*(walls[:, 2:] - walls[:, :2]).T).sum() == pytest.approx(8.0 - 0.5, abs=1e-12)
     assert len(walls) == 5  # four sides, the bottom one cut in two
+
+
+@pytest.mark.parametrize("key", ["walls", "rooms", "doors", "obstacles"])
+def test_parts_that_are_not_lists(key):
+    with pytest.raises(FormatError, match=f"w: {key} must be a list, got 0.5$"):  # was TypeError: not iterable
+        world_from_mapping({**BOX, key: 0.5}, "w")

@@ -245,6 +245,16 @@ def _record(value, keys: set[str], required: set[str], where: str) -> Mapping:
     return value
 
 
+def _list(data: Mapping, key: str, source: str) -> list:
+    """``data[key]`` as a list (empty when absent or null); FormatError when it is something else."""
+    value = data.get(key)
+    if value is None:
+        return []
+    if not isinstance(value, list):
+        raise FormatError(f"{source}: {key} must be a list, got {value!r}")
+    return value
+
+
 def _number(value, where: str, positive: bool = False) -> float:
     x = floats_field([value], 1, where)[0]
     if positive and x <= 0:
@@ -261,15 +271,15 @@ def world_from_mapping(data, source: str = "world", base_dir: Path | None = None
     ceiling = _number(data["ceiling_height"], f"{source}: ceiling_height", positive=True)
     outline = _points(data["outline"], f"{source}: outline", 3)
     walls = []
-    for k, w in enumerate(data.get("walls") or []):
+    for k, w in enumerate(_list(data, "walls", source)):
         w = _record(w, {"name", "points"}, {"points"}, f"{source}: walls[{k}]")
         walls.append(_points(w["points"], f"{source}: walls[{k}].points", 2))
     rooms = []
-    for k, w in enumerate(data.get("rooms") or []):
+    for k, w in enumerate(_list(data, "rooms", source)):
         w = _record(w, {"name", "points"}, {"points"}, f"{source}: rooms[{k}]")
         rooms.append(_points(w["points"], f"{source}: rooms[{k}].points", 2))
     doors = []
-    for k, d in enumerate(data.get("doors") or []):
+    for k, d in enumerate(_list(data, "doors", source)):
         where = f"{source}: doors[{k}]"
         d = _record(d, {"name", "points", "glass"}, {"points"}, where)
         pts = _points(d["points"], f"{where}.points", 2)
@@ -280,7 +290,7 @@ def world_from_mapping(data, source: str = "world", base_dir: Path | None = None
             raise FormatError(f"{where}.glass: {glass!r} is not true/false")
         doors.append(Door(str(d.get("name", f"door_{k}")), pts, glass))
     obstacles = []
-    for k, o in enumerate(data.get("obstacles") or []):
+    for k, o in enumerate(_list(data, "obstacles", source)):
         where = f"{source}: obstacles[{k}]"
         o = _record(o, {"name", "kind", "polygon"}, {"polygon"}, where)
         obstacles.append(
