@@ -37,3 +37,20 @@ def test_repeated_outline_point_with_a_door():
 def test_parts_that_are_not_lists(key):
     with pytest.raises(FormatError, match=f"w: {key} must be a list, got 0.5$"):  # was TypeError: not iterable
         world_from_mapping({**BOX, key: 0.5}, "w")
+
+
+def test_coordinates_beyond_a_building():
+    # A door on a wall at 1e308 m squared its length: OverflowError.
+    outline = [[0.0, 0.0], [1e308, 0.0], [1e308, 2.0], [0.0, 2.0]]
+    door = {"points": [[1.0, 0.0], [1.5, 0.0]]}
+    with pytest.raises(FormatError, match=r"w: outline: coordinates must be within ±1e\+06 m$"):
+        world_from_mapping({**BOX, "outline": outline, "doors": [door]}, "w")
+
+
+def test_marker_far_outside_is_outside():
+    # 1e308 in the inside test overflowed (a RuntimeWarning) before the answer "outside".
+    markers = {"items": [{"id": 0, "x": 1e308, "y": 1.0}]}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(FormatError, match="lies outside the walls"):
+            world_from_mapping({**BOX, "markers": markers}, "w")

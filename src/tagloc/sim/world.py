@@ -26,6 +26,9 @@ WALL, DOOR, OBSTACLE, ROOM = 0, 1, 2, 3
 
 _TOP_KEYS = {"name", "ceiling_height", "outline", "walls", "doors", "rooms", "obstacles", "markers", "waypoints"}
 _EPS = 1e-9
+#: Largest |coordinate| [m] in a world file: beyond any building, and small enough that products of
+#: coordinates (lengths squared, cross products) stay finite.
+MAX_COORDINATE = 1e6
 
 
 @dataclass(frozen=True)
@@ -157,7 +160,7 @@ def points_in_polygon(xy: np.ndarray, polygon: np.ndarray) -> np.ndarray:
     x0, y0 = polygon[:, 0], polygon[:, 1]
     x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
     crosses = (y0 > y) != (y1 > y)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # x_at only matters where crosses
         x_at = x0 + (y - y0) * (x1 - x0) / (y1 - y0)
     return np.count_nonzero(crosses & (x < x_at), axis=-1) % 2 == 1
 
@@ -230,7 +233,10 @@ def _cut_doors(walls: np.ndarray, doors: list[Door], source: str) -> np.ndarray:
 def _points(value, where: str, min_points: int) -> np.ndarray:
     if not isinstance(value, list) or len(value) < min_points:
         raise FormatError(f"{where}: expected a list of at least {min_points} [x, y] points")
-    return np.array([floats_field(v, 2, f"{where}[{k}]") for k, v in enumerate(value)], float)
+    points = np.array([floats_field(v, 2, f"{where}[{k}]") for k, v in enumerate(value)], float)
+    if np.abs(points).max() > MAX_COORDINATE:
+        raise FormatError(f"{where}: coordinates must be within ±{MAX_COORDINATE:g} m")
+    return points
 
 
 def _record(value, keys: set[str], required: set[str], where: str) -> Mapping:
