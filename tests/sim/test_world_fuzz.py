@@ -49,7 +49,7 @@ def test_coordinates_beyond_a_building():
 
 def test_marker_far_outside_is_outside():
     # 1e308 in the inside test overflowed (a RuntimeWarning) before the answer "outside".
-    markers = {"items": [{"id": 0, "x": 1e308, "y": 1.0}]}
+    markers = {"items": [{"id": 0, "x": 1.0, "y": 1e308}]}
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         with pytest.raises(FormatError, match="lies outside the walls"):
