@@ -27,6 +27,7 @@ from __future__ import annotations
 import bz2
 import gzip
 import math
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -102,10 +103,10 @@ class CarmenLog:
 def open_text(path: Path):
     """Open a text file, transparently decompressing ``.bz2`` and ``.gz``."""
     if path.suffix == ".bz2":
-        return bz2.open(path, "rt")
+        return bz2.open(path, "rt", encoding="utf-8")
     if path.suffix == ".gz":
-        return gzip.open(path, "rt")
-    return open(path)
+        return gzip.open(path, "rt", encoding="utf-8")
+    return open(path, encoding="utf-8")
 
 
 def beam_angles(n: int, fov: float | None = None, resolution: float | None = None) -> np.ndarray:
@@ -181,6 +182,10 @@ def read_carmen(path: str | Path) -> CarmenLog:
         raise FormatError(f"{path}: cannot read log: {exc}") from None
     except EOFError:
         raise FormatError(f"{path}: compressed stream ends early (truncated file)") from None
+    except zlib.error as exc:
+        raise FormatError(f"{path}: corrupt compressed stream ({exc})") from None
+    except UnicodeDecodeError as exc:  # decoded in blocks, so no line number
+        raise FormatError(f"{path}: not a text log (byte {exc.start} of a block is not UTF-8)") from None
     if not scans:
         raise FormatError(f"{path}: no FLASER line (not a CARMEN laser log?)")
     n_beams = {len(s[1]) for s in scans}
