@@ -43,9 +43,11 @@ def read_relations(path: str | Path) -> Relations:
     path = Path(path)
     rows, lines = [], []
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise FormatError(f"{path}: cannot read relations: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise FormatError(f"{path}: relations is not UTF-8 text (byte {exc.start})") from None
     for lineno, line in enumerate(text.splitlines(), 1):
         tok = line.split()
         if not tok or tok[0].startswith("#"):

@@ -52,9 +52,11 @@ def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise FormatError(f"{path}: cannot read trajectory: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise FormatError(f"{path}: trajectory is not UTF-8 text (byte {exc.start})") from None
     rows = []
     for lineno, line in enumerate(text.splitlines(), 1):
         tok = line.split()
