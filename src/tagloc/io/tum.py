@@ -26,7 +26,7 @@ def write_tum(path: str | Path, times, poses, header: str | None = None) -> Path
     poses : array_like, shape (N, 3)
         (x [m], y [m], yaw [rad]) of the tracked frame, e.g. base_link in map.
     header : str, optional
-        One comment line written first.
+        Comment written first, one ``#`` line per line of it.
     """
     times = np.asarray(times, float)
     poses = np.asarray(poses, float)
@@ -38,9 +38,9 @@ def write_tum(path: str | Path, times, poses, header: str | None = None) -> Path
     zeros = np.zeros(len(poses))
     table = np.column_stack([times, poses[:, 0], poses[:, 1], zeros, zeros, zeros, np.sin(half), np.cos(half)])
     path = Path(path)
-    with atomic_path(path) as tmp, open(tmp, "w") as fh:
-        if header:
-            fh.write(f"# {header}\n")
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8") as fh:
+        for line in (header or "").splitlines():
+            fh.write(f"# {line}\n")
         np.savetxt(fh, table, fmt=["%.6f"] + ["%.9f"] * 7)
     return path
 
