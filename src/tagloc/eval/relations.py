@@ -74,6 +74,10 @@ def relation_errors(times, poses, relations: Relations, tolerance: float = DEFAU
     poses = np.asarray(poses, float)
     if poses.ndim != 2 or poses.shape[1] != 3 or times.shape != (len(poses),) or len(times) == 0:
         raise InputError(f"trajectory needs times (N,) and poses (N, 3) with N > 0, got {times.shape}, {poses.shape}")
+    if not (np.all(np.isfinite(times)) and np.all(np.isfinite(poses))):
+        raise InputError("trajectory times and poses must be finite")
+    if not (np.isfinite(tolerance) and tolerance >= 0):
+        raise InputError(f"tolerance={tolerance} s must be a finite number >= 0")
     order = np.argsort(times, kind="stable")
     times, poses = times[order], poses[order]
     i1 = match_times(relations.t1, times, tolerance)
