@@ -8,6 +8,7 @@ from tagloc.config import config_from_mapping
 from tagloc.errors import ConfigError
 from tagloc.filters.amcl import AmclConfig
 from tagloc.slam.config import SlamConfig
+from tagloc.slam.pipeline import slam_config
 
 # Regressions: the smallest failing cases the fuzzing found.
 
@@ -22,3 +23,9 @@ def test_numbers_beyond_the_float_range():
         config_from_mapping(AmclConfig, {"kld_err": 10**400})
     with pytest.raises(ValueError, match="must be finite"):
         SlamConfig(resolution=10**400)  # check_range: OverflowError
+
+
+def test_slam_config_file_that_is_not_text(tmp_path):
+    (tmp_path / "slam.yaml").write_bytes(b"\xf2resolution: 0.05\n")  # was UnicodeDecodeError
+    with pytest.raises(ConfigError, match="slam.yaml: not UTF-8 text"):
+        slam_config("default", config_path=tmp_path / "slam.yaml")

@@ -49,9 +49,11 @@ def slam_config(preset: str = "default", config_path: str | Path | None = None,
     if config_path is not None:
         path = Path(config_path)
         try:
-            text = path.read_text()
+            text = path.read_text(encoding="utf-8")
         except OSError as exc:
             raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
+        except UnicodeDecodeError as exc:
+            raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start})") from None
         values.update(_yaml_mapping(text, str(path)))
         source = str(path)
     values.update(overrides or {})
