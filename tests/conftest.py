@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
 from datetime import timedelta
 from pathlib import Path
 
@@ -39,3 +41,18 @@ _common = dict(database=None, deadline=timedelta(seconds=1), phases=[p for p in 
 settings.register_profile("ci", max_examples=1000, derandomize=True, print_blob=True, **_common)
 settings.register_profile("deep", max_examples=20000, **_common)
 settings.load_profile("ci")
+
+
+@pytest.fixture(scope="module")
+def fuzz_dir(tmp_path_factory):
+    """A fresh folder for the many small files of a fuzz test: in memory (/dev/shm) when there is one,
+    since ext4 flushes a file rewritten in place (about 3 ms each), else under pytest's tmp folder."""
+    shm = Path("/dev/shm")
+    if not (shm.is_dir() and os.access(shm, os.W_OK)):
+        yield tmp_path_factory.mktemp("fuzz")
+        return
+    folder = Path(tempfile.mkdtemp(prefix="tagloc-fuzz-", dir=shm))
+    try:
+        yield folder
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)

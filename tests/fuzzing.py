@@ -15,6 +15,8 @@ import signal
 import warnings
 from contextlib import contextmanager
 
+import numpy as np
+import yaml
 from hypothesis import strategies as st
 
 from tagloc.errors import TaglocError
@@ -55,7 +57,7 @@ def read_or_error(reader, *args, **kwargs):
             return reader(*args, **kwargs)
         except TaglocError as exc:
             message = str(exc)
-            assert message.strip() and "\n" not in message and "\r" not in message, (
+            assert message.strip() and len(message.splitlines()) == 1, (
                 f"{type(exc).__name__} message is not one line: {message!r}"
             )
             return None
@@ -209,3 +211,16 @@ def mutated_tree(draw, tree):
 
 #: Finite floats a valid file may hold (no subnormals: they survive a round trip, but nothing real has them).
 finite_floats = st.floats(min_value=-1e9, max_value=1e9, allow_nan=False, allow_subnormal=False)
+
+
+def dump_yaml(tree) -> bytes:
+    """``tree`` as YAML bytes, keys in their order (libyaml's emitter: the tests write many files)."""
+    return yaml.dump(tree, Dumper=yaml.CSafeDumper, sort_keys=False, allow_unicode=True).encode()
+
+
+def int_arrays(lo: int, hi: int, max_side: int):
+    """2-D int64 arrays, values in [lo, hi]: the shape from hypothesis, the values from a seeded numpy
+    generator (element-wise drawing costs milliseconds per case; shrinking then works on the shape)."""
+    shape = st.tuples(st.integers(1, max_side), st.integers(1, max_side))
+    seed = st.integers(0, 2**32 - 1)
+    return st.tuples(shape, seed).map(lambda a: np.random.default_rng(a[1]).integers(lo, hi, a[0], endpoint=True))

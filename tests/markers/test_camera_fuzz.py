@@ -4,9 +4,85 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import yaml
+from hypothesis import given
+from hypothesis import strategies as st
 
 from tagloc.errors import FormatError
-from tagloc.markers.camera import load_camera_info, load_opencv_calibration
+from tagloc.markers.camera import (
+    CameraModel,
+    load_camera,
+    load_camera_info,
+    load_opencv_calibration,
+    save_camera_info,
+    save_opencv_calibration,
+)
+from tests.fuzzing import dump_yaml, mutated_bytes, mutated_text, mutated_tree, read_or_error
+
+positive = st.floats(min_value=1e-3, max_value=1e6, allow_subnormal=False)
+coefficient = st.floats(min_value=-10.0, max_value=10.0, allow_subnormal=False)
+
+
+@st.composite
+def cameras(draw):
+    model = draw(st.sampled_from(["plumb_bob", "rational_polynomial"]))
+    n = draw(st.sampled_from([4, 5] if model == "plumb_bob" else [4, 5, 8]))
+    k = [[draw(positive), draw(coefficient), draw(positive)], [0.0, draw(positive), draw(positive)], [0.0, 0.0, 1.0]]
+    name = draw(st.text(max_size=8))
+    return CameraModel(draw(st.integers(1, 10000)), draw(st.integers(1, 10000)), k,
+                       draw(st.lists(coefficient, min_size=n, max_size=n)), model, name)
+
+
+def check_camera(cam: CameraModel) -> None:
+    assert isinstance(cam.width, int) and cam.width > 0 and isinstance(cam.height, int) and cam.height > 0
+    assert cam.K.shape == (3, 3) and np.all(np.isfinite(cam.K)) and cam.fx > 0 and cam.fy > 0
+    assert cam.dist.size in (4, 5, 8) and np.all(np.isfinite(cam.dist))
+    assert isinstance(cam.name, str)
+
+
+@given(cam=cameras(), data=st.data())
+def test_camera_info_round_trip_and_mutations(fuzz_dir, cam, data):
+    # Round trip: save_camera_info then load_camera gives the same camera.
+    path = fuzz_dir / "cam.yaml"
+    save_camera_info(cam, path)
+    back = load_camera(path)
+    assert (back.size, back.name, back.distortion_model) == (cam.size, cam.name, cam.distortion_model)
+    np.testing.assert_array_equal(back.K, cam.K)
+    np.testing.assert_array_equal(back.dist, cam.dist)
+
+    # Mutation: damage the bytes or the parsed YAML.
+    raw = path.read_bytes()
+    if data.draw(st.booleans()):
+        raw = data.draw(mutated_bytes(raw))
+    else:
+        raw = dump_yaml(data.draw(mutated_tree(yaml.safe_load(raw))))
+    path.write_bytes(raw)
+    cam = read_or_error(load_camera_info, path)
+    if cam is not None:
+        check_camera(cam)
+
+
+@given(cam=cameras(), suffix=st.sampled_from([".yml", ".xml"]), data=st.data())
+def test_opencv_calibration_round_trip_and_mutations(fuzz_dir, cam, suffix, data):
+    # Round trip: save_opencv_calibration then load_camera gives the same size, K and coefficients.
+    path = fuzz_dir / f"calib{suffix}"
+    save_opencv_calibration(cam, path)
+    back = load_camera(path)
+    assert back.size == cam.size
+    np.testing.assert_array_equal(back.K, cam.K)
+    np.testing.assert_array_equal(back.dist, cam.dist)
+
+    # Mutation: damage the bytes or the tokens of the text.
+    raw = path.read_bytes()
+    if data.draw(st.booleans()):
+        raw = data.draw(mutated_bytes(raw))
+    else:
+        raw = data.draw(mutated_text(raw.decode())).encode()
+    path.write_bytes(raw)
+    cam = read_or_error(load_opencv_calibration, path)
+    if cam is not None:
+        check_camera(cam)
+
 
 # Regressions: the smallest failing cases the fuzzing found.
 

@@ -2,10 +2,59 @@
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
 import pytest
+import yaml
+from hypothesis import given
+from hypothesis import strategies as st
 
 from tagloc.errors import FormatError
-from tagloc.markers.database import marker_db_from_mapping
+from tagloc.markers.database import Marker, MarkerDatabase, load_marker_db, marker_db_from_mapping, save_marker_db
+from tagloc.markers.dictionaries import DICTIONARY_NAMES, dictionary_length
+from tests.fuzzing import dump_yaml, finite_floats, mutated_bytes, mutated_tree, read_or_error
+
+angles = st.floats(-4.0, 4.0, allow_subnormal=False)
+
+
+@st.composite
+def databases(draw):
+    dictionary = draw(st.sampled_from(DICTIONARY_NAMES))
+    ids = draw(st.lists(st.integers(0, dictionary_length(dictionary) - 1), max_size=8, unique=True))
+    return MarkerDatabase([
+        Marker(i, draw(finite_floats), draw(finite_floats), draw(finite_floats), draw(angles), draw(angles),
+               draw(angles), draw(st.floats(1e-3, 10.0)), dictionary)
+        for i in ids
+    ])
+
+
+def check_database(db: MarkerDatabase) -> None:
+    assert len(set(db.ids)) == len(db)
+    for m in db:
+        assert isinstance(m.id, int) and m.id >= 0 and m.size > 0
+        assert np.all(np.isfinite(m.marker_in_map())) and np.all(np.isfinite(m.corners_in_map()))
+        assert all(math.isfinite(getattr(m, k)) for k in ("x", "y", "z", "roll", "pitch", "yaw"))
+
+
+@given(db=databases(), data=st.data())
+def test_marker_database_round_trip_and_mutations(fuzz_dir, db, data):
+    # Round trip: save_marker_db then load_marker_db gives every marker back, field for field.
+    path = fuzz_dir / "db.yaml"
+    save_marker_db(db, path)
+    assert list(load_marker_db(path)) == list(db)
+
+    # Mutation: damage the bytes or the parsed YAML.
+    raw = path.read_bytes()
+    if data.draw(st.booleans()):
+        raw = data.draw(mutated_bytes(raw))
+    else:
+        raw = dump_yaml(data.draw(mutated_tree(yaml.safe_load(raw))))
+    path.write_bytes(raw)
+    db = read_or_error(load_marker_db, path)
+    if db is not None:
+        check_database(db)
+
 
 # Regressions: the smallest failing cases the fuzzing found.
 
