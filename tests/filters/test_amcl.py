@@ -1,5 +1,6 @@
 """The AMCL filter on a synthetic room: convergence, KLD, gates, clusters, recovery, errors."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -129,7 +130,16 @@ def test_estimate_is_the_heaviest_cluster(room):
     est = f.estimate()
     assert est.n_clusters == 2 and est.weight == pytest.approx(0.7)
     np.testing.assert_allclose(est.pose, a.mean(axis=0), atol=1e-9)
-    np.testing.assert_allclose(est.cov, np.cov(a.T, bias=True), atol=1e-9)
+    np.testing.assert_allclose(est.cluster_cov, np.cov(a.T, bias=True), atol=1e-9)
+    # cov is the whole set's, as ROS publishes (amcl_node.cpp: set->cov): about the set's weighted mean
+    # (circular in yaw), with the yaw residuals wrapped
+    p = np.vstack([a, b])
+    mean_yaw = math.atan2(np.dot(w, np.sin(p[:, 2])), np.dot(w, np.cos(p[:, 2])))
+    e = np.column_stack([p[:, :2] - w @ p[:, :2], wrap_angle(p[:, 2] - mean_yaw)])
+    np.testing.assert_allclose(est.cov, (w[:, None] * e).T @ e, atol=1e-9)
+    # two clusters 3.6 m apart: the set's position spread is metres, the cluster's centimetres
+    assert np.sqrt(np.linalg.eigvalsh(est.cov[:2, :2]).max()) > 1.5
+    assert np.sqrt(np.linalg.eigvalsh(est.cluster_cov[:2, :2]).max()) < 0.07
 
 
 def test_global_localization_is_uniform_over_free_cells(room):
@@ -187,3 +197,99 @@ def test_nan_and_inf_ranges_are_handled(room):
     scan[1::7] = np.inf
     f.update([0, 0, 0], scan)
     assert np.isfinite(f.weights).all() and f.weights.sum() == pytest.approx(1.0)
+
+
+def test_omni_corrected_turn_probe_through_the_public_api(room):
+    """Issue 9's probe: a pure 0.8 rad turn, only odom_alpha1 = 0.2 → yaw std √0.2·0.8 = 0.358 rad, no translation."""
+    n = 20000
+    f = make(room, odom_model_type="omni-corrected", odom_alpha1=0.2, odom_alpha2=0.0, odom_alpha3=0.0,
+             odom_alpha4=0.0, odom_alpha5=0.0, min_particles=n, max_particles=n)
+    f.reset(TRUTH, np.zeros((3, 3)))
+    f.predict([1.0, 2.0, 0.3], [1.0, 2.0, 1.1])
+    yaw = wrap_angle(f.particles[:, 2] - TRUTH[2] - 0.8)
+    assert np.std(yaw) == pytest.approx(math.sqrt(0.2) * 0.8, rel=5.0 / math.sqrt(2 * n))  # 5 standard errors
+    np.testing.assert_allclose(f.particles[:, :2] - TRUTH[:2], 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("restart", ["reset", "global_localization"])
+def test_restart_zeroes_the_resample_count_and_converged_like_pf_init(room, restart):
+    f = make(room, resample_interval=2, max_particles=500, min_particles=500)
+    tight = np.diag([0.01**2, 0.01**2, 0.01**2])
+    f.reset(TRUTH, tight)
+    assert not f.converged  # pf_init_converged: not converged until a resample says so, however tight
+    scan = scan_at(room, TRUTH)
+    f.update([0, 0, 0], scan)  # update 1 of 2: weighed only
+    f.force_update()
+    f.update([0, 0, 0], scan)  # update 2 of 2: resampled
+    assert np.ptp(f.weights) == 0 and f.converged
+    f.force_update()
+    f.update([0, 0, 0], scan)  # update 1 of the next 2
+    if restart == "reset":
+        f.reset(TRUTH, tight)
+    else:
+        f.global_localization()
+    assert not f.converged
+    f.update([0, 0, 0], scan)  # ROS: resample_count_ = 0 on the first scan after pf_init, so this is 1 of 2
+    assert np.ptp(f.weights) > 0
+    f.force_update()
+    f.update([0, 0, 0], scan)
+    assert np.ptp(f.weights) == 0
+
+
+# ROS 1 amcl's parameter defaults, read one by one from amcl_node.cpp (AmclNode::AmclNode's
+# private_nh_.param calls and updatePoseFromServer's init_pose_/init_cov_). The wiki lists the
+# recovery alphas as 0.0 (disabled); the code's defaults are 0.001 and 0.1, and we follow the code.
+ROS_AMCL_DEFAULTS = {
+    "min_particles": 100,
+    "max_particles": 5000,
+    "kld_err": 0.01,
+    "kld_z": 0.99,
+    "update_min_d": 0.2,
+    "update_min_a": math.pi / 6.0,
+    "resample_interval": 2,
+    "recovery_alpha_slow": 0.001,
+    "recovery_alpha_fast": 0.1,
+    "selective_resampling": False,
+    "initial_pose_x": 0.0,
+    "initial_pose_y": 0.0,
+    "initial_pose_a": 0.0,
+    "initial_cov_xx": 0.5 * 0.5,
+    "initial_cov_yy": 0.5 * 0.5,
+    "initial_cov_aa": (math.pi / 12.0) * (math.pi / 12.0),
+    "laser_model_type": "likelihood_field",
+    "laser_min_range": -1.0,
+    "laser_max_range": -1.0,
+    "laser_max_beams": 30,
+    "laser_z_hit": 0.95,
+    "laser_z_short": 0.1,
+    "laser_z_max": 0.05,
+    "laser_z_rand": 0.05,
+    "laser_sigma_hit": 0.2,
+    "laser_lambda_short": 0.1,
+    "laser_likelihood_max_dist": 2.0,
+    "do_beamskip": False,
+    "beam_skip_distance": 0.5,
+    "beam_skip_threshold": 0.3,
+    "beam_skip_error_threshold": 0.9,
+    "odom_model_type": "diff",
+    "odom_alpha1": 0.2,
+    "odom_alpha2": 0.2,
+    "odom_alpha3": 0.2,
+    "odom_alpha4": 0.2,
+    "odom_alpha5": 0.2,
+}
+TAGLOC_ADDITIONS = {"laser_likelihood_surface": False}  # off = ROS's likelihood field
+
+
+@pytest.mark.parametrize("name", sorted(ROS_AMCL_DEFAULTS))
+def test_amcl_config_default_is_ros_amcl_default(name):
+    value = getattr(AmclConfig(), name)
+    expected = ROS_AMCL_DEFAULTS[name]
+    assert type(value) is type(expected) and value == expected
+
+
+def test_amcl_config_has_only_ros_parameters_and_the_documented_additions():
+    cfg = AmclConfig()
+    names = {f.name for f in dataclasses.fields(cfg)}
+    assert names == set(ROS_AMCL_DEFAULTS) | set(TAGLOC_ADDITIONS)
+    assert all(getattr(cfg, k) == v for k, v in TAGLOC_ADDITIONS.items())

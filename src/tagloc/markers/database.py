@@ -35,8 +35,8 @@ import yaml
 
 from tagloc.atomic import write_text_atomic
 from tagloc.errors import FormatError, InputError
+from tagloc.geometry import matrix_from_rpy, rot_x, transform
 from tagloc.markers.dictionaries import DEFAULT_DICTIONARY, check_dictionary, dictionary_length
-from tagloc.markers.se3 import matrix_from_rpy, rot_x, transform
 from tagloc.yamlio import finite_number, key_names, parse_yaml, read_yaml
 
 BUILTIN_DATABASES = ("cedri",)
