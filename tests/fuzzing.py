@@ -144,6 +144,11 @@ UNKNOWN_KEYS = st.one_of(
 )
 
 
+def _bad(draw):
+    """A fresh copy of a bad value (the list and dict ones must not be shared between edits)."""
+    return copy.deepcopy(draw(BAD_VALUES))
+
+
 def _containers(tree, path=()):
     """Paths of every dict and list in ``tree`` (the root first)."""
     if isinstance(tree, dict):
@@ -163,13 +168,15 @@ def _at(tree, path):
 
 
 @st.composite
-def mutated_tree(draw, tree):
+def mutated_tree(draw, tree, known_keys=()):
     """A deep copy of ``tree`` (parsed YAML) with one to three edits: unknown keys, a key deleted or
     renamed, two fields swapped, a value replaced by a bad one (huge, negative, NaN, inf, wrong type),
-    list items dropped, repeated or swapped; or the whole document replaced."""
+    list items dropped, repeated or swapped; or the whole document replaced. Added keys are also
+    drawn from ``known_keys`` (keys the reader knows, which ``tree`` may leave out)."""
     tree = copy.deepcopy(tree)
+    new_keys = UNKNOWN_KEYS | st.sampled_from(sorted(known_keys)) if known_keys else UNKNOWN_KEYS
     if draw(st.integers(0, 49)) == 0:
-        return draw(BAD_VALUES)
+        return _bad(draw)
     for _ in range(draw(st.integers(1, 3))):
         paths = list(_containers(tree))
         if not paths:
@@ -179,22 +186,22 @@ def mutated_tree(draw, tree):
             keys = list(node)
             op = draw(st.sampled_from(["add", "delete", "rename", "swap", "bad"] if keys else ["add"]))
             if op == "add":
-                node[draw(UNKNOWN_KEYS)] = draw(BAD_VALUES)
+                node[draw(new_keys)] = _bad(draw)
                 continue
             key = draw(st.sampled_from(keys))
             if op == "delete":
                 del node[key]
             elif op == "rename":
-                node[draw(UNKNOWN_KEYS)] = node.pop(key)
+                node[draw(new_keys)] = node.pop(key)
             elif op == "swap":
                 other = draw(st.sampled_from(keys))
                 node[key], node[other] = node[other], node[key]
             else:
-                node[key] = draw(BAD_VALUES)
+                node[key] = _bad(draw)
         else:
             op = draw(st.sampled_from(["append", "delete", "repeat", "swap", "bad"] if node else ["append"]))
             if op == "append":
-                node.append(draw(BAD_VALUES))
+                node.append(_bad(draw))
                 continue
             i = draw(st.integers(0, len(node) - 1))
             if op == "delete":
@@ -205,7 +212,7 @@ def mutated_tree(draw, tree):
                 j = draw(st.integers(0, len(node) - 1))
                 node[i], node[j] = node[j], node[i]
             else:
-                node[i] = draw(BAD_VALUES)
+                node[i] = _bad(draw)
     return tree
 
 

@@ -49,7 +49,7 @@ def round_trip_and_mutate(cls, values, path, load, expected, data):
 
     # Mutation: damage the bytes or the parsed YAML.
     raw = data.draw(mutated_bytes(path.read_bytes())) if data.draw(st.booleans()) else dump_yaml(
-        data.draw(mutated_tree(values)))
+        data.draw(mutated_tree(values, [f.name for f in dataclasses.fields(cls)])))
     path.write_bytes(raw)
     got = read_or_error(load, path)
     assert got is None or isinstance(got, cls)
