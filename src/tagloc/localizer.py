@@ -52,7 +52,7 @@ from tagloc.geometry import compose, inverse, relative, wrap_angle
 from tagloc.maps import OccupancyGrid
 from tagloc.markers.detection import DetectorConfig, MarkerDetector
 from tagloc.markers.localize import MarkerFix, MarkerLocalizer, MarkerLocalizerConfig, MarkerObservation
-from tagloc.yamlio import read_yaml
+from tagloc.yamlio import finite_number, key_names, read_yaml
 
 #: What a frame's fix came to (:attr:`FixOutcome.fate`).
 FATES = ("applied", "not_triggered", "gated", "held", "skipped", "dropped")
@@ -121,7 +121,7 @@ class LocalizerConfig:
     def __post_init__(self):
         for name in ("odom_tolerance", "odom_history"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            if not isinstance(value, (int, float)) or not finite_number(value) or value < 0:
                 raise ConfigError(f"{name}={value!r} must be a finite number >= 0")
 
     @classmethod
@@ -132,9 +132,9 @@ class LocalizerConfig:
         sections = {"markers": MarkerLocalizerConfig, "detector": DetectorConfig}
         amcl_keys = {f.name for f in dataclasses.fields(AmclConfig)}
         top = {f.name for f in dataclasses.fields(cls)} - {"amcl", *sections, "corrector"}
-        unknown = sorted(set(values) - amcl_keys - top - set(sections) - {"corrector"})
+        unknown = set(values) - amcl_keys - top - set(sections) - {"corrector"}
         if unknown:
-            raise ConfigError(f"{source}: unknown parameter(s) {', '.join(map(str, unknown))}")
+            raise ConfigError(f"{source}: unknown parameter(s) {key_names(unknown)}")
         kwargs: dict[str, Any] = {
             "amcl": config_from_mapping(AmclConfig, {k: v for k, v in values.items() if k in amcl_keys}, source)
         }
@@ -144,8 +144,8 @@ class LocalizerConfig:
         for name in top:
             if name in values:
                 value = values[name]
-                if isinstance(value, bool) or not isinstance(value, (int, float)):
-                    raise ConfigError(f"{source}: parameter {name}={value!r} is not a float")
+                if not isinstance(value, (int, float)) or not finite_number(value):
+                    raise ConfigError(f"{source}: parameter {name}={value!r} is not a finite float")
                 kwargs[name] = float(value)
         return cls(**kwargs)
 
