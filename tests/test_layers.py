@@ -23,16 +23,17 @@ END = "<!-- end generated -->"
 #: Layers, bottom first, and their packages (a subpackage or top-level module of tagloc; ``tagloc``
 #: is the package's own ``__init__``).
 LAYERS = {
-    "core": ("errors", "geometry", "yamlio", "config", "maps", "models", "filters", "markers", "correction",
+    "core": ("errors", "atomic", "geometry", "yamlio", "config", "maps", "models", "filters", "markers", "correction",
              "localizer", "planning", "slam", "tagloc"),
     "world": ("sim",),
     "study": ("eval", "experiments", "bench"),
     "edges": ("io", "ros", "cli", "__main__"),
 }
-FOUNDATION = ("errors", "yamlio", "config", "geometry")
+FOUNDATION = ("errors", "atomic", "yamlio", "config", "geometry")
 #: What a package may import from its own layer; every layer below its own is always allowed.
 SAME_LAYER = {
     "errors": (),
+    "atomic": (),
     "geometry": (),
     "yamlio": ("errors",),
     "config": ("errors", "yamlio"),
