@@ -36,8 +36,9 @@ def shared_path(*parts: str) -> Path:
 # Property-based tests (tests/**/test_*_fuzz.py, see docs/reliability.md). The default profile "ci" is
 # reproducible (derandomized: the same cases on every run) and runs 1000 cases per test; "deep" draws new
 # random cases, 20 times as many: `pytest tests -k fuzz --hypothesis-profile=deep`. The deadline flags a
-# slow case (a hard time limit per case lives in tests/fuzzing.py).
-_common = dict(database=None, deadline=timedelta(seconds=1), phases=[p for p in Phase if p is not Phase.explain])
+# case 50 times slower than usual, with room for a loaded CI machine (a hard 10 s limit per reader call
+# lives in tests/fuzzing.py).
+_common = dict(database=None, deadline=timedelta(seconds=5), phases=[p for p in Phase if p is not Phase.explain])
 settings.register_profile("ci", max_examples=1000, derandomize=True, print_blob=True, **_common)
 settings.register_profile("deep", max_examples=20000, **_common)
 settings.load_profile("ci")

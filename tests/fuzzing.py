@@ -216,8 +216,10 @@ def mutated_tree(draw, tree, known_keys=()):
     return tree
 
 
-#: Finite floats a valid file may hold (no subnormals: they survive a round trip, but nothing real has them).
-finite_floats = st.floats(min_value=-1e9, max_value=1e9, allow_nan=False, allow_subnormal=False)
+#: Finite floats a valid file may hold (no subnormals: they survive a round trip, but nothing real has them),
+#: half of them with few digits: PyYAML's pure-Python scanner, most of the time per case, reads by character.
+finite_floats = st.floats(min_value=-1e9, max_value=1e9, allow_nan=False, allow_subnormal=False) | st.integers(
+    -10**6, 10**6).map(lambda v: v / 100)
 
 
 def dump_yaml(tree) -> bytes:

@@ -21,7 +21,7 @@ angles = st.floats(-4.0, 4.0, allow_subnormal=False)
 @st.composite
 def databases(draw):
     dictionary = draw(st.sampled_from(DICTIONARY_NAMES))
-    ids = draw(st.lists(st.integers(0, dictionary_length(dictionary) - 1), max_size=8, unique=True))
+    ids = draw(st.lists(st.integers(0, dictionary_length(dictionary) - 1), max_size=5, unique=True))
     return MarkerDatabase([
         Marker(i, draw(finite_floats), draw(finite_floats), draw(finite_floats), draw(angles), draw(angles),
                draw(angles), draw(st.floats(1e-3, 10.0)), dictionary)

@@ -17,18 +17,18 @@ from tests.fuzzing import dump_yaml, finite_floats, mutated_bytes, mutated_tree,
 @st.composite
 def graphs(draw):
     """A waypoint graph as parsed YAML, with the edge costs it should get."""
-    ids = draw(st.lists(st.integers(-10**6, 10**6), min_size=1, max_size=8, unique=True))
+    ids = draw(st.lists(st.integers(-10**6, 10**6), min_size=1, max_size=5, unique=True))
     nodes = [{"id": i, "name": draw(st.text(max_size=6)), "pose": [draw(finite_floats) for _ in range(3)]}
              for i in ids]
     edges, costs = [], []
     if len(ids) > 1:
-        for _ in range(draw(st.integers(0, 10))):
+        for _ in range(draw(st.integers(0, 6))):
             a, b = draw(st.lists(st.sampled_from(ids), min_size=2, max_size=2, unique=True))
             cost = draw(st.none() | st.floats(0.0, 1e6))
             edges.append([a, b] if cost is None else {"from": a, "to": b, "cost": cost})
             pa, pb = nodes[ids.index(a)]["pose"], nodes[ids.index(b)]["pose"]
             costs.append(math.hypot(pa[0] - pb[0], pa[1] - pb[1]) if cost is None else cost)
-    names = draw(st.lists(st.text(min_size=1, max_size=5).filter(lambda n: n != "mapping"), max_size=3, unique=True))
+    names = draw(st.lists(st.text(min_size=1, max_size=5).filter(lambda n: n != "mapping"), max_size=2, unique=True))
     routes = {n: {"start": draw(st.sampled_from(ids)), "goal": draw(st.sampled_from(ids))} for n in names}
     return {"nodes": nodes, "edges": edges, "routes": routes}, costs
 

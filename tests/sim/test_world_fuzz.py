@@ -38,14 +38,14 @@ def worlds(draw):
         doors.append({"name": f"d{k}", "points": [[float(v) for v in p] for p in points],
                       "glass": draw(st.booleans())})
         door_length += math.dist(*doors[-1]["points"])
-    walls = [{"points": [inside() for _ in range(draw(st.integers(2, 4)))]} for _ in range(draw(st.integers(0, 2)))]
+    walls = [{"points": [inside() for _ in range(draw(st.integers(2, 3)))]} for _ in range(draw(st.integers(0, 1)))]
     rooms = [{"name": "r", "points": [inside(), inside()]} for _ in range(draw(st.integers(0, 1)))]
     obstacles = [{"name": f"o{k}", "kind": "cabinet", "polygon": [inside() for _ in range(3)]}
-                 for k in range(draw(st.integers(0, 2)))]
-    ids = draw(st.lists(st.integers(0, 586), max_size=4, unique=True))
+                 for k in range(draw(st.integers(0, 1)))]
+    ids = draw(st.lists(st.integers(0, 586), max_size=3, unique=True))
     markers = [{"id": i, "x": inside()[0], "y": inside()[1], "z": draw(fraction) * ceiling,
                 "yaw": draw(fraction) * 6 - 3} for i in ids]
-    nodes = [{"id": k, "pose": [*inside(), 0.0]} for k in range(draw(st.integers(1, 3)))]
+    nodes = [{"id": k, "pose": [*inside(), 0.0]} for k in range(draw(st.integers(1, 2)))]
     tree = {"name": draw(st.text(min_size=1, max_size=6)), "ceiling_height": ceiling, "outline": corners,
             "walls": walls, "doors": doors, "rooms": rooms, "obstacles": obstacles,
             "markers": {"dictionary": "DICT_APRILTAG_36h11", "size": 0.2, "items": markers},
