@@ -288,6 +288,7 @@ def _filestorage_entries(path: Path) -> dict:
 
 
 def _number(text: str):
+    """An XML scalar as int, else float, else the text itself."""
     for kind in (int, float):
         try:
             return kind(text)
