@@ -10,11 +10,11 @@ from hypothesis import strategies as st
 
 from tagloc.config import config_from_mapping, load_config
 from tagloc.errors import ConfigError
+from tagloc.experiments.mapping import slam_config
 from tagloc.filters.amcl import AmclConfig
 from tagloc.models.lidar import LASER_MODELS
 from tagloc.models.motion import ODOM_MODELS
 from tagloc.slam.config import SlamConfig
-from tagloc.slam.pipeline import slam_config
 from tests.fuzzing import dump_yaml, mutated_bytes, mutated_tree, read_or_error
 
 CHOICES = {"laser_model_type": LASER_MODELS, "odom_model_type": ODOM_MODELS}

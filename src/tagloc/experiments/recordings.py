@@ -15,7 +15,7 @@ scan with its odometry → ``on_scan``, an image → ``on_image``, detections ma
 - ``run.mcap``: the channels of :mod:`tagloc.io.runview`;
 - ``trajectory.png``: the map with the trajectory and the fixes.
 
-**Mapping.** :func:`map_recording` writes what :func:`tagloc.slam.pipeline.map_log` writes for a
+**Mapping.** :func:`map_recording` writes what :func:`tagloc.experiments.mapping.map_log` writes for a
 CARMEN log (``map.yaml`` + ``map.pgm``, ``trajectory.tum`` stamped with the scans' header stamps,
 ``stats.json``), plus the reader's counters under ``reader``.
 """
