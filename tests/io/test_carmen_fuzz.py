@@ -44,7 +44,7 @@ def logs(draw):
 
 def check_log(log: CarmenLog) -> None:
     n, b = log.ranges.shape
-    assert n >= 1 and b >= 1 and log.angles.shape == (b,) and np.all(np.isfinite(log.angles))
+    assert n >= 1 and b >= 1 and log.angles.shape == (n, b) and np.all(np.isfinite(log.angles))
     assert log.scan_times.shape == (n,) and np.all(np.diff(log.scan_times) >= 0)
     assert log.laser_poses.shape == log.odom_poses.shape == (n, 3)
     for a in (log.scan_times, log.ranges, log.laser_poses, log.odom_poses, log.odom, log.odom_times):
