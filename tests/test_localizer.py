@@ -170,7 +170,7 @@ def test_timing_drops_are_counted_never_used(corridor, markers):
     assert not loc.on_scan(0.0, scan)  # no odometry yet
     for k in range(100):
         loc.on_odom(0.05 * k, [0.0, 0.0, 0.0])
-    loc.on_odom(1.0, [0.0, 0.0, 0.0])  # backwards
+    loc.on_odom(4.0, [0.0, 0.0, 0.0])  # backwards (by less than odom_history: not a clock reset)
     assert loc.on_scan(4.95, scan)
     assert not loc.on_scan(4.9, scan)  # backwards
     assert not loc.on_scan(5.2, scan)  # 0.25 s past the latest odometry
@@ -313,3 +313,90 @@ def test_a_writer_killed_mid_write_leaves_a_whole_file(tmp_path, corridor):
     big = make(corridor, amcl=dict(max_particles=50000, min_particles=500))
     big.load_state(path)
     assert len(big.particles) == len(state["particles"])
+
+
+def test_set_pose_with_a_stamp_before_any_odometry(corridor):
+    """Minimal failing example of the event-stream fuzz: a stamped /initialpose before odometry raised."""
+    loc = make(corridor)
+    loc.set_pose([1.0, 0.0, 0.0], np.diag([0.05**2, 0.05**2, 0.03**2]), stamp=0.0)
+    assert loc.stamp == 0.0 and np.hypot(*(loc.estimate().pose[:2] - [1.0, 0.0])) < 0.01
+    loc.on_odom(0.0, [0.0, 0.0, 0.0])
+    with pytest.raises(InputError, match="no odometry at stamp"):
+        loc.set_pose([1.0, 0.0, 0.0], np.eye(3) * 0.01, stamp=50.0)
+
+
+def test_malformed_calls_raise_input_errors_and_are_counted(corridor, markers):
+    """Minimal failing examples of the fuzz: text or None where numbers belong raised ValueError/TypeError."""
+    loc = make(corridor, markers)
+    loc.on_odom(0.0, [0.0, 0.0, 0.0])
+    calls = [(loc.on_scan, (0.0, "ranges")), (loc.on_scan, (0.0, None)), (loc.on_scan, (None, np.ones(181))),
+             (loc.on_odom, ("t", [0, 0, 0])), (loc.on_odom, (0.1, "pose")), (loc.on_fix, (0.0, [(1,)])),
+             (loc.on_fix, (0.0, [("a", np.eye(4))])), (loc.set_pose, ("pose", np.eye(3)))]
+    for method, args in calls:
+        with pytest.raises(InputError):
+            method(*args)
+    assert loc.status().drops == {"scan_invalid": 3, "odom_invalid": 2, "frame_invalid": 2, "pose_invalid": 1}
+    assert loc.status().laser_scans == 0 and loc.status().frames == 0
+
+
+def test_poses_and_spreads_beyond_max_coord_are_input_errors(corridor, tmp_path):
+    """Minimal failing example of the fuzz: set_pose at 1e200 m gave an inf covariance (float spacing 1e184)."""
+    from tagloc.localizer import MAX_COORD
+
+    loc = make(corridor)
+    loc.set_pose([1.0, 0.0, 0.0], np.diag([0.05**2, 0.05**2, 0.03**2]))
+    before = loc.particles.copy()
+    for pose, cov in (([1e200, 1e200, 0.0], np.eye(3) * 0.04), ([1.0, 0.0, 0.0], np.eye(3) * 1e300)):
+        with pytest.raises(InputError, match="1e\\+09"):
+            loc.set_pose(pose, cov)
+    with pytest.raises(InputError, match="from the origin"):
+        loc.on_odom(0.0, [2 * MAX_COORD, 0.0, 0.0])
+    np.testing.assert_array_equal(loc.particles, before)
+    path = tmp_path / "state.json"
+    loc.save_state(path, particles=True)
+    state = json.loads(path.read_text())
+    state["particles"][0][0] = 1e200
+    path.write_text(json.dumps(state))
+    with pytest.raises(FormatError, match="from the origin"):
+        loc.load_state(path)
+    np.testing.assert_array_equal(loc.particles, before)
+    loc.set_pose([MAX_COORD, -MAX_COORD, 0.0], np.eye(3) * MAX_COORD)  # the bound itself is accepted
+    assert np.isfinite(loc.estimate().cov).all()
+    assert loc.status().drops == {"pose_invalid": 2, "odom_invalid": 1, "state_invalid": 1}
+
+
+def test_a_fix_off_the_map_is_rejected(corridor, markers):
+    """Minimal failing example of the event stream: after global localization a marker seen 1e100 times
+    too far along its line of sight (a valid rigid transform) reset the particles to x = -3.8e99."""
+    loc = make(corridor, markers)
+    loc.on_odom(0.0, [0.0, 0.0, 0.0])
+    loc.global_localization()
+    pose = np.array([3.0, 0.0, 0.0])
+    far = marker_seen(markers, 3, pose)
+    far[:3, 3] *= 1e100
+    out = loc.on_fix(0.0, [(3, far)])
+    assert (out.fate, out.reason) == ("gated", "off_map")
+    assert np.abs(loc.particles[:, :2]).max() < 20.0
+    assert loc.marker_localizer.rejection_summary()["off_map"] == 1
+    near_edge = marker_seen(markers, 3, pose)
+    near_edge[:3, 3] *= 1.5  # the same marker, farther up along the ray: the fix stays on the map
+    assert loc.on_fix(0.05, [(3, near_edge)]).fate == "applied"
+
+
+def test_a_clock_reset_starts_the_timeline_anew(corridor):
+    """Minimal failing example of the event stream: after the clock jumped back 30 s every later
+    odometry reading, scan and frame was dropped as out of order until the clock caught up."""
+    loc = make(corridor)
+    loc.set_pose([1.0, 0.0, 0.0], np.diag([0.05**2, 0.05**2, 0.03**2]))
+    for k in range(40):
+        loc.on_odom(30.0 + 0.05 * k, [0.0, 0.0, 0.0])
+    assert loc.on_scan(31.95, scan_at(corridor, [1.0, 0.0, 0.0]))
+    loc.on_odom(31.0, [0.0, 0.0, 0.0])  # 0.95 s back: out of order
+    updated = []
+    for k in range(30):  # the clock restarts at 0 while the robot drives on
+        x = 0.01 * k
+        loc.on_odom(0.05 * k, [x, 0.0, 0.0])
+        updated.append(loc.on_scan(0.05 * k, scan_at(corridor, [1.0 + x, 0.0, 0.0])))
+    assert loc.status().drops == {"odom_backwards": 1, "clock_reset": 1}
+    assert updated.index(True) == 21 and sum(updated) == 1  # |dx| > update_min_d = 0.2 m at x = 0.21
+    assert np.hypot(*(loc.base_in_map()[:2] - [1.29, 0.0])) < 0.03

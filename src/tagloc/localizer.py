@@ -18,6 +18,13 @@ Timing (what ``experiments/runner.py`` used to handle by hand):
   its own odometry (``base_in_odom=``), as CARMEN logs and the simulator do.
 - Stamps going backwards (odometry, scans, frames, each against its own stream) are dropped and
   counted, never used.
+- Odometry more than ``odom_history`` older than the last means the clock was reset (a bag
+  replayed from the start, a restarted simulator; tf2 clears its buffer on such a jump): the
+  odometry history and the scan and frame order start anew, the particles and their odometry
+  reference are kept, and ``status().drops["clock_reset"]`` counts it (nothing is dropped).
+- A malformed call (NaN or inf, a wrong size, not numbers, a bad covariance, map or state file)
+  raises tagloc's own error, changes nothing, and is counted as ``<stream>_invalid`` in
+  ``status().drops`` (``odom``, ``scan``, ``frame``, ``pose``, ``map``, ``state``).
 - The particles stand at one odometry instant, that of the last weighed scan (ROS
   ``pf_odom_pose_``). A marker fix taken at another instant is carried to that instant along
   the odometry before it is compared with or applied to the particles, so a camera frame never
@@ -31,6 +38,7 @@ Timing (what ``experiments/runner.py`` used to handle by hand):
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -46,7 +54,7 @@ from tagloc.config import config_from_mapping
 from tagloc.correction.consistency import ConsistencyConfig
 from tagloc.correction.policies import PolicyConfig
 from tagloc.correction.triggers import CorrectorConfig, MarkerCorrector
-from tagloc.errors import ConfigError, FormatError, InputError
+from tagloc.errors import ConfigError, FormatError, InputError, TaglocError
 from tagloc.filters.amcl import Amcl, AmclConfig, Estimate
 from tagloc.geometry import compose, inverse, relative, wrap_angle
 from tagloc.maps import OccupancyGrid
@@ -58,6 +66,12 @@ from tagloc.yamlio import finite_number, key_names, read_yaml
 FATES = ("applied", "not_triggered", "gated", "held", "skipped", "dropped")
 #: Format tag of :meth:`Localizer.save_state` files.
 STATE_FORMAT = "tagloc-localizer-state"
+#: Largest |x|, |y| [m] of a pose or odometry, and standard deviation [m, rad] of a covariance,
+#: handed in. Beyond about 1e150 the particle covariance overflows to inf, and far before that
+#: float spacing makes a particle cloud meaningless; no map is a million kilometres wide.
+MAX_COORD = 1e9
+#: A marker fix farther than this [m] outside the map's rectangle is rejected (``off_map``).
+OFF_MAP_MARGIN = 1.0
 
 
 @dataclass(frozen=True)
@@ -290,18 +304,51 @@ def _carry(pose, cov, delta) -> tuple[np.ndarray, np.ndarray]:
     return moved, jac @ np.asarray(cov, float) @ jac.T
 
 
+def _floats(value, name: str) -> np.ndarray:
+    """``value`` as a float64 array; InputError when it is not numbers."""
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be numbers, got {type(value).__name__}") from None
+
+
 def _check_pose(pose, name: str) -> np.ndarray:
-    p = np.asarray(pose, dtype=np.float64)
+    p = _floats(pose, name)
     if p.shape != (3,) or not np.isfinite(p).all():
-        raise InputError(f"{name} must be 3 finite values (x, y, yaw), got {np.asarray(pose).tolist()!r}")
+        raise InputError(f"{name} must be 3 finite values (x, y, yaw), got {p.tolist()!r}")
+    if max(abs(p[0]), abs(p[1])) > MAX_COORD:
+        raise InputError(f"{name} {p.tolist()!r} is more than {MAX_COORD:g} m from the origin")
     return p
 
 
+def _check_spread(cov, name: str) -> None:
+    c = _floats(cov, name)
+    if c.shape == (3, 3) and (np.abs(np.diag(c)) > MAX_COORD**2).any():
+        raise InputError(f"{name} has a variance above {MAX_COORD:g}^2")
+
+
 def _check_stamp(stamp, name: str) -> float:
-    t = float(stamp)
-    if not math.isfinite(t):
-        raise InputError(f"{name} stamp must be finite, got {stamp!r}")
-    return t
+    t = _floats(stamp, f"{name} stamp")
+    if t.shape != () or not math.isfinite(t):
+        raise InputError(f"{name} stamp must be one finite number, got {stamp!r}")
+    return float(t)
+
+
+def _counted(kind: str):
+    """Count each tagloc error the wrapped call raises in ``status().drops["<kind>_invalid"]``."""
+
+    def wrap(method):
+        @functools.wraps(method)
+        def counted(self, *args, **kwargs):
+            try:
+                return method(self, *args, **kwargs)
+            except TaglocError:
+                self._drops[f"{kind}_invalid"] += 1
+                raise
+
+        return counted
+
+    return wrap
 
 
 class Localizer:
@@ -344,7 +391,7 @@ class Localizer:
         self._corrector = MarkerCorrector(config.corrector, rng)
         self._last_scan_stamp = -math.inf
         self._last_frame_stamp = -math.inf
-        self._weighed_scan: np.ndarray | None = None
+        self._latest_scan: tuple[np.ndarray, np.ndarray] | None = None  # ranges, base_in_odom
         self._scans = 0
         self._updates = 0
         self._frames = 0
@@ -416,16 +463,26 @@ class Localizer:
         self._odom_in_map = compose(self._amcl.estimate().pose, inverse(ref))
 
     # -- events --------------------------------------------------------------------------
+    @_counted("odom")
     def on_odom(self, stamp: float, base_in_odom) -> None:
-        """Odometry: base_link in odom (3,) at ``stamp`` [s]. An older stamp than the last is dropped."""
+        """Odometry: base_link in odom (3,) at ``stamp`` [s].
+
+        A stamp older than the last by up to ``odom_history`` is dropped (out of order); older by
+        more, the clock was reset (module docstring).
+        """
         t = _check_stamp(stamp, "odometry")
         pose = _check_pose(base_in_odom, "base_in_odom")
         last = self._odom.latest_stamp
         if last is not None and t < last:
-            self._drops["odom_backwards"] += 1
-            return
+            if last - t <= self.config.odom_history:
+                self._drops["odom_backwards"] += 1
+                return
+            self._drops["clock_reset"] += 1
+            self._odom = _OdomHistory(self.config.odom_history, self.config.odom_tolerance)
+            self._last_scan_stamp = self._last_frame_stamp = -math.inf
         self._odom.add(t, pose)
 
+    @_counted("scan")
     def on_scan(self, stamp: float, ranges, base_in_odom=None) -> bool:
         """One LiDAR scan (B,) [m]; True when the filter updated (ROS ``laserReceived``'s gates).
 
@@ -434,7 +491,7 @@ class Localizer:
         an InputError; one out of order or without odometry is dropped and counted.
         """
         t = _check_stamp(stamp, "scan")
-        r = np.asarray(ranges, dtype=np.float64)
+        r = _floats(ranges, "scan")
         if r.shape != self.laser.angles.shape:
             raise InputError(f"scan has {r.size} ranges, the laser has {self.laser.angles.size}")
         if t < self._last_scan_stamp:
@@ -446,14 +503,15 @@ class Localizer:
             return False
         self._last_scan_stamp = t
         self._scans += 1
+        self._latest_scan = (r, odom)
         if not self._amcl.update(odom, r):
             return False
         self._updates += 1
-        self._weighed_scan = r
         self._stamp = t
         self._publish()
         return True
 
+    @_counted("frame")
     def on_image(self, stamp: float, image) -> FixOutcome | None:
         """Detect the markers in one camera image and correct as the trigger and policy say.
 
@@ -469,13 +527,18 @@ class Localizer:
             return None
         return self._observe(stamp, [self._markers.observe_one(d) for d in detections])
 
+    @_counted("frame")
     def on_fix(self, stamp: float, poses: Iterable) -> FixOutcome | None:
         """Detections made elsewhere: ``(marker_id, marker_in_camera (4, 4))`` pairs, optical frame.
 
         This is how aruco_detect's FiducialTransformArray or ar_track_alvar's markers come in.
         """
         self._require_markers()
-        obs = [self._markers.observe_pose(int(i), t) for i, t in poses]
+        try:
+            pairs = [(int(i), t) for i, t in poses]
+        except (TypeError, ValueError):
+            raise InputError("detections must be (marker_id, marker_in_camera (4, 4)) pairs") from None
+        obs = [self._markers.observe_pose(i, t) for i, t in pairs]
         if not obs:
             return None
         return self._observe(stamp, obs)
@@ -489,8 +552,20 @@ class Localizer:
         self._last_fix = outcome
         return outcome
 
+    def _on_map(self, o: MarkerObservation) -> MarkerObservation:
+        """``o``, or ``o`` rejected as ``off_map`` when its fix lies off the map (by OFF_MAP_MARGIN)."""
+        if not o.accepted:
+            return o
+        grid = self._amcl.grid
+        col, row = grid.world_to_grid(o.base_in_map[:2])
+        m = OFF_MAP_MARGIN / grid.resolution
+        if -m <= col <= grid.width + m and -m <= row <= grid.height + m:
+            return o
+        return dataclasses.replace(o, accepted=False, reason="off_map", base_in_map=None, cov=None)
+
     def _observe(self, stamp, observations: list[MarkerObservation]) -> FixOutcome:
         t = _check_stamp(stamp, "frame")
+        observations = [self._on_map(o) for o in observations]
         self._markers.count(observations)
         self._frames += 1
         if t < self._last_frame_stamp:
@@ -518,9 +593,11 @@ class Localizer:
                 pose, cov = _carry(o.base_in_map, o.cov, delta)
                 moved.append(dataclasses.replace(o, base_in_map=pose, cov=cov))
             scan_fit = None
-            if self._weighed_scan is not None:
-                scan = self._weighed_scan
-                scan_fit = lambda poses: self._amcl.scan_log_likelihood(poses, scan)  # noqa: E731
+            if self._latest_scan is not None:
+                # The latest scan, weighed at the poses (particles' instant) carried to its own instant.
+                scan, odom_scan = self._latest_scan
+                to_scan = relative(ref, odom_scan)
+                scan_fit = lambda poses: self._amcl.scan_log_likelihood(compose(poses, to_scan), scan)  # noqa: E731
             keep = {id(o) for o in self._corrector.screen(self._amcl, moved, scan_fit)}
             kept = [o for o, m in zip(accepted, moved, strict=True) if id(m) in keep]
             if not kept:
@@ -556,20 +633,25 @@ class Localizer:
         """``/navigation_request`` (trigger ``request``): the next fix that arrives corrects."""
         self._corrector.request()
 
+    @_counted("pose")
     def set_pose(self, pose, cov, stamp: float | None = None) -> None:
         """Re-draw the particles from N(pose, cov) (ROS ``/initialpose``).
 
         ``pose`` (3,) is base_link in map at ``stamp`` (default: the latest odometry); the
         particles are anchored at the odometry of that instant and the next scan is weighed.
+        Before any odometry the stamp is only recorded (the first scan anchors the particles).
         """
-        odom = self._odom.latest if stamp is None else self._odom.at(_check_stamp(stamp, "pose"))
+        t = None if stamp is None else _check_stamp(stamp, "pose")
+        odom = self._odom.latest if t is None or self._odom.latest is None else self._odom.at(t)
         if isinstance(odom, str):
             raise InputError(f"set_pose: no odometry at stamp {stamp} ({odom})")
-        self._amcl.reset(_check_pose(pose, "pose"), cov)
+        pose = _check_pose(pose, "pose")
+        _check_spread(cov, "pose covariance")
+        self._amcl.reset(pose, cov)
         if odom is not None:
             self._amcl.anchor(odom)
         latest = self._odom.latest_stamp
-        self._stamp = float(stamp) if stamp is not None else math.nan if latest is None else latest
+        self._stamp = t if t is not None else math.nan if latest is None else latest
         self._publish()
 
     def global_localization(self) -> None:
@@ -581,6 +663,7 @@ class Localizer:
         """Weigh the next scan even without motion (ROS ``request_nomotion_update``)."""
         self._amcl.force_update()
 
+    @_counted("map")
     def set_map(self, grid: OccupancyGrid) -> None:
         """Localize on a new map from now on; the particle set and its odometry instant carry over."""
         old = self._amcl
@@ -608,6 +691,7 @@ class Localizer:
             state["weights"] = self._amcl.weights.tolist()
         write_atomic(path, json.dumps(state, indent=1) + "\n")
 
+    @_counted("state")
     def load_state(self, path) -> None:
         """Restore a :meth:`save_state` file: the particle set when it has one, else N(pose, cov).
 
@@ -626,6 +710,8 @@ class Localizer:
             parts = None
             if "particles" in state:
                 parts = (np.asarray(state["particles"], float), np.asarray(state["weights"], float))
+                if parts[0].ndim == 2 and parts[0].shape[1] == 3 and (np.abs(parts[0][:, :2]) > MAX_COORD).any():
+                    raise InputError(f"particles more than {MAX_COORD:g} m from the origin")
             if parts is not None:
                 self._amcl.set_particles(*parts)
                 odom = self._odom.latest
