@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
+from datetime import timedelta
 from pathlib import Path
 
 import pytest
+from hypothesis import Phase, settings
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -27,3 +31,29 @@ def shared_path(*parts: str) -> Path:
     if not path.exists():
         pytest.skip(f"{path} is absent from shared/")
     return path
+
+
+# Property-based tests (tests/**/test_*_fuzz.py, see docs/reliability.md). The default profile "ci" is
+# reproducible (derandomized: the same cases on every run) and runs 1000 cases per test; "deep" draws new
+# random cases, 20 times as many: `pytest tests -k fuzz --hypothesis-profile=deep`. The deadline flags a
+# case 50 times slower than usual, with room for a loaded CI machine (a hard 10 s limit per reader call
+# lives in tests/fuzzing.py).
+_common = dict(database=None, deadline=timedelta(seconds=5), phases=[p for p in Phase if p is not Phase.explain])
+settings.register_profile("ci", max_examples=1000, derandomize=True, print_blob=True, **_common)
+settings.register_profile("deep", max_examples=20000, **_common)
+settings.load_profile("ci")
+
+
+@pytest.fixture(scope="module")
+def fuzz_dir(tmp_path_factory):
+    """A fresh folder for the many small files of a fuzz test: in memory (/dev/shm) when there is one,
+    since ext4 flushes a file rewritten in place (about 3 ms each), else under pytest's tmp folder."""
+    shm = Path("/dev/shm")
+    if not (shm.is_dir() and os.access(shm, os.W_OK)):
+        yield tmp_path_factory.mktemp("fuzz")
+        return
+    folder = Path(tempfile.mkdtemp(prefix="tagloc-fuzz-", dir=shm))
+    try:
+        yield folder
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)

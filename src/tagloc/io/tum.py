@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tagloc.atomic import atomic_path
 from tagloc.errors import FormatError, InputError
 
 
@@ -19,13 +20,13 @@ def write_tum(path: str | Path, times, poses, header: str | None = None) -> Path
     Parameters
     ----------
     path : path-like
-        Output file (overwritten).
+        Output file, replaced atomically.
     times : array_like, shape (N,)
         Timestamps [s], written with 6 decimals.
     poses : array_like, shape (N, 3)
         (x [m], y [m], yaw [rad]) of the tracked frame, e.g. base_link in map.
     header : str, optional
-        One comment line written first.
+        Comment written first, one ``#`` line per line of it.
     """
     times = np.asarray(times, float)
     poses = np.asarray(poses, float)
@@ -37,9 +38,9 @@ def write_tum(path: str | Path, times, poses, header: str | None = None) -> Path
     zeros = np.zeros(len(poses))
     table = np.column_stack([times, poses[:, 0], poses[:, 1], zeros, zeros, zeros, np.sin(half), np.cos(half)])
     path = Path(path)
-    with open(path, "w") as fh:
-        if header:
-            fh.write(f"# {header}\n")
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8") as fh:
+        for line in (header or "").splitlines():
+            fh.write(f"# {line}\n")
         np.savetxt(fh, table, fmt=["%.6f"] + ["%.9f"] * 7)
     return path
 
@@ -51,9 +52,11 @@ def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise FormatError(f"{path}: cannot read trajectory: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise FormatError(f"{path}: trajectory is not UTF-8 text (byte {exc.start})") from None
     rows = []
     for lineno, line in enumerate(text.splitlines(), 1):
         tok = line.split()

@@ -28,8 +28,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from tagloc.atomic import atomic_path
 from tagloc.errors import FormatError
-from tagloc.yamlio import read_yaml
+from tagloc.yamlio import finite_number, key_names, read_yaml
 
 FREE = 0
 OCCUPIED = 100
@@ -152,7 +153,7 @@ def _field(meta: dict, key: str, path: Path, kind, default=None):
                 raise TypeError
             return int(value)
         return kind(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise FormatError(f"{path}: field '{key}' has invalid value {value!r}") from None
 
 
@@ -163,9 +164,9 @@ def load_map(yaml_path: str | Path) -> OccupancyGrid:
     if not isinstance(meta, dict):
         raise FormatError(f"{yaml_path}: map YAML must be a mapping of fields")
     known = {"image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode"}
-    unknown = sorted(set(meta) - known)
+    unknown = set(meta) - known
     if unknown:
-        raise FormatError(f"{yaml_path}: unknown map field(s) {', '.join(map(str, unknown))}")
+        raise FormatError(f"{yaml_path}: unknown map field(s) {key_names(unknown)}")
     if "image" not in meta or not isinstance(meta["image"], str):
         raise FormatError(f"{yaml_path}: missing field 'image' (the PGM/PNG file name)")
     resolution = _field(meta, "resolution", yaml_path, float)
@@ -175,7 +176,7 @@ def load_map(yaml_path: str | Path) -> OccupancyGrid:
     if (
         not isinstance(origin, (list, tuple))
         or len(origin) != 3
-        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in origin)
+        or not all(isinstance(v, (int, float)) and finite_number(v) for v in origin)
     ):
         raise FormatError(f"{yaml_path}: field 'origin' must be [x, y, yaw], got {origin!r}")
     negate = _field(meta, "negate", yaml_path, int, 0)
@@ -236,7 +237,10 @@ def read_image(path: Path) -> np.ndarray:
         return _parse_pgm(raw, path)
     import cv2
 
-    img = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED)
+    try:
+        img = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED) if raw else None
+    except cv2.error:
+        img = None
     if img is None:
         raise FormatError(f"{path}: not a readable image")
     if img.dtype != np.uint8:
@@ -277,18 +281,22 @@ def _parse_pgm(raw: bytes, path: Path) -> np.ndarray:
     else:
         try:
             values = np.array(raw[pos:].split(), dtype=np.int64)
-        except ValueError:
+        except (ValueError, OverflowError):
             raise FormatError(f"{path}: non-numeric PGM data") from None
         if values.size != width * height:
             raise FormatError(f"{path}: PGM data has {values.size} of {width * height} values")
-        img = values.reshape(height, width).astype(np.uint8)
+        if values.size and values.min() < 0:
+            raise FormatError(f"{path}: PGM value {values.min()} is negative")
+        img = values.reshape(height, width)
+    if img.max() > maxval:
+        raise FormatError(f"{path}: PGM value {img.max()} exceeds maxval {maxval}")
     if maxval != 255:
-        img = np.rint(img.astype(np.float64) * 255.0 / maxval).astype(np.uint8)
-    return img
+        return np.rint(img.astype(np.float64) * 255.0 / maxval).astype(np.uint8)
+    return img.astype(np.uint8, copy=False)
 
 
 def save_map(grid: OccupancyGrid, yaml_path: str | Path) -> Path:
-    """Write ``grid`` as map_server YAML + binary PGM beside it (same stem). Returns the YAML path."""
+    """Write ``grid`` as map_server YAML + binary PGM beside it (same stem), each atomically. Returns the YAML path."""
     yaml_path = Path(yaml_path)
     pgm_path = yaml_path.with_suffix(".pgm")
     d = grid.data.astype(np.int16)
@@ -298,7 +306,6 @@ def save_map(grid: OccupancyGrid, yaml_path: str | Path) -> Path:
     img = img[::-1]
     yaml_path.parent.mkdir(parents=True, exist_ok=True)
     header = f"P5\n# tagloc map, resolution {grid.resolution} m\n{grid.width} {grid.height}\n255\n".encode()
-    pgm_path.write_bytes(header + np.ascontiguousarray(img).tobytes())
     meta = {
         "image": pgm_path.name,
         "resolution": float(grid.resolution),
@@ -308,5 +315,8 @@ def save_map(grid: OccupancyGrid, yaml_path: str | Path) -> Path:
         "free_thresh": 0.196,
         "mode": "trinary",
     }
-    yaml_path.write_text(yaml.safe_dump(meta, sort_keys=False))
+    # Both files are complete before either replaces its old version.
+    with atomic_path(pgm_path) as pgm_tmp, atomic_path(yaml_path) as yaml_tmp:
+        pgm_tmp.write_bytes(header + np.ascontiguousarray(img).tobytes())
+        yaml_tmp.write_text(yaml.safe_dump(meta, sort_keys=False))
     return yaml_path

@@ -25,7 +25,6 @@ YAML layout::
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
 from importlib import resources
@@ -35,10 +34,11 @@ from typing import Any, Iterator, Mapping
 import numpy as np
 import yaml
 
+from tagloc.atomic import write_text_atomic
 from tagloc.errors import FormatError, InputError
 from tagloc.geometry import matrix_from_rpy, rot_x, transform
 from tagloc.markers.dictionaries import DEFAULT_DICTIONARY, check_dictionary, dictionary_length
-from tagloc.yamlio import parse_yaml, read_yaml
+from tagloc.yamlio import finite_number, key_names, parse_yaml, read_yaml
 
 BUILTIN_DATABASES = ("cedri",)
 _MARKER_KEYS = ("id", "x", "y", "z", "roll", "pitch", "yaw", "size", "dictionary")
@@ -66,7 +66,7 @@ class Marker:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
                 raise ValueError(f"marker {self.id}: {name}={value!r} is not a number")
-            if not math.isfinite(value):
+            if not finite_number(value):
                 raise ValueError(f"marker {self.id}: {name}={value} must be finite")
         if self.size <= 0:
             raise ValueError(f"marker {self.id}: size={self.size} must be > 0")
@@ -178,9 +178,9 @@ def marker_db_from_mapping(data: Mapping[str, Any], source: str = "marker databa
     """Build a database from the YAML layout; FormatError names ``source``, entry and field."""
     if not isinstance(data, Mapping):
         raise FormatError(f"{source}: expected a mapping with a 'markers' list")
-    unknown = sorted(set(data) - {"markers", "dictionary", "size", "survey"})
+    unknown = set(data) - {"markers", "dictionary", "size", "survey"}
     if unknown:
-        raise FormatError(f"{source}: unknown key(s) {', '.join(map(str, unknown))}")
+        raise FormatError(f"{source}: unknown key(s) {key_names(unknown)}")
     entries = data.get("markers")
     if not isinstance(entries, list):
         raise FormatError(f"{source}: 'markers' must be a list")
@@ -190,9 +190,9 @@ def marker_db_from_mapping(data: Mapping[str, Any], source: str = "marker databa
         where = f"{source}: markers[{index}]"
         if not isinstance(entry, Mapping):
             raise FormatError(f"{where}: expected a mapping with id, x, y, z")
-        bad = sorted(set(entry) - set(_MARKER_KEYS))
+        bad = set(entry) - set(_MARKER_KEYS)
         if bad:
-            raise FormatError(f"{where}: unknown key(s) {', '.join(map(str, bad))}")
+            raise FormatError(f"{where}: unknown key(s) {key_names(bad)}")
         missing = [k for k in ("id", "x", "y", "z") if k not in entry]
         if missing:
             raise FormatError(f"{where}: missing {', '.join(missing)}")
@@ -224,15 +224,7 @@ def save_marker_db(db: MarkerDatabase, path: str | Path, survey: Mapping[str, An
     data = db.to_mapping()
     if survey is not None:
         data["survey"] = dict(survey)
-    _atomic_write(Path(path), yaml.safe_dump(data, sort_keys=False))
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    write_text_atomic(path, yaml.safe_dump(data, sort_keys=False))
 
 
 def save_fiducial_map(db: MarkerDatabase, path: str | Path, variances=None, observations=None) -> None:
@@ -250,7 +242,7 @@ def save_fiducial_map(db: MarkerDatabase, path: str | Path, variances=None, obse
         var = float((variances or {}).get(m.id, 0.0))
         obs = int((observations or {}).get(m.id, 1))
         lines.append(f"{m.id} {m.x:.6f} {m.y:.6f} {m.z:.6f} {rx:.6f} {ry:.6f} {rz:.6f} {var:.9f} {obs}")
-    _atomic_write(Path(path), "\n".join(lines) + "\n")
+    write_text_atomic(path, "\n".join(lines) + "\n")
 
 
 def load_fiducial_map(path: str | Path, size: float = 0.20, dictionary: str = DEFAULT_DICTIONARY):

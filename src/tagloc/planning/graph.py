@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from tagloc.errors import FormatError, InputError
-from tagloc.yamlio import read_yaml
+from tagloc.yamlio import finite_number, key_names, read_yaml
 
 
 @dataclass(frozen=True, eq=False)
@@ -163,9 +163,9 @@ def graph_from_mapping(data, source: str = "waypoint graph") -> WaypointGraph:
     """Build a :class:`WaypointGraph` from the parsed YAML ``data``; FormatError names ``source``."""
     if not isinstance(data, Mapping):
         raise FormatError(f"{source}: expected a mapping with 'nodes' and 'edges'")
-    unknown = sorted(set(data) - {"nodes", "edges", "routes"})
+    unknown = set(data) - {"nodes", "edges", "routes"}
     if unknown:
-        raise FormatError(f"{source}: unknown key(s) {', '.join(map(str, unknown))}")
+        raise FormatError(f"{source}: unknown key(s) {key_names(unknown)}")
     nodes = data.get("nodes")
     if not isinstance(nodes, list) or not nodes:
         raise FormatError(f"{source}: 'nodes' must be a non-empty list")
@@ -186,7 +186,10 @@ def graph_from_mapping(data, source: str = "waypoint graph") -> WaypointGraph:
     poses_arr = np.array(poses, float)
     index = {i: k for k, i in enumerate(ids)}
     edges, costs = [], []
-    for k, edge in enumerate(data.get("edges") or []):
+    raw_edges = data.get("edges") or []
+    if not isinstance(raw_edges, list):
+        raise FormatError(f"{source}: 'edges' must be a list")
+    for k, edge in enumerate(raw_edges):
         where = f"{source}: edges[{k}]"
         cost = None
         if isinstance(edge, Mapping):
@@ -198,7 +201,7 @@ def graph_from_mapping(data, source: str = "waypoint graph") -> WaypointGraph:
         if not isinstance(pair, list) or len(pair) != 2:
             raise FormatError(f"{where}: expected [from, to], got {edge!r}")
         for node_id in pair:
-            if node_id not in index:
+            if not _known_id(node_id, index):
                 raise FormatError(f"{where}: unknown node id {node_id!r}")
         a, b = index[pair[0]], index[pair[1]]
         if a == b:
@@ -219,7 +222,7 @@ def graph_from_mapping(data, source: str = "waypoint graph") -> WaypointGraph:
         if not isinstance(spec, Mapping) or set(spec) != {"start", "goal"}:
             raise FormatError(f"{where}: expected {{start, goal}}, got {spec!r}")
         for key in ("start", "goal"):
-            if spec[key] not in index:
+            if not _known_id(spec[key], index):
                 raise FormatError(f"{where}.{key}: unknown node id {spec[key]!r}")
         if str(name) == "mapping":
             raise FormatError(f"{where}: the name 'mapping' is reserved for the coverage tour")
@@ -234,6 +237,11 @@ def graph_from_mapping(data, source: str = "waypoint graph") -> WaypointGraph:
     )
 
 
+def _known_id(value, index: dict) -> bool:
+    """True when ``value`` is an integer node id in ``index`` (a list or mapping is not an id)."""
+    return isinstance(value, int) and not isinstance(value, bool) and value in index
+
+
 def load_graph(path: str | Path) -> WaypointGraph:
     """Read a waypoint graph YAML file (format in ``docs/sim.md``)."""
     return graph_from_mapping(read_yaml(path, "waypoint graph"), str(path))
@@ -245,7 +253,7 @@ def floats_field(value, n: int, where: str) -> list[float]:
         raise FormatError(f"{where}: expected {n} numbers, got {value!r}")
     out = []
     for v in value:
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        if not isinstance(v, (int, float)) or not finite_number(v):
             raise FormatError(f"{where}: {v!r} is not a finite number")
         out.append(float(v))
     return out

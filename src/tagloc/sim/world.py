@@ -19,13 +19,16 @@ import numpy as np
 from tagloc.errors import ConfigError, FormatError
 from tagloc.maps.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 from tagloc.planning.graph import WaypointGraph, floats_field, graph_from_mapping
-from tagloc.yamlio import read_yaml
+from tagloc.yamlio import key_names, read_yaml
 
 #: Segment kinds in :attr:`World.segment_kind`.
 WALL, DOOR, OBSTACLE, ROOM = 0, 1, 2, 3
 
 _TOP_KEYS = {"name", "ceiling_height", "outline", "walls", "doors", "rooms", "obstacles", "markers", "waypoints"}
 _EPS = 1e-9
+#: Largest |coordinate| [m] in a world file: beyond any building, and small enough that products of
+#: coordinates (lengths squared, cross products) stay finite.
+MAX_COORDINATE = 1e6
 
 
 @dataclass(frozen=True)
@@ -157,7 +160,7 @@ def points_in_polygon(xy: np.ndarray, polygon: np.ndarray) -> np.ndarray:
     x0, y0 = polygon[:, 0], polygon[:, 1]
     x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
     crosses = (y0 > y) != (y1 > y)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # x_at only matters where crosses
         x_at = x0 + (y - y0) * (x1 - x0) / (y1 - y0)
     return np.count_nonzero(crosses & (x < x_at), axis=-1) % 2 == 1
 
@@ -188,10 +191,11 @@ def _min_segment_distance(px, py, segs):
 
 
 def polyline_segments(points: np.ndarray, closed: bool) -> np.ndarray:
-    """Segments ``(K or K-1, 4)`` of a polyline ``(K, 2)``."""
+    """Segments ``(≤ K or ≤ K-1, 4)`` of a polyline ``(K, 2)``; a repeated point gives no zero-length segment."""
     end = np.roll(points, -1, axis=0) if closed else points[1:]
     start = points if closed else points[:-1]
-    return np.concatenate([start, end], axis=1)
+    segments = np.concatenate([start, end], axis=1)
+    return segments[np.any(start != end, axis=1)]
 
 
 def _cut_doors(walls: np.ndarray, doors: list[Door], source: str) -> np.ndarray:
@@ -229,18 +233,31 @@ def _cut_doors(walls: np.ndarray, doors: list[Door], source: str) -> np.ndarray:
 def _points(value, where: str, min_points: int) -> np.ndarray:
     if not isinstance(value, list) or len(value) < min_points:
         raise FormatError(f"{where}: expected a list of at least {min_points} [x, y] points")
-    return np.array([floats_field(v, 2, f"{where}[{k}]") for k, v in enumerate(value)], float)
+    points = np.array([floats_field(v, 2, f"{where}[{k}]") for k, v in enumerate(value)], float)
+    if np.abs(points).max() > MAX_COORDINATE:
+        raise FormatError(f"{where}: coordinates must be within ±{MAX_COORDINATE:g} m")
+    return points
 
 
 def _record(value, keys: set[str], required: set[str], where: str) -> Mapping:
     if not isinstance(value, Mapping):
         raise FormatError(f"{where}: expected a mapping, got {value!r}")
-    unknown = sorted(set(value) - keys)
+    unknown = set(value) - keys
     if unknown:
-        raise FormatError(f"{where}: unknown key(s) {', '.join(map(str, unknown))}")
+        raise FormatError(f"{where}: unknown key(s) {key_names(unknown)}")
     missing = sorted(required - set(value))
     if missing:
         raise FormatError(f"{where}: missing key(s) {', '.join(missing)}")
+    return value
+
+
+def _list(data: Mapping, key: str, source: str) -> list:
+    """``data[key]`` as a list (empty when absent or null); FormatError when it is something else."""
+    value = data.get(key)
+    if value is None:
+        return []
+    if not isinstance(value, list):
+        raise FormatError(f"{source}: {key} must be a list, got {value!r}")
     return value
 
 
@@ -260,15 +277,15 @@ def world_from_mapping(data, source: str = "world", base_dir: Path | None = None
     ceiling = _number(data["ceiling_height"], f"{source}: ceiling_height", positive=True)
     outline = _points(data["outline"], f"{source}: outline", 3)
     walls = []
-    for k, w in enumerate(data.get("walls") or []):
+    for k, w in enumerate(_list(data, "walls", source)):
         w = _record(w, {"name", "points"}, {"points"}, f"{source}: walls[{k}]")
         walls.append(_points(w["points"], f"{source}: walls[{k}].points", 2))
     rooms = []
-    for k, w in enumerate(data.get("rooms") or []):
+    for k, w in enumerate(_list(data, "rooms", source)):
         w = _record(w, {"name", "points"}, {"points"}, f"{source}: rooms[{k}]")
         rooms.append(_points(w["points"], f"{source}: rooms[{k}].points", 2))
     doors = []
-    for k, d in enumerate(data.get("doors") or []):
+    for k, d in enumerate(_list(data, "doors", source)):
         where = f"{source}: doors[{k}]"
         d = _record(d, {"name", "points", "glass"}, {"points"}, where)
         pts = _points(d["points"], f"{where}.points", 2)
@@ -279,7 +296,7 @@ def world_from_mapping(data, source: str = "world", base_dir: Path | None = None
             raise FormatError(f"{where}.glass: {glass!r} is not true/false")
         doors.append(Door(str(d.get("name", f"door_{k}")), pts, glass))
     obstacles = []
-    for k, o in enumerate(data.get("obstacles") or []):
+    for k, o in enumerate(_list(data, "obstacles", source)):
         where = f"{source}: obstacles[{k}]"
         o = _record(o, {"name", "kind", "polygon"}, {"polygon"}, where)
         obstacles.append(
