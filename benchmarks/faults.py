@@ -10,8 +10,8 @@ import argparse
 import json
 import sys
 
+from tagloc.atomic import write_text_atomic as write_atomic
 from tagloc.bench.faults import FAULTS, run_fault
-from tagloc.localizer import write_atomic
 
 
 def _ints(text):

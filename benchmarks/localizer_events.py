@@ -16,7 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from tagloc.localizer import write_atomic
+from tagloc.atomic import write_text_atomic as write_atomic
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -41,8 +41,6 @@ import dataclasses
 import functools
 import json
 import math
-import os
-import tempfile
 from collections import Counter, deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,6 +48,7 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
+from tagloc.atomic import write_text_atomic
 from tagloc.config import config_from_mapping
 from tagloc.correction.consistency import ConsistencyConfig
 from tagloc.correction.policies import PolicyConfig
@@ -689,7 +688,7 @@ class Localizer:
         if particles:
             state["particles"] = self._amcl.particles.tolist()
             state["weights"] = self._amcl.weights.tolist()
-        write_atomic(path, json.dumps(state, indent=1) + "\n")
+        write_text_atomic(path, json.dumps(state, indent=1) + "\n")
 
     @_counted("state")
     def load_state(self, path) -> None:
@@ -734,18 +733,3 @@ def preset_path(name: str) -> Path:
         known = ", ".join(sorted(p.stem for p in folder.glob("*.yaml")))
         raise ConfigError(f"unknown localizer preset {name!r} (known: {known})")
     return path
-
-
-def write_atomic(path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

@@ -71,9 +71,10 @@ def run_soak(hours: float = 2.0, route: int = 1, particles: int = 1000, people: 
     """
     import json
 
+    from tagloc.atomic import write_text_atomic as write_atomic
     from tagloc.experiments.runner import cedri_world, localizer_config
     from tagloc.experiments.scenarios import SCENARIOS
-    from tagloc.localizer import LaserSpec, Localizer, write_atomic
+    from tagloc.localizer import LaserSpec, Localizer
     from tagloc.markers.camera import camera_preset
     from tagloc.sim.camera import CeilingCameraConfig
     from tagloc.sim.lidar import lidar_preset

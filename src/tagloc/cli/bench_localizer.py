@@ -25,8 +25,8 @@ def register_bench(bench_subparsers) -> None:
 
 
 def _bench(args) -> int:
+    from tagloc.atomic import write_text_atomic as write_atomic
     from tagloc.bench.localizer import run_localizer_bench
-    from tagloc.localizer import write_atomic
 
     out = Path(args.json) if args.json else None
     if out is not None and out.exists() and not args.force:

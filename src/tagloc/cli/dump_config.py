@@ -19,7 +19,8 @@ def register(subparsers) -> None:
 def _dump(args: argparse.Namespace) -> int:
     import yaml
 
-    from tagloc.localizer import LocalizerConfig, preset_path, write_atomic
+    from tagloc.atomic import write_text_atomic as write_atomic
+    from tagloc.localizer import LocalizerConfig, preset_path
 
     cfg = LocalizerConfig() if args.preset is None else LocalizerConfig.from_yaml(preset_path(args.preset))
     text = yaml.safe_dump(cfg.to_mapping(), sort_keys=False)

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import shutil
 import sys
 from dataclasses import asdict
@@ -26,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from tagloc.atomic import atomic_path
+from tagloc.atomic import write_text_atomic as write_atomic
 from tagloc.errors import ConfigError
 from tagloc.experiments.engine import dask_client, run_tasks
 from tagloc.experiments.metrics import aggregate, gain
@@ -33,7 +34,6 @@ from tagloc.experiments.runner import RunSpec, run_one
 from tagloc.experiments.scenarios import SCENARIOS, Scenario
 from tagloc.filters.amcl import AmclConfig
 from tagloc.io.tum import write_tum
-from tagloc.localizer import write_atomic
 
 #: (markers, AMCL-only) pairs whose Gain (eq. 6.1) is reported.
 GAIN_PAIRS = (
@@ -97,10 +97,9 @@ def save_run(out: Path, spec: RunSpec, record: dict, traces: dict) -> None:
 
 
 def _atomic(path: Path, write) -> None:
-    """``write(tmp)`` to a temporary file beside ``path``, then rename it to ``path``."""
-    tmp = path.with_name(f".{path.name}.tmp{path.suffix}")
-    write(tmp)
-    os.replace(tmp, path)
+    """``write(tmp)`` to a temporary path beside ``path``, renamed to ``path`` (:mod:`tagloc.atomic`)."""
+    with atomic_path(path) as tmp:
+        write(tmp)
 
 
 def run_task(task: tuple[RunSpec, AmclConfig | None]) -> tuple[dict, dict]:

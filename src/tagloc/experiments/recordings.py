@@ -207,7 +207,7 @@ def localize_recording(path, grid, out_dir, config=None, *, markers=None, camera
         (np.array([t for t, _ in truth]), np.array([p for _, p in truth])) if truth else None)
     if gt is not None:
         stats.update(trajectory_errors(times_a, poses_a, *gt))
-    from tagloc.localizer import write_atomic
+    from tagloc.atomic import write_text_atomic as write_atomic
 
     write_atomic(out_dir / "stats.json", json.dumps(stats, indent=2) + "\n")
     draw_replay(grid, poses_a, fixes, out_dir / "trajectory.png", truth=None if gt is None else gt[1])

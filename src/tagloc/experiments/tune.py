@@ -285,7 +285,7 @@ def _evaluate(client, objective: str, cases: dict) -> dict:
 def _write_outputs(out: Path, study, scenario: Scenario, tuned: AmclConfig, summary: dict) -> None:
     import yaml
 
-    from tagloc.localizer import write_atomic
+    from tagloc.atomic import write_text_atomic as write_atomic
 
     cfg = dataclasses.replace(_preset(scenario), amcl=tuned)
     best = summary["best"]
