@@ -228,3 +228,24 @@ def test_replanning_from_a_wrong_estimate_sends_the_robot_elsewhere(cedri):
     reached = [(e.index, e.node_id) for e in events if isinstance(e, WaypointReached)]
     assert reached == [(0, 0), (1, 1), (2, 3), (3, 5)]
     assert sim.goal_reached and np.hypot(*(sim.base_in_map[:2] - [8.5, 0.0])) < 0.16
+
+
+def test_external_commands_and_start_delay(cedri):
+    nodes = cedri.waypoints.route("1")
+    sim = Simulation(cedri, nodes, lidar=None,
+                     config=SimConfig(physics_rate_hz=50.0, steer_from="external", start_delay=1.0))
+    start = sim.base_in_map.copy()
+    sim.set_command(0.5, 0.0)
+    for _ in range(50):  # 1 s: held still
+        sim.step()
+    np.testing.assert_array_equal(sim.base_in_map, start)
+    for _ in range(150):  # 3 s at 0.5 m/s after a 0.5 s ramp (acc_lim_x = 1 m/s²)
+        sim.step()
+    travelled = float(np.hypot(*(sim.base_in_map[:2] - start[:2])))
+    assert travelled == pytest.approx(0.5 * 3.0 - 0.5 * 0.5 * 0.5, abs=0.011)
+    assert not sim.done
+    with pytest.raises(InputError):
+        sim.set_command(float("nan"), 0.0)
+    steered = Simulation(cedri, nodes, lidar=None, config=COARSE)
+    with pytest.raises(ConfigError):
+        steered.set_command(0.1, 0.0)

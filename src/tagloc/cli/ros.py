@@ -6,7 +6,9 @@ import argparse
 import importlib
 
 NODES = {
+    "amcl": "amcl: ROS amcl's interface over tagloc.Localizer, with markers",
     "map_server": "map_server MAP.yaml: ROS map_server (map, map_metadata, static_map)",
+    "sim": "sim: the simulator as a ROS robot (clock, odom, scan, tf, camera, ground truth)",
 }
 
 

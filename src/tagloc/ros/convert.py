@@ -315,6 +315,11 @@ def compressed_to_array(msg: CompressedImage) -> np.ndarray:
     return img
 
 
+def image_from_msg(msg) -> np.ndarray:
+    """An Image or CompressedImage message → uint8 gray or BGR array; InputError if malformed."""
+    return compressed_to_array(msg) if isinstance(msg, CompressedImage) else image_to_array(msg)
+
+
 def stamp(seconds: float) -> rospy.Time:
     """rospy.Time of ``seconds``."""
     return rospy.Time.from_sec(float(seconds))

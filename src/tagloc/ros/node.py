@@ -36,7 +36,11 @@ def read_params(cls: type[T], skip: tuple[str, ...] = ()) -> T:
             continue
         key = f"~{field.name}"
         if rospy.has_param(key):
-            values[field.name] = rospy.get_param(key)
+            value = rospy.get_param(key)
+            # rosparam reads `_route:=1` as an int; a str field takes its text.
+            if field.type == "str" and isinstance(value, (int, float)) and not isinstance(value, bool):
+                value = str(value)
+            values[field.name] = value
     return config_from_mapping(cls, values, f"{rospy.get_name()} parameters")
 
 

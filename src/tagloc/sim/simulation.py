@@ -6,7 +6,9 @@ that tick's time. :meth:`Simulation.step` returns the events of one tick; :meth:
 yields them until the goal is reached or ``max_duration`` passes. A caller that localizes
 the robot feeds its estimate back with :meth:`Simulation.set_estimate` and, with
 ``steer_from="estimate"``, the path follower steers from that estimate carried forward by
-odometry (as move_base steers from tf map→odom→base_link).
+odometry (as move_base steers from tf map→odom→base_link). With ``steer_from="external"`` the
+follower is off and the robot obeys :meth:`Simulation.set_command` (a ROS ``cmd_vel``); the route
+then never completes by itself. The robot holds still for the first ``start_delay`` seconds.
 
 The robot is a circle of ``footprint_radius``: a physics step that would push it further into a
 wall, door or obstacle is undone and the robot stops (a bump; the wheels stall, so odometry does
@@ -26,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tagloc.config import check_range
-from tagloc.errors import ConfigError
+from tagloc.errors import ConfigError, InputError
 from tagloc.geometry import compose, inverse
 from tagloc.planning.pursuit import PurePursuit, PurePursuitConfig
 from tagloc.sim.lidar import Lidar, LidarConfig
@@ -34,20 +36,22 @@ from tagloc.sim.people import People, PeopleConfig
 from tagloc.sim.robot import DiffDriveRobot, RobotConfig
 from tagloc.sim.world import World
 
-STEER_FROM = ("ground_truth", "estimate")
+STEER_FROM = ("ground_truth", "estimate", "external")
 
 
 @dataclass(frozen=True)
 class SimConfig:
-    """Clock and run limits: physics rate [Hz], longest run [s], and the pose the follower uses."""
+    """Clock and run limits: physics rate [Hz], longest run [s], who steers, and a still start [s]."""
 
     physics_rate_hz: float = 200.0
     max_duration: float = 900.0
     steer_from: str = "ground_truth"
+    start_delay: float = 0.0
 
     def __post_init__(self):
         check_range("physics_rate_hz", self.physics_rate_hz, 50.0)
         check_range("max_duration", self.max_duration, 1e-3)
+        check_range("start_delay", self.start_delay, 0.0)
         if self.steer_from not in STEER_FROM:
             raise ValueError(f"steer_from={self.steer_from!r} is not one of {', '.join(STEER_FROM)}")
 
@@ -204,6 +208,7 @@ class Simulation:
             "camera": _Clock(camera.rate_hz) if camera is not None else None,
         }
         self._cmd = (0.0, 0.0)
+        self._external = (0.0, 0.0)
         self._odom_in_map = self.robot.base_in_world
         self._started = False
         self.done = False
@@ -227,6 +232,14 @@ class Simulation:
         """Tell the follower where the robot is now (3,) [map frame], as amcl's map→odom would."""
         est = np.asarray(base_in_map, float)
         self._odom_in_map = compose(est, inverse(self.robot.base_in_odom))
+
+    def set_command(self, v: float, w: float) -> None:
+        """The velocity command (v [m/s], ω [rad/s]) with ``steer_from="external"`` (ROS ``cmd_vel``)."""
+        if self.config.steer_from != "external":
+            raise ConfigError("set_command needs steer_from='external' (the path follower is steering)")
+        if not (math.isfinite(v) and math.isfinite(w)):
+            raise InputError(f"velocity command ({v}, {w}) must be finite")
+        self._external = (float(v), float(w))
 
     def set_route(self, route: list[int]) -> None:
         """Drive through the nodes ``route`` from where the follower thinks the robot is now.
@@ -301,7 +314,11 @@ class Simulation:
                 robot.base_in_world, self._rng_camera, turn_rate=robot.w, accel=(robot.accel, robot.v * robot.w)
             )
             events.append(CameraFrame(t, image, robot.base_in_odom, robot.base_in_world))
-        if self._clocks["control"].due(t):
+        if t < self.config.start_delay:
+            self._cmd = (0.0, 0.0)
+        elif self.config.steer_from == "external":
+            self._cmd = self._external
+        elif self._clocks["control"].due(t):
             v, w, reached = self.follower.command(self.steering_pose())
             self._cmd = (v, w)
             for k in reached:

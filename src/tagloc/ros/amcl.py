@@ -1,0 +1,391 @@
+"""``tagloc ros amcl``: ROS 1 amcl's interface, name for name, as a thin loop around :class:`tagloc.Localizer`.
+
+Interface (ros-planning/navigation ``amcl/src/amcl_node.cpp``):
+
+- subscribes ``scan`` (LaserScan), ``initialpose`` (PoseWithCovarianceStamped), and ``map``
+  (latched OccupancyGrid) when ``~use_map_topic`` is true, else calls ``static_map`` once;
+  odometry (odom→base_link) and the laser pose (base_link→laser) come from tf (``/tf``, ``/tf_static``);
+- publishes ``amcl_pose`` (PoseWithCovarianceStamped, ROS's 6×6 layout), ``particlecloud``
+  (PoseArray) and the tf map→odom, stamped scan time + ``~transform_tolerance`` (as amcl does), when
+  ``~tf_broadcast``; the last transform is re-sent with every scan;
+- services ``global_localization`` and ``request_nomotion_update`` (std_srvs/Empty) and ``set_map``
+  (nav_msgs/SetMap);
+- every :class:`~tagloc.filters.amcl.AmclConfig` field is read as ``~<name>`` with the field's
+  default (or the value of the ``~config`` YAML); the node's own parameters are those of
+  :class:`AmclNodeConfig`, with amcl's defaults. The estimate is saved to
+  ``~initial_pose_x/y/a`` and ``~initial_cov_xx/yy/aa`` at ``~save_pose_rate`` [Hz], so a restarted
+  node resumes there, as amcl does. ``/use_sim_time`` is rospy's.
+
+Markers (tagloc's, in the same node, when ``~marker_db`` names a database): ``image`` (raw, or
+``image/compressed`` with ``~image_transport:=compressed``) with ``camera_info``, or detections
+made elsewhere on ``ar_pose_marker`` (ar_track_alvar_msgs/AlvarMarkers) and ``fiducial_transforms``
+(fiducial_msgs/FiducialTransformArray); camera→base from tf. ``~navigation_request``
+(std_srvs/Trigger) asks for a correction from the next fix (the dissertation's
+``/navigation_request``); ``~trigger`` and ``~policy`` choose when and how fixes correct. Each
+fix's fate goes on ``~marker_fix`` (the fix pose) and ``~status`` (std_msgs/String, JSON counters).
+
+Bad input never stops the node: a scan with the wrong beam count, a stamp in the past, a missing
+tf (waited for up to ``~transform_tolerance``), an unknown marker id, a corrupt image, or a map
+with another resolution than the first is warned about (throttled) and counted in ``~status``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+import rospy
+import tf2_ros
+from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
+from nav_msgs.msg import OccupancyGrid
+from nav_msgs.srv import GetMap, SetMap, SetMapResponse
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, LaserScan
+from std_msgs.msg import String
+from std_srvs.srv import Empty, EmptyResponse, Trigger, TriggerResponse
+
+from tagloc.config import config_from_mapping
+from tagloc.errors import ConfigError, InputError, TaglocError
+from tagloc.filters.amcl import AmclConfig
+from tagloc.localizer import LaserSpec, Localizer, LocalizerConfig, preset_path
+from tagloc.markers.database import load_marker_db
+from tagloc.markers.se3 import se2_from_transform
+from tagloc.ros import convert
+from tagloc.ros.msgs import message_class
+from tagloc.ros.node import Drops, init_node, read_params
+
+_SAVED = {"initial_pose_x": (0, None), "initial_pose_y": (1, None), "initial_pose_a": (2, None),
+          "initial_cov_xx": (0, 0), "initial_cov_yy": (1, 1), "initial_cov_aa": (2, 2)}
+
+
+@dataclass(frozen=True)
+class AmclNodeConfig:
+    """The node's parameters: amcl's (names and defaults of ``amcl_node.cpp``), then tagloc's.
+
+    ``config``: a localizer YAML file or preset name (``cedri_tracking``) whose values replace the
+    dataclass defaults; ``seed``: the random seed; ``marker_db``: a marker database file or
+    built-in name (empty: no markers); ``image_transport``: ``raw`` or ``compressed``;
+    ``trigger`` / ``policy``: the corrector's trigger and policy (empty: the config's).
+    """
+
+    odom_frame_id: str = "odom"
+    base_frame_id: str = "base_link"
+    global_frame_id: str = "map"
+    transform_tolerance: float = 0.1
+    tf_broadcast: bool = True
+    use_map_topic: bool = False
+    first_map_only: bool = False
+    save_pose_rate: float = 0.5
+    config: str = ""
+    seed: int = 0
+    marker_db: str = ""
+    image_transport: str = "raw"
+    trigger: str = ""
+    policy: str = ""
+
+    def __post_init__(self):
+        if self.image_transport not in ("raw", "compressed"):
+            raise ValueError(f"image_transport={self.image_transport!r} is not raw or compressed")
+        if not self.transform_tolerance >= 0:
+            raise ValueError(f"transform_tolerance={self.transform_tolerance} must be >= 0")
+
+
+def localizer_config(node: AmclNodeConfig) -> LocalizerConfig:
+    """The LocalizerConfig: ``~config`` (file or preset), then every ``~<amcl field>``, ``~trigger``, ``~policy``."""
+    base = LocalizerConfig()
+    if node.config:
+        path = node.config if node.config.endswith((".yaml", ".yml")) else preset_path(node.config)
+        base = LocalizerConfig.from_yaml(path)
+    values = dataclasses.asdict(base.amcl)
+    for f in dataclasses.fields(AmclConfig):
+        if rospy.has_param(f"~{f.name}"):
+            values[f.name] = rospy.get_param(f"~{f.name}")
+    source = f"{rospy.get_name()} parameters"
+    corrector = base.corrector
+    try:
+        if node.trigger:
+            corrector = dataclasses.replace(corrector, trigger=node.trigger)
+        if node.policy:
+            corrector = dataclasses.replace(corrector, policy=dataclasses.replace(corrector.policy, policy=node.policy))
+    except ValueError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+    return dataclasses.replace(base, amcl=config_from_mapping(AmclConfig, values, source), corrector=corrector)
+
+
+class AmclNode:
+    """The node's state; callbacks run on rospy's threads and share one lock."""
+
+    def __init__(self, node: AmclNodeConfig, cfg: LocalizerConfig):
+        self.node = node
+        self.cfg = cfg
+        self.lock = threading.RLock()
+        self.drops = Drops()
+        self.loc: Localizer | None = None
+        self.grid = None
+        self.camera = None
+        self.markers = load_marker_db(node.marker_db) if node.marker_db else None
+        self.laser_frame = None
+        self.last_tf = None
+        self.navigation_requests = 0
+        self.rng = np.random.default_rng(node.seed)
+        self.tf_buffer = tf2_ros.Buffer(cache_time=rospy.Duration(30.0))
+        self.tf_listener = tf2_ros.TransformListener(self.tf_buffer)
+        self.tf_pub = tf2_ros.TransformBroadcaster()
+        self.pose_pub = rospy.Publisher("amcl_pose", PoseWithCovarianceStamped, queue_size=2, latch=True)
+        self.cloud_pub = rospy.Publisher("particlecloud", PoseArray, queue_size=2, latch=True)
+        self.fix_pub = rospy.Publisher("~marker_fix", PoseWithCovarianceStamped, queue_size=5)
+        self.status_pub = rospy.Publisher("~status", String, queue_size=5, latch=True)
+
+    # -- start-up ------------------------------------------------------------------------
+    def start(self) -> None:
+        if self.node.use_map_topic:
+            self.map_sub = rospy.Subscriber("map", OccupancyGrid, self.on_map, queue_size=1)
+        else:
+            rospy.wait_for_service("static_map")
+            self.on_map(rospy.ServiceProxy("static_map", GetMap)().map)
+        rospy.Subscriber("scan", LaserScan, self.on_scan, queue_size=1, buff_size=1 << 22)
+        rospy.Subscriber("initialpose", PoseWithCovarianceStamped, self.on_initialpose, queue_size=2)
+        rospy.Service("global_localization", Empty, self.srv_global_localization)
+        rospy.Service("request_nomotion_update", Empty, self.srv_nomotion)
+        rospy.Service("set_map", SetMap, self.srv_set_map)
+        if self.markers is not None:
+            rospy.Subscriber("camera_info", CameraInfo, self.on_camera_info, queue_size=1)
+            image = rospy.resolve_name("image")
+            if self.node.image_transport == "compressed":
+                rospy.Subscriber(image + "/compressed", CompressedImage, self.on_image, queue_size=1,
+                                 buff_size=1 << 24)
+            else:
+                rospy.Subscriber(image, Image, self.on_image, queue_size=1, buff_size=1 << 24)
+            rospy.Subscriber("ar_pose_marker", message_class("ar_track_alvar_msgs/AlvarMarkers"), self.on_alvar,
+                             queue_size=2)
+            rospy.Subscriber("fiducial_transforms", message_class("fiducial_msgs/FiducialTransformArray"),
+                             self.on_fiducials, queue_size=2)
+            rospy.Service("~navigation_request", Trigger, self.srv_navigation_request)
+        if self.node.save_pose_rate > 0:
+            rospy.Timer(rospy.Duration(1.0 / self.node.save_pose_rate), self.save_pose)
+        rospy.Timer(rospy.Duration(1.0), self.publish_status)
+
+    def lookup(self, parent: str, child: str, stamp) -> np.ndarray | None:
+        """``child_in_parent`` 4×4 at ``stamp`` from tf, waiting up to transform_tolerance; None (counted) if absent."""
+        try:
+            msg = self.tf_buffer.lookup_transform(parent, child, stamp,
+                                                  rospy.Duration(max(self.node.transform_tolerance, 1e-3)))
+        except (tf2_ros.LookupException, tf2_ros.ConnectivityException, tf2_ros.ExtrapolationException) as exc:
+            self.drops.drop("tf", f"no transform {parent}->{child} at {stamp.to_sec():.3f}: {exc}")
+            return None
+        return convert.matrix_from_transform_msg(msg)
+
+    def on_map(self, msg: OccupancyGrid) -> None:
+        with self.lock:
+            if self.grid is not None and self.node.first_map_only:
+                return
+            try:
+                grid = convert.grid_from_msg(msg)
+            except InputError as exc:
+                self.drops.drop("map", f"bad map: {exc}")
+                return
+            if self.grid is not None and abs(grid.resolution - self.grid.resolution) > 1e-9:
+                self.drops.drop("map_resolution", f"map of resolution {grid.resolution} m, the first had "
+                                f"{self.grid.resolution} m: ignored")
+                return
+            self.grid = grid
+            rospy.loginfo("Received a %d X %d map @ %.3f m/pix", grid.width, grid.height, grid.resolution)
+            if self.loc is not None:
+                self.loc.set_map(grid)
+
+    def on_camera_info(self, msg: CameraInfo) -> None:
+        if self.camera is None:
+            try:
+                self.camera = (convert.camera_from_info(msg), msg.header.frame_id)
+            except InputError as exc:
+                self.drops.drop("camera_info", str(exc))
+
+    def make_localizer(self, msg: LaserScan) -> bool:
+        """Build the Localizer on the first scan once the map (and, with markers, the camera) are known."""
+        if self.grid is None:
+            self.drops.drop("no_map", "scan before a map arrived")
+            return False
+        camera_kw = {}
+        if self.markers is not None:
+            if self.camera is None:
+                self.drops.drop("no_camera_info", "scan before camera_info arrived (markers need it)")
+                return False
+            camera, frame = self.camera
+            cam_in_base = self.lookup(self.node.base_frame_id, frame, rospy.Time(0))
+            if cam_in_base is None:
+                return False
+            camera_kw = dict(markers=self.markers, camera=camera, camera_in_base=cam_in_base)
+        laser_in_base = self.lookup(self.node.base_frame_id, msg.header.frame_id, rospy.Time(0))
+        if laser_in_base is None:
+            return False
+        spec = LaserSpec(convert.scan_angles(msg), msg.range_min, msg.range_max,
+                         tuple(se2_from_transform(laser_in_base)))
+        self.loc = Localizer(self.cfg, self.grid, spec, rng=self.rng, **camera_kw)
+        self.laser_frame = msg.header.frame_id
+        if self.cfg.corrector.trigger == "start+waypoint":
+            self.loc.on_navigation_start()
+        rospy.loginfo("tagloc amcl: %d beams, markers %s", spec.angles.size, "on" if camera_kw else "off")
+        return True
+
+    # -- callbacks -----------------------------------------------------------------------
+    def on_scan(self, msg: LaserScan) -> None:
+        with self.lock:
+            if self.loc is None and not self.make_localizer(msg):
+                return
+            odom = self.lookup(self.node.odom_frame_id, self.node.base_frame_id, msg.header.stamp)
+            if odom is None:
+                return
+            t = msg.header.stamp.to_sec()
+            base_in_odom = se2_from_transform(odom)
+            try:
+                self.loc.on_odom(t, base_in_odom)
+                updated = self.loc.on_scan(t, convert.scan_ranges(msg), base_in_odom=base_in_odom)
+            except InputError as exc:
+                self.drops.drop("scan", f"bad scan: {exc}")
+                return
+            if updated:
+                self.publish_estimate(msg.header.stamp)
+            self.publish_tf(msg.header.stamp)
+
+    def publish_estimate(self, stamp) -> None:
+        est = self.loc.estimate()
+        frame = self.node.global_frame_id
+        self.pose_pub.publish(convert.pose_cov_to_msg(est.pose, est.cov, frame, stamp))
+        self.cloud_pub.publish(convert.pose_array_msg(self.loc.particles, frame, stamp))
+
+    def publish_tf(self, stamp) -> None:
+        if not self.node.tf_broadcast or self.loc is None:
+            return
+        expiry = stamp + rospy.Duration(self.node.transform_tolerance)
+        self.tf_pub.sendTransform(convert.transform_msg_2d(self.node.global_frame_id, self.node.odom_frame_id,
+                                                           expiry, self.loc.odom_in_map()))
+
+    def on_initialpose(self, msg: PoseWithCovarianceStamped) -> None:
+        with self.lock:
+            if msg.header.frame_id.lstrip("/") != self.node.global_frame_id:
+                self.drops.drop("initialpose_frame", f"initial pose in frame {msg.header.frame_id!r}, "
+                                f"not {self.node.global_frame_id!r}: ignored")
+                return
+            try:
+                pose, cov = convert.pose_cov_from_msg(msg)
+            except InputError as exc:
+                self.drops.drop("initialpose", f"bad initial pose: {exc}")
+                return
+            if self.loc is None:
+                self.cfg = dataclasses.replace(self.cfg, amcl=dataclasses.replace(
+                    self.cfg.amcl, initial_pose_x=pose[0], initial_pose_y=pose[1], initial_pose_a=pose[2],
+                    initial_cov_xx=cov[0, 0], initial_cov_yy=cov[1, 1], initial_cov_aa=cov[2, 2]))
+                return
+            stamp = msg.header.stamp.to_sec() or None
+            try:
+                self.loc.set_pose(pose, cov, stamp)
+            except InputError:
+                self.loc.set_pose(pose, cov)
+            rospy.loginfo("Setting pose: %.3f %.3f %.3f", *pose)
+            self.publish_estimate(rospy.Time.from_sec(self.loc.stamp) if math.isfinite(self.loc.stamp)
+                                  else rospy.Time.now())
+            self.publish_tf(rospy.Time.now())
+
+    def srv_global_localization(self, _req):
+        with self.lock:
+            if self.loc is not None:
+                self.loc.global_localization()
+                rospy.loginfo("Global initialisation done!")
+        return EmptyResponse()
+
+    def srv_nomotion(self, _req):
+        with self.lock:
+            if self.loc is not None:
+                self.loc.request_nomotion_update()
+        return EmptyResponse()
+
+    def srv_set_map(self, req):
+        self.on_map(req.map)
+        self.on_initialpose(req.initial_pose)
+        return SetMapResponse(success=self.grid is not None)
+
+    def srv_navigation_request(self, _req):
+        with self.lock:
+            self.navigation_requests += 1
+            if self.loc is None:
+                return TriggerResponse(success=False, message="not localizing yet")
+            self.loc.request_correction()
+        return TriggerResponse(success=True, message="the next marker fix corrects")
+
+    # -- markers -------------------------------------------------------------------------
+    def fix_done(self, outcome, stamp) -> None:
+        if outcome is None:
+            return
+        if outcome.base_in_map is not None:
+            est = self.loc.estimate()
+            self.fix_pub.publish(convert.pose_cov_to_msg(outcome.base_in_map, est.cov * 0.0,
+                                                         self.node.global_frame_id, stamp))
+        if outcome.fate == "applied":
+            self.publish_estimate(stamp)
+            self.publish_tf(stamp)
+
+    def on_image(self, msg) -> None:
+        try:
+            image = convert.image_from_msg(msg)
+        except InputError as exc:
+            self.drops.drop("image", f"bad image: {exc}")
+            return
+        with self.lock:
+            if self.loc is None:
+                return
+            try:
+                self.fix_done(self.loc.on_image(msg.header.stamp.to_sec(), image), msg.header.stamp)
+            except TaglocError as exc:
+                self.drops.drop("image", f"bad image: {exc}")
+
+    def external_fix(self, stamp, poses) -> None:
+        with self.lock:
+            if self.loc is None:
+                return
+            try:
+                self.fix_done(self.loc.on_fix(stamp.to_sec(), poses), stamp)
+            except TaglocError as exc:
+                self.drops.drop("detections", f"bad detections: {exc}")
+
+    def on_alvar(self, msg) -> None:
+        poses = [(m.id, convert.matrix_from_pose_msg(m.pose.pose.position, m.pose.pose.orientation))
+                 for m in msg.markers]
+        self.external_fix(msg.header.stamp, poses)
+
+    def on_fiducials(self, msg) -> None:
+        poses = [(f.fiducial_id, convert.matrix_from_pose_msg(f.transform.translation, f.transform.rotation))
+                 for f in msg.transforms]
+        self.external_fix(msg.header.stamp, poses)
+
+    # -- timers --------------------------------------------------------------------------
+    def save_pose(self, _event) -> None:
+        with self.lock:
+            if self.loc is None:
+                return
+            est = self.loc.estimate()
+        for name, (i, j) in _SAVED.items():
+            rospy.set_param(f"~{name}", float(est.pose[i] if j is None else est.cov[i, j]))
+
+    def publish_status(self, _event) -> None:
+        with self.lock:
+            state = {"drops": dict(self.drops.counts), "navigation_requests": self.navigation_requests}
+            if self.loc is not None:
+                s = self.loc.status()
+                last = s.last_fix
+                state.update(converged=s.converged, clusters=s.clusters, laser_scans=s.laser_scans,
+                             laser_updates=s.laser_updates, frames=s.frames, fixes=s.fixes,
+                             localizer_drops=s.drops, last_fix=None if last is None else
+                             {"stamp": last.stamp, "fate": last.fate, "reason": last.reason,
+                              "marker_ids": list(last.marker_ids)})
+        self.status_pub.publish(String(json.dumps(state)))
+
+
+def main(argv: list[str]) -> int:
+    init_node("amcl", argv)
+    node = read_params(AmclNodeConfig)
+    AmclNode(node, localizer_config(node)).start()
+    rospy.spin()
+    return 0
