@@ -85,7 +85,8 @@ def test_closed_loop_route_1_tracks_ground_truth(nodes, rospy_node, cedri_map, s
     nodes.start("map_server", str(cedri_map))
     amcl = nodes.start(*amcl_args(start, "_max_particles:=1500"))
     wait_for(lambda: rospy.get_param("/amcl/max_particles", None) == 1500, 30, "amcl parameters", amcl, nodes)
-    sim = nodes.start("sim", "_camera:=false", "_route:=1", "_start_delay:=6.0")
+    # Seed 1: the world noise of `tagloc experiment`'s seed 0 on route 1 (seed * 1000 + route).
+    sim = nodes.start("sim", "_camera:=false", "_route:=1", "_start_delay:=6.0", "_seed:=1")
     wait_for(lambda: any(m.data for m in rec.get("/sim/goal_reached")), 120, "the end of route 1", sim, nodes)
     rec.close()
     poses, truths = rec.get("/amcl_pose"), rec.get("/base_pose_ground_truth")
@@ -93,8 +94,119 @@ def test_closed_loop_route_1_tracks_ground_truth(nodes, rospy_node, cedri_map, s
     status = json.loads(rec.get("/amcl/status")[-1].data)
     print(f"closed loop route 1: {len(err)} amcl_pose, mean error {err.mean():.3f} m, max {err.max():.3f} m, "
           f"status {status}")
-    assert len(err) >= 20
-    assert err.mean() < 0.15 and err.max() < 0.5
+    from tagloc.experiments.runner import RunSpec, run_one
+    from tagloc.experiments.scenarios import parse_scenarios
+
+    record, _ = run_one(RunSpec(parse_scenarios("S1")[0], 1, 0, drive="truth"))
+    print(f"tagloc experiment S1 route 1 seed 0: mean {record['err_mean_m']:.3f} m, max {record['err_max_m']:.3f} m")
+    assert len(err) >= 50
+    assert err.mean() <= 1.5 * record["err_mean_m"]
+    assert err.max() <= 2.0 * record["err_max_m"]  # the worst instant: looser than the mean
     assert poses[-1].header.frame_id == "map"
     clouds = rec.get("/particlecloud")
     assert clouds and all(len(c.poses) <= 1500 for c in clouds)
+
+
+def test_amcl_interface_services_params_and_bad_input(nodes, rospy_node, cedri_map, sim_time):
+    rospy = rospy_node
+    from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
+    from nav_msgs.msg import OccupancyGrid
+    from nav_msgs.srv import GetMap, SetMap
+    from sensor_msgs.msg import LaserScan
+    from std_msgs.msg import String
+    from std_srvs.srv import Empty
+    from tf2_msgs.msg import TFMessage
+
+    from tagloc.ros import convert
+
+    start = route_start("1", 6)
+    rec = Recorder(rospy, {"/amcl_pose": PoseWithCovarianceStamped, "/particlecloud": PoseArray,
+                           "/amcl/status": String, "/tf": TFMessage, "/scan": LaserScan})
+    nodes.start("map_server", str(cedri_map))
+    # The robot stands still at the route's start; amcl reads its map from the latched topic.
+    nodes.start("sim", "_camera:=false", "_start_delay:=1000")
+    amcl = nodes.start(*amcl_args(start, "_min_particles:=100", "_max_particles:=300", "_use_map_topic:=true",
+                                  "_save_pose_rate:=2.0"))
+    wait_for(lambda: rec.get("/particlecloud"), 60, "the first particlecloud", amcl, nodes)
+    assert len(rec.get("/particlecloud")[0].poses) == 300  # ~max_particles took effect (pf_init draws max)
+    topics = dict(rospy.get_published_topics())
+    assert topics["/amcl_pose"] == "geometry_msgs/PoseWithCovarianceStamped"
+    assert topics["/particlecloud"] == "geometry_msgs/PoseArray"
+    state = rospy.get_master().getSystemState()[2]
+    subscribed = {topic for topic, who in state[1] if "/amcl" in who}
+    assert {"/scan", "/initialpose", "/map", "/tf", "/tf_static"} <= subscribed
+    services = {name for name, who in state[2] if "/amcl" in who}
+    assert {"/global_localization", "/request_nomotion_update", "/set_map"} <= services
+
+    def map_to_odom():
+        for m in reversed(rec.get("/tf")):
+            for t in m.transforms:
+                if t.header.frame_id == "map" and t.child_frame_id == "odom":
+                    return t
+        return None
+
+    tf = wait_for(map_to_odom, 20, "map->odom on /tf", amcl, nodes)
+    pose = rec.get("/amcl_pose")[-1]
+    assert pose.header.frame_id == "map"
+    assert math.hypot(pose.pose.pose.position.x - start[0], pose.pose.pose.position.y - start[1]) < 0.2
+    # amcl stamps map->odom at the scan's stamp + transform_tolerance (0.1 s); scans come at 40 Hz.
+    scan_stamps = {round(m.header.stamp.to_sec() + 0.1, 6) for m in rec.get("/scan")}
+    assert round(tf.header.stamp.to_sec(), 6) in scan_stamps
+
+    # /initialpose moves the estimate (2 m along the hallway).
+    target = (start[0] + 2.0, start[1], start[2])
+    n_before = len(rec.get("/amcl_pose"))
+    pub = rospy.Publisher("/initialpose", PoseWithCovarianceStamped, queue_size=1, latch=True)
+    pub.publish(convert.pose_cov_to_msg(target, np.diag([0.01, 0.01, 0.005]), "map", rospy.Time(0)))
+    wait_for(lambda: len(rec.get("/amcl_pose")) > n_before, 20, "amcl_pose after /initialpose", amcl, nodes)
+    moved = rec.get("/amcl_pose")[-1].pose.pose.position
+    assert math.hypot(moved.x - target[0], moved.y - target[1]) < 0.3
+
+    # request_nomotion_update: the robot stands still, yet the next scan updates the filter.
+    def updates():
+        msgs = rec.get("/amcl/status")
+        return json.loads(msgs[-1].data).get("laser_updates", 0) if msgs else 0
+
+    wait_for(lambda: updates() > 0, 10, "a status message", amcl, nodes)
+    before = updates()
+    rospy.ServiceProxy("/request_nomotion_update", Empty)()
+    wait_for(lambda: updates() > before, 10, "a no-motion update", amcl, nodes)
+
+    # global_localization spreads the particles over the map's free space.
+    n_clouds = len(rec.get("/particlecloud"))
+    rospy.ServiceProxy("/global_localization", Empty)()
+    rospy.ServiceProxy("/request_nomotion_update", Empty)()
+    wait_for(lambda: len(rec.get("/particlecloud")) > n_clouds, 20, "a particlecloud after global_localization",
+             amcl, nodes)
+    xs = np.array([p.position.x for p in rec.get("/particlecloud")[n_clouds].poses])
+    assert xs.std() > 2.0
+
+    # set_map with an initial pose answers and re-seeds the particles there.
+    grid_msg = rospy.ServiceProxy("/static_map", GetMap)().map
+    init = convert.pose_cov_to_msg(start, np.diag([0.0025, 0.0025, 0.0027]), "map", rospy.Time(0))
+    assert rospy.ServiceProxy("/set_map", SetMap)(grid_msg, init).success
+
+    # Bad input is counted and the node goes on: a scan of the wrong size, a map of another resolution.
+    bad = rospy.Publisher("/scan", LaserScan, queue_size=1)
+    wait_for(lambda: bad.get_num_connections() > 0, 10, "amcl to subscribe our scan publisher", amcl, nodes)
+    for _ in range(10):
+        stamp = rec.get("/scan")[-1].header.stamp  # simulated time, as amcl's tf buffer has it
+        bad.publish(convert.scan_msg(np.ones(10), -1.0, 0.2, 0.06, 10.0, "laser", stamp))
+        rospy.sleep(0.05)
+    coarse = OccupancyGrid(header=grid_msg.header, info=grid_msg.info, data=grid_msg.data)
+    coarse.info.resolution = 0.1
+    map_pub = rospy.Publisher("/map", OccupancyGrid, queue_size=1)
+    wait_for(lambda: map_pub.get_num_connections() > 0, 10, "amcl to subscribe our map publisher", amcl, nodes)
+    map_pub.publish(coarse)
+
+    def drops():
+        msgs = rec.get("/amcl/status")
+        return json.loads(msgs[-1].data)["drops"] if msgs else {}
+
+    wait_for(lambda: drops().get("scan", 0) >= 1 and drops().get("map_resolution", 0) == 1, 10,
+             "the bad scan and map counted", amcl, nodes)
+    assert amcl.poll() is None
+    # The pose is saved to ~initial_pose_* for a restart.
+    wait_for(lambda: abs(rospy.get_param("/amcl/initial_pose_x", 1e9) - start[0]) < 0.3, 5, "the saved pose",
+             amcl, nodes)
+    rec.close()

@@ -287,7 +287,6 @@ class AmclNode:
             rospy.loginfo("Setting pose: %.3f %.3f %.3f", *pose)
             self.publish_estimate(rospy.Time.from_sec(self.loc.stamp) if math.isfinite(self.loc.stamp)
                                   else rospy.Time.now())
-            self.publish_tf(rospy.Time.now())
 
     def srv_global_localization(self, _req):
         with self.lock:
