@@ -8,6 +8,7 @@ import importlib
 NODES = {
     "amcl": "amcl: ROS amcl's interface over tagloc.Localizer, with markers",
     "map_server": "map_server MAP.yaml: ROS map_server (map, map_metadata, static_map)",
+    "markers": "markers: a drop-in for Ubiquity's aruco_detect (fiducial_transforms, fiducial_vertices)",
     "sim": "sim: the simulator as a ROS robot (clock, odom, scan, tf, camera, ground truth)",
 }
 

@@ -1,0 +1,81 @@
+"""``tagloc ros markers``: aruco_detect's interface, poses checked against the simulator's truth."""
+
+import math
+
+import cv2
+import numpy as np
+
+from tagloc.markers.se3 import invert
+from tagloc.sim.camera import CeilingCamera, CeilingCameraConfig
+from tagloc.sim.world import load_world
+from tests.ros.conftest import wait_for
+
+
+def test_markers_node_publishes_fiducial_transforms_and_robot_pose(nodes, rospy_node):
+    rospy = rospy_node
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from sensor_msgs.msg import CameraInfo, CompressedImage
+
+    from tagloc.ros import convert
+    from tagloc.ros.msgs import message_class
+
+    world = load_world("cedri")
+    db = world.marker_database()
+    marker = next(iter(db))
+    cfg = CeilingCameraConfig(dictionary=marker.dictionary)
+    cam = CeilingCamera(cfg, markers=db, ceiling_height=world.ceiling_height)
+    base = np.array([marker.x + 0.2, marker.y - 0.1, 0.3])
+    image = cam.render(base, np.random.default_rng(0))
+    expected = invert(cam.camera_in_world(base)) @ marker.marker_in_map()
+
+    Transforms = message_class("fiducial_msgs/FiducialTransformArray")
+    Vertices = message_class("fiducial_msgs/FiducialArray")
+    got = {}
+    subs = [rospy.Subscriber("/fiducial_transforms", Transforms, lambda m: got.setdefault("tf", m)),
+            rospy.Subscriber("/fiducial_vertices", Vertices, lambda m: got.setdefault("vx", m)),
+            rospy.Subscriber("/aruco_detect/marker_pose", PoseWithCovarianceStamped,
+                             lambda m: got.setdefault("pose", m))]
+    # The camera-to-base tf the Algorithm 1 pose needs (what a robot's URDF would give).
+    from tf2_ros import StaticTransformBroadcaster
+
+    tf = StaticTransformBroadcaster()
+    tf.sendTransform(convert.transform_msg("base_link", "camera_optical_frame", rospy.Time(0), cam.camera_in_base))
+    number = int(getattr(cv2.aruco, marker.dictionary))
+    # image_transport's rule: the remapped base name, then /compressed.
+    proc = nodes.start("markers", "camera:=/raspicam_node/image", "camera_info:=/raspicam_node/camera_info",
+                       "_image_transport:=compressed", f"_dictionary:={number}", f"_fiducial_len:={marker.size}",
+                       "_marker_db:=cedri")
+    info_pub = rospy.Publisher("/raspicam_node/camera_info", CameraInfo, queue_size=1, latch=True)
+    img_pub = rospy.Publisher("/raspicam_node/image/compressed", CompressedImage, queue_size=1)
+    wait_for(lambda: img_pub.get_num_connections() > 0, 30, "the node to subscribe /raspicam_node/image/compressed",
+             proc, nodes)
+    stamp = rospy.Time(12, 5)
+    info_pub.publish(convert.camera_info_msg(cam.camera, "camera_optical_frame", stamp))
+    ok, png = cv2.imencode(".png", image)
+    msg = CompressedImage(format="png", data=png.tobytes())
+    msg.header.stamp, msg.header.frame_id = stamp, "camera_optical_frame"
+
+    def published():
+        img_pub.publish(msg)
+        return len(got) == 3
+
+    wait_for(published, 30, "fiducial_transforms, fiducial_vertices and marker_pose", proc, nodes)
+    for s in subs:
+        s.unregister()
+    assert Transforms._md5sum == got["tf"]._md5sum
+    found = {t.fiducial_id: t for t in got["tf"].transforms}
+    assert marker.id in found and got["tf"].header.frame_id == "camera_optical_frame"
+    assert got["tf"].header.stamp == stamp
+    t = found[marker.id]
+    m = convert.matrix_from_pose_msg(t.transform.translation, t.transform.rotation)
+    assert np.linalg.norm(m[:3, 3] - expected[:3, 3]) < 0.01  # metres at ~2 m range
+    angle = math.acos(np.clip((np.trace(m[:3, :3].T @ expected[:3, :3]) - 1) / 2, -1, 1))
+    assert angle < math.radians(2.0)
+    assert t.image_error < 1.0 and t.fiducial_area > 100
+    vx = {f.fiducial_id: f for f in got["vx"].fiducials}[marker.id]
+    corners = cam.expected_corners(base)[marker.id]
+    assert np.abs(np.array([vx.x0, vx.y0, vx.x2, vx.y2]) - corners[[0, 2]].ravel()).max() < 1.0
+    pose = got["pose"].pose.pose
+    assert got["pose"].header.frame_id == "map"
+    assert math.hypot(pose.position.x - base[0], pose.position.y - base[1]) < 0.02
+    assert abs(convert.yaw_from_quaternion(pose.orientation) - base[2]) < math.radians(1.0)
