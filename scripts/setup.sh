@@ -12,6 +12,7 @@ ros_apt=(ros-core python3-rospy python3-rosbag python3-tf2-ros python3-genpy pyt
 need_apt=()
 [ -x /usr/bin/python3 ] || need_apt+=(python3)
 /usr/bin/python3 -c 'import venv, ensurepip' 2>/dev/null || need_apt+=(python3-venv)
+command -v ip >/dev/null || need_apt+=(iproute2)  # the two-computer ROS test's network namespaces
 for pkg in "${ros_apt[@]}"; do
     dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q 'install ok installed' || need_apt+=("$pkg")
 done

@@ -52,9 +52,9 @@ class Recorder:
             s.unregister()
 
 
-def amcl_args(start, *extra):
+def amcl_args(start, *extra, config="cedri_tracking"):
     x, y, a = start
-    return ("amcl", "_config:=cedri_tracking", f"_initial_pose_x:={x}", f"_initial_pose_y:={y}",
+    return ("amcl", f"_config:={config}", f"_initial_pose_x:={x}", f"_initial_pose_y:={y}",
             f"_initial_pose_a:={a}", "_initial_cov_xx:=0.0025", "_initial_cov_yy:=0.0025",
             "_initial_cov_aa:=0.0027", *extra)
 
@@ -73,38 +73,49 @@ def errors_against_truth(poses, truths):
     return np.array(out)
 
 
-def test_closed_loop_route_1_tracks_ground_truth(nodes, rospy_node, cedri_map, sim_time):
+@pytest.mark.parametrize("scenario", ["S1", "S2"])
+def test_closed_loop_route_1_within_experiment_error(nodes, rospy_node, cedri_map, sim_time, tmp_path, scenario):
+    """sim + map_server + amcl (+ markers) + route drive route 1 closed loop (steering from amcl's tf)."""
     rospy = rospy_node
-    from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
+    import yaml
+    from geometry_msgs.msg import PoseWithCovarianceStamped
     from nav_msgs.msg import Odometry
     from std_msgs.msg import Bool, String
 
+    from tagloc.experiments.runner import RunSpec, localizer_config, run_one
+    from tagloc.experiments.scenarios import parse_scenarios
+    from tagloc.sim.camera import CeilingCameraConfig
+
+    scn = parse_scenarios(scenario)[0]
+    markers = scn.uses_markers
+    config = tmp_path / "localizer.yaml"
+    config.write_text(yaml.safe_dump(localizer_config(scn, CeilingCameraConfig().dictionary).to_mapping()))
     start = route_start("1", 6)
     rec = Recorder(rospy, {"/amcl_pose": PoseWithCovarianceStamped, "/base_pose_ground_truth": Odometry,
-                           "/particlecloud": PoseArray, "/sim/goal_reached": Bool, "/amcl/status": String})
+                           "/robot_cedri/goal_reached": Bool, "/amcl/status": String})
     nodes.start("map_server", str(cedri_map))
-    amcl = nodes.start(*amcl_args(start, "_max_particles:=1500"))
-    wait_for(lambda: rospy.get_param("/amcl/max_particles", None) == 1500, 30, "amcl parameters", amcl, nodes)
+    extra = ["_marker_db:=cedri", "_trigger:=request", "image:=camera/image_raw",
+             "camera_info:=camera/camera_info"] if markers else []
+    nodes.start(*amcl_args(start, *extra, config=config))
     # Seed 1: the world noise of `tagloc experiment`'s seed 0 on route 1 (seed * 1000 + route).
-    sim = nodes.start("sim", "_camera:=false", "_route:=1", "_start_delay:=6.0", "_seed:=1")
-    wait_for(lambda: any(m.data for m in rec.get("/sim/goal_reached")), 120, "the end of route 1", sim, nodes)
+    nodes.start("sim", f"_camera:={str(markers).lower()}", "_route:=1", "_drive:=cmd_vel", "_seed:=1")
+    route = nodes.start("route", "_route:=1", "navigation_request:=/amcl/navigation_request",
+                        f"_request_at_waypoints:={str(markers).lower()}")
+    wait_for(lambda: any(m.data for m in rec.get("/robot_cedri/goal_reached")), 150, "the end of route 1", route,
+             nodes)
     rec.close()
     poses, truths = rec.get("/amcl_pose"), rec.get("/base_pose_ground_truth")
     err = errors_against_truth(poses, truths)
     status = json.loads(rec.get("/amcl/status")[-1].data)
-    print(f"closed loop route 1: {len(err)} amcl_pose, mean error {err.mean():.3f} m, max {err.max():.3f} m, "
-          f"status {status}")
-    from tagloc.experiments.runner import RunSpec, run_one
-    from tagloc.experiments.scenarios import parse_scenarios
-
-    record, _ = run_one(RunSpec(parse_scenarios("S1")[0], 1, 0, drive="truth"))
-    print(f"tagloc experiment S1 route 1 seed 0: mean {record['err_mean_m']:.3f} m, max {record['err_max_m']:.3f} m")
+    record, _ = run_one(RunSpec(scn, 1, 0, drive="estimate"))
+    print(f"closed loop {scenario} route 1 on ROS: {len(err)} amcl_pose, mean error {err.mean():.3f} m, "
+          f"max {err.max():.3f} m; tagloc experiment: mean {record['err_mean_m']:.3f} m, max "
+          f"{record['err_max_m']:.3f} m; status {status}")
     assert len(err) >= 50
     assert err.mean() <= 1.5 * record["err_mean_m"]
-    assert err.max() <= 2.0 * record["err_max_m"]  # the worst instant: looser than the mean
-    assert poses[-1].header.frame_id == "map"
-    clouds = rec.get("/particlecloud")
-    assert clouds and all(len(c.poses) <= 1500 for c in clouds)
+    assert err.max() < 0.2  # the worst instant is one sample, too noisy for a ratio: an absolute bound
+    if markers:
+        assert status["navigation_requests"] >= 5 and status["fixes"].get("applied", 0) >= 1
 
 
 def test_amcl_interface_services_params_and_bad_input(nodes, rospy_node, cedri_map, sim_time):

@@ -9,6 +9,7 @@ NODES = {
     "amcl": "amcl: ROS amcl's interface over tagloc.Localizer, with markers",
     "map_server": "map_server MAP.yaml: ROS map_server (map, map_metadata, static_map)",
     "markers": "markers: a drop-in for Ubiquity's aruco_detect (fiducial_transforms, fiducial_vertices)",
+    "route": "route: the robot_cedri router (waypoint graph, Dijkstra, pure pursuit to cmd_vel)",
     "sim": "sim: the simulator as a ROS robot (clock, odom, scan, tf, camera, ground truth)",
 }
 
