@@ -112,10 +112,14 @@ class Nodes:
 
 
 @pytest.fixture
-def nodes(ros_env, tmp_path, request):
+def nodes(ros_env, rospy_node, tmp_path, request):
+    """Start nodes for one test; afterwards stop them and clear the parameters they left (saved poses)."""
     n = Nodes(ros_env, tmp_path)
     yield n
     n.stop_all()
+    for name in rospy_node.get_param_names():
+        if name not in ("/run_id", "/rosdistro", "/rosversion") and rospy_node.has_param(name):
+            rospy_node.delete_param(name)
     if request.node.rep_call.failed if hasattr(request.node, "rep_call") else False:
         for proc, log in n.procs:
             print(f"--- {' '.join(proc.args[3:])} (exit {proc.returncode}) ---\n{log.read_text(errors='replace')}")

@@ -221,3 +221,43 @@ def test_amcl_interface_services_params_and_bad_input(nodes, rospy_node, cedri_m
     wait_for(lambda: abs(rospy.get_param("/amcl/initial_pose_x", 1e9) - start[0]) < 0.3, 5, "the saved pose",
              amcl, nodes)
     rec.close()
+
+
+def test_faults_restart_amcl_mid_route_and_sensor_silences(nodes, rospy_node, cedri_map, sim_time):
+    """Kill amcl mid-route and restart it; LiDAR silent 2 s, a 1 s tf gap: the robot still reaches the goal."""
+    rospy = rospy_node
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from nav_msgs.msg import Odometry
+    from std_msgs.msg import Bool, String
+
+    start = route_start("1", 6)
+    rec = Recorder(rospy, {"/amcl_pose": PoseWithCovarianceStamped, "/base_pose_ground_truth": Odometry,
+                           "/robot_cedri/goal_reached": Bool, "/amcl/status": String})
+    nodes.start("map_server", str(cedri_map))
+    amcl = nodes.start(*amcl_args(start, "_save_pose_rate:=2.0"))
+    nodes.start("sim", "_camera:=false", "_route:=1", "_drive:=cmd_vel", "_seed:=1", "_faults:=scan@5+2,tf@16+1")
+    route = nodes.start("route", "_route:=1", "_request_at_waypoints:=false")
+
+    def sim_now():
+        truths = rec.get("/base_pose_ground_truth")
+        return truths[-1].header.stamp.to_sec() if truths else 0.0
+
+    wait_for(lambda: sim_now() > 10.0, 60, "t = 10 s", route, nodes)
+    nodes.stop(amcl)
+    t_kill = sim_now()
+    saved = rospy.get_param("/amcl/saved_odom_in_map")
+    assert len(saved) == 4 and t_kill - 2.0 <= saved[3] <= t_kill
+    n_before = len(rec.get("/amcl_pose"))
+    # Restarted with the launch file's initial pose (route start); it resumes from the saved map->odom.
+    amcl = nodes.start(*amcl_args(start, "_save_pose_rate:=2.0"))
+    wait_for(lambda: any(m.data for m in rec.get("/robot_cedri/goal_reached")), 150, "the goal after the restart",
+             route, nodes)
+    rec.close()
+    after = rec.get("/amcl_pose")[n_before:]
+    assert "resumed from the saved map->odom" in nodes.log(amcl)
+    err = errors_against_truth(after, rec.get("/base_pose_ground_truth"))
+    status = json.loads(rec.get("/amcl/status")[-1].data)
+    print(f"faults: restart at t={t_kill:.1f} s; after it {len(err)} poses, mean {err.mean():.3f} m, max "
+          f"{err.max():.3f} m; status {status}")
+    assert len(err) >= 20 and err.mean() < 0.1 and err.max() < 0.3
+    assert status["drops"].get("tf", 0) >= 1  # the tf gap was seen, counted, and survived

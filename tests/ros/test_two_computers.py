@@ -2,7 +2,7 @@
 
 Namespace ``a`` (the driver side) runs rosmaster, map_server and the simulator with ROS_IP
 198.18.0.1; namespace ``b`` runs amcl and the router with ROS_IP 198.18.0.2. The closed loop
-(route 1, cut to 3 waypoints) must work across them. The namespaces are removed afterwards.
+(route 1) must work across them. The namespaces are removed afterwards.
 """
 
 import json
@@ -104,5 +104,5 @@ def test_closed_loop_across_two_network_namespaces(namespaces, tmp_path):
     keep = (poses[:, 0] >= t_gt[0]) & (poses[:, 0] <= t_gt[-1])
     err = np.hypot(poses[keep, 1] - np.interp(poses[keep, 0], t_gt, x_gt),
                    poses[keep, 2] - np.interp(poses[keep, 0], t_gt, y_gt))
-    print(f"two namespaces, route 1 (3 waypoints): {err.size} poses, mean {err.mean():.3f} m, max {err.max():.3f} m")
+    print(f"two namespaces, route 1: {err.size} poses, mean {err.mean():.3f} m, max {err.max():.3f} m")
     assert err.size >= 20 and err.mean() < 0.1

@@ -15,6 +15,10 @@ Interface (ros-planning/navigation ``amcl/src/amcl_node.cpp``):
   :class:`AmclNodeConfig`, with amcl's defaults. The estimate is saved to
   ``~initial_pose_x/y/a`` and ``~initial_cov_xx/yy/aa`` at ``~save_pose_rate`` [Hz], so a restarted
   node resumes there, as amcl does. ``/use_sim_time`` is rospy's.
+- tagloc adds ``~saved_odom_in_map`` ``[x, y, yaw, stamp]``, saved with them: the map→odom transform.
+  A node restarted within ``~resume_timeout`` seconds (ROS time) of that stamp starts from it
+  composed with the current odometry, which is exact for however far the robot moved since the
+  last save (amcl's saved pose is up to 1/save_pose_rate old).
 
 Markers (tagloc's, in the same node, when ``~marker_db`` names a database): ``image`` (raw, or
 ``image/compressed`` with ``~image_transport:=compressed``) with ``camera_info``, or detections
@@ -50,6 +54,7 @@ from std_srvs.srv import Empty, EmptyResponse, Trigger, TriggerResponse
 from tagloc.config import config_from_mapping
 from tagloc.errors import ConfigError, InputError, TaglocError
 from tagloc.filters.amcl import AmclConfig
+from tagloc.geometry import compose
 from tagloc.localizer import LaserSpec, Localizer, LocalizerConfig, preset_path
 from tagloc.markers.database import load_marker_db
 from tagloc.markers.se3 import se2_from_transform
@@ -79,6 +84,7 @@ class AmclNodeConfig:
     use_map_topic: bool = False
     first_map_only: bool = False
     save_pose_rate: float = 0.5
+    resume_timeout: float = 30.0
     config: str = ""
     seed: int = 0
     marker_db: str = ""
@@ -224,11 +230,29 @@ class AmclNode:
         spec = LaserSpec(convert.scan_angles(msg), msg.range_min, msg.range_max,
                          tuple(se2_from_transform(laser_in_base)))
         self.loc = Localizer(self.cfg, self.grid, spec, rng=self.rng, **camera_kw)
+        self.resume(msg)
         self.laser_frame = msg.header.frame_id
         if self.cfg.corrector.trigger == "start+waypoint":
             self.loc.on_navigation_start()
         rospy.loginfo("tagloc amcl: %d beams, markers %s", spec.angles.size, "on" if camera_kw else "off")
         return True
+
+    def resume(self, msg: LaserScan) -> None:
+        """Start from ``~saved_odom_in_map`` composed with the odometry now, if it is recent enough."""
+        saved = rospy.get_param("~saved_odom_in_map", None)
+        if not isinstance(saved, list) or len(saved) != 4:
+            return
+        age = msg.header.stamp.to_sec() - float(saved[3])
+        if not 0.0 <= age <= self.node.resume_timeout:
+            rospy.loginfo("saved map->odom is %.1f s old: not resumed", age)
+            return
+        odom = self.lookup(self.node.odom_frame_id, self.node.base_frame_id, msg.header.stamp)
+        if odom is None:
+            return
+        a = self.cfg.amcl
+        pose = compose(np.asarray(saved[:3], float), se2_from_transform(odom))
+        self.loc.set_pose(pose, np.diag([a.initial_cov_xx, a.initial_cov_yy, a.initial_cov_aa]))
+        rospy.loginfo("resumed from the saved map->odom (%.1f s old): %.3f %.3f %.3f", age, *pose)
 
     # -- callbacks -----------------------------------------------------------------------
     def on_scan(self, msg: LaserScan) -> None:
@@ -365,8 +389,12 @@ class AmclNode:
             if self.loc is None:
                 return
             est = self.loc.estimate()
+            odom_in_map = self.loc.odom_in_map()
+            stamp = self.loc.stamp
         for name, (i, j) in _SAVED.items():
             rospy.set_param(f"~{name}", float(est.pose[i] if j is None else est.cov[i, j]))
+        if math.isfinite(stamp):
+            rospy.set_param("~saved_odom_in_map", [*map(float, odom_in_map), float(stamp)])
 
     def publish_status(self, _event) -> None:
         with self.lock:

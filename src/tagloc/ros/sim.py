@@ -12,7 +12,9 @@ With ``~drive:=route`` the robot drives ``~route`` (a route name of the world's 
 ground truth; with ``~drive:=cmd_vel`` it obeys ``cmd_vel`` (geometry_msgs/Twist) instead. It holds
 still for the first ``~start_delay`` seconds of simulated time (so a localizer can start). The simulated
 clock runs ``~real_time_factor`` times as fast as the wall clock (1.0: real time); the node
-never reads ROS time itself, since it is the clock. Nodes that should follow it need
+never reads ROS time itself, since it is the clock. ``~faults`` silences outputs for a while, for fault
+tests: ``"scan@8+2,camera@5+20,tf@14+1"`` drops scans from t = 8 s for 2 s, camera frames from 5 s for
+20 s, and the odom→base_link tf from 14 s for 1 s (the odom topic goes on). Nodes that should follow it need
 ``/use_sim_time`` true before they start (the launch file and the tests set it).
 """
 
@@ -55,6 +57,7 @@ class SimNodeConfig:
     max_duration: float = 900.0
     start_delay: float = 0.0
     drive: str = "route"
+    faults: str = ""
     odom_frame_id: str = "odom"
     base_frame_id: str = "base_link"
     global_frame_id: str = "map"
@@ -66,8 +69,28 @@ class SimNodeConfig:
             raise ValueError(f"real_time_factor={self.real_time_factor} must be > 0")
         if self.drive not in ("route", "cmd_vel"):
             raise ValueError(f"drive={self.drive!r} is not route or cmd_vel")
+        parse_faults(self.faults)
         if self.waypoints < 0 or self.waypoints == 1:
             raise ValueError(f"waypoints={self.waypoints} must be 0 (all) or at least 2")
+
+
+FAULT_KINDS = ("scan", "camera", "tf")
+
+
+def parse_faults(text: str) -> list[tuple[str, float, float]]:
+    """``"scan@8+2,tf@14+1"`` → [(kind, start [s], end [s])]; ValueError for a malformed entry."""
+    out = []
+    for item in filter(None, (p.strip() for p in text.split(","))):
+        kind, _, when = item.partition("@")
+        start, _, length = when.partition("+")
+        try:
+            t0, dt = float(start), float(length)
+        except ValueError:
+            raise ValueError(f"fault {item!r} is not KIND@START+DURATION (e.g. scan@8+2)") from None
+        if kind not in FAULT_KINDS or dt < 0:
+            raise ValueError(f"fault {item!r}: kind must be one of {', '.join(FAULT_KINDS)}, duration >= 0")
+        out.append((kind, t0, t0 + dt))
+    return out
 
 
 def build_simulation(cfg: SimNodeConfig) -> Simulation:
@@ -94,6 +117,7 @@ class SimNode:
         self.tf = tf2_ros.TransformBroadcaster()
         self.static_tf = tf2_ros.StaticTransformBroadcaster()
         self.lidar = self.sim.lidar.config
+        self.faults = parse_faults(cfg.faults)
         statics = [convert.transform_msg(cfg.base_frame_id, cfg.laser_frame, rospy.Time(0),
                                          transform_from_se2(self.lidar.laser_in_base))]
         if self.sim.camera is not None:
@@ -112,20 +136,25 @@ class SimNode:
         except InputError as exc:
             rospy.logwarn_throttle(5.0, f"cmd_vel ignored: {exc}")
 
+    def silent(self, kind: str, t: float) -> bool:
+        return any(k == kind and t0 <= t < t1 for k, t0, t1 in self.faults)
+
     def publish(self, ev) -> None:
         cfg = self.cfg
         t = convert.stamp(ev.stamp)
         if isinstance(ev, Odometry):
             self.odom.publish(convert.odometry_msg(ev.base_in_odom, ev.twist, cfg.odom_frame_id, cfg.base_frame_id, t))
-            self.tf.sendTransform(convert.transform_msg_2d(cfg.odom_frame_id, cfg.base_frame_id, t, ev.base_in_odom))
+            if not self.silent("tf", ev.stamp):
+                self.tf.sendTransform(convert.transform_msg_2d(cfg.odom_frame_id, cfg.base_frame_id, t,
+                                                               ev.base_in_odom))
         elif isinstance(ev, GroundTruth):
             self.truth.publish(convert.odometry_msg(ev.base_in_map, ev.twist, cfg.global_frame_id,
                                                     cfg.base_frame_id, t))
-        elif isinstance(ev, Scan):
+        elif isinstance(ev, Scan) and not self.silent("scan", ev.stamp):
             lz = self.lidar
             self.scan.publish(convert.scan_msg(ev.ranges, lz.angle_min, lz.angle_increment, lz.range_min,
                                                lz.range_max, cfg.laser_frame, t, 1.0 / lz.rate_hz))
-        elif isinstance(ev, CameraFrame):
+        elif isinstance(ev, CameraFrame) and not self.silent("camera", ev.stamp):
             self.info.publish(convert.camera_info_msg(self.sim.camera.camera, cfg.camera_frame, t))
             self.image.publish(convert.image_msg(ev.image, cfg.camera_frame, t))
         elif isinstance(ev, GoalReached):
