@@ -66,6 +66,7 @@ except ModuleNotFoundError as _exc:
 else:
     BENCH_REGISTRARS.append(_markers.register_bench)
 BENCH_REGISTRARS.append(importlib.import_module("tagloc.cli.bench_localizer").register_bench)
+BENCH_REGISTRARS.append(importlib.import_module("tagloc.cli.bench_ros").register_bench)
 
 
 def register(subparsers) -> None:

@@ -398,7 +398,8 @@ class AmclNode:
 
     def publish_status(self, _event) -> None:
         with self.lock:
-            state = {"drops": dict(self.drops.counts), "navigation_requests": self.navigation_requests}
+            state = {"time": rospy.get_time(), "drops": dict(self.drops.counts),
+                     "navigation_requests": self.navigation_requests}
             if self.loc is not None:
                 s = self.loc.status()
                 last = s.last_fix

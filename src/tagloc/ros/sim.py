@@ -10,7 +10,9 @@ latched) turns true at the end of the route.
 With ``~drive:=route`` the robot drives ``~route`` (a route name of the world's waypoint graph;
 ``~waypoints`` keeps its first K nodes) with the simulator's own path follower, steering from
 ground truth; with ``~drive:=cmd_vel`` it obeys ``cmd_vel`` (geometry_msgs/Twist) instead. It holds
-still for the first ``~start_delay`` seconds of simulated time (so a localizer can start). The simulated
+still for the first ``~start_delay`` seconds of simulated time (so a localizer can start). With
+``~loop`` the route is driven back and forth for ever (for load tests). ``~camera_rate`` [Hz] is
+the camera's frame rate. The simulated
 clock runs ``~real_time_factor`` times as fast as the wall clock (1.0: real time); the node
 never reads ROS time itself, since it is the clock. ``~faults`` silences outputs for a while, for fault
 tests: ``"scan@8+2,camera@5+20,tf@14+1"`` drops scans from t = 8 s for 2 s, camera frames from 5 s for
@@ -58,6 +60,8 @@ class SimNodeConfig:
     start_delay: float = 0.0
     drive: str = "route"
     faults: str = ""
+    loop: bool = False
+    camera_rate: float = 10.0
     odom_frame_id: str = "odom"
     base_frame_id: str = "base_link"
     global_frame_id: str = "map"
@@ -100,7 +104,7 @@ def build_simulation(cfg: SimNodeConfig) -> Simulation:
     if cfg.waypoints:
         nodes = nodes[: cfg.waypoints]
     return Simulation(world, nodes, robot=robot_preset(cfg.robot), lidar=lidar_preset(cfg.lidar),
-                      camera=CeilingCameraConfig() if cfg.camera else None, seed=cfg.seed,
+                      camera=CeilingCameraConfig(rate_hz=cfg.camera_rate) if cfg.camera else None, seed=cfg.seed,
                       config=SimConfig(max_duration=cfg.max_duration, start_delay=cfg.start_delay,
                                        steer_from="external" if cfg.drive == "cmd_vel" else "ground_truth"))
 
@@ -167,6 +171,8 @@ class SimNode:
         wall0 = time.monotonic()
         t_done = None
         while not rospy.is_shutdown():
+            if sim.done and sim.goal_reached and self.cfg.loop:
+                sim.set_route(list(reversed(sim.route)))
             if not sim.done:
                 events = sim.step()
                 now = sim.time
