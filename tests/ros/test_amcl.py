@@ -224,7 +224,11 @@ def test_amcl_interface_services_params_and_bad_input(nodes, rospy_node, cedri_m
 
 
 def test_faults_restart_amcl_mid_route_and_sensor_silences(nodes, rospy_node, cedri_map, sim_time):
-    """Kill amcl mid-route and restart it; LiDAR silent 2 s, a 1 s tf gap: the robot still reaches the goal."""
+    """With markers: camera silent 20 s, LiDAR silent 2 s, a 1 s tf gap, and amcl killed and restarted mid-route.
+
+    The restarted node needs camera_info (markers on) and waits for the camera to come back; it then
+    resumes from the saved map->odom and the robot still reaches the goal.
+    """
     rospy = rospy_node
     from geometry_msgs.msg import PoseWithCovarianceStamped
     from nav_msgs.msg import Odometry
@@ -233,31 +237,38 @@ def test_faults_restart_amcl_mid_route_and_sensor_silences(nodes, rospy_node, ce
     start = route_start("1", 6)
     rec = Recorder(rospy, {"/amcl_pose": PoseWithCovarianceStamped, "/base_pose_ground_truth": Odometry,
                            "/robot_cedri/goal_reached": Bool, "/amcl/status": String})
+    markers = ("_marker_db:=cedri", "_trigger:=request", "image:=camera/image_raw", "camera_info:=camera/camera_info",
+               "_save_pose_rate:=2.0")
     nodes.start("map_server", str(cedri_map))
-    amcl = nodes.start(*amcl_args(start, "_save_pose_rate:=2.0"))
-    nodes.start("sim", "_camera:=false", "_route:=1", "_drive:=cmd_vel", "_seed:=1", "_faults:=scan@5+2,tf@16+1")
-    route = nodes.start("route", "_route:=1", "_request_at_waypoints:=false")
+    amcl = nodes.start(*amcl_args(start, *markers))
+    nodes.start("sim", "_route:=1", "_drive:=cmd_vel", "_seed:=1", "_faults:=camera@1+20,scan@5+2,tf@8+1")
+    route = nodes.start("route", "_route:=1", "navigation_request:=/amcl/navigation_request")
 
     def sim_now():
         truths = rec.get("/base_pose_ground_truth")
         return truths[-1].header.stamp.to_sec() if truths else 0.0
 
     wait_for(lambda: sim_now() > 10.0, 60, "t = 10 s", route, nodes)
+    first = json.loads(rec.get("/amcl/status")[-1].data)
     nodes.stop(amcl)
     t_kill = sim_now()
     saved = rospy.get_param("/amcl/saved_odom_in_map")
     assert len(saved) == 4 and t_kill - 2.0 <= saved[3] <= t_kill
     n_before = len(rec.get("/amcl_pose"))
     # Restarted with the launch file's initial pose (route start); it resumes from the saved map->odom.
-    amcl = nodes.start(*amcl_args(start, "_save_pose_rate:=2.0"))
+    amcl = nodes.start(*amcl_args(start, *markers))
     wait_for(lambda: any(m.data for m in rec.get("/robot_cedri/goal_reached")), 150, "the goal after the restart",
              route, nodes)
     rec.close()
-    after = rec.get("/amcl_pose")[n_before:]
-    assert "resumed from the saved map->odom" in nodes.log(amcl)
-    err = errors_against_truth(after, rec.get("/base_pose_ground_truth"))
+    before = errors_against_truth(rec.get("/amcl_pose")[:n_before], rec.get("/base_pose_ground_truth"))
+    after = errors_against_truth(rec.get("/amcl_pose")[n_before:], rec.get("/base_pose_ground_truth"))
     status = json.loads(rec.get("/amcl/status")[-1].data)
-    print(f"faults: restart at t={t_kill:.1f} s; after it {len(err)} poses, mean {err.mean():.3f} m, max "
-          f"{err.max():.3f} m; status {status}")
-    assert len(err) >= 20 and err.mean() < 0.1 and err.max() < 0.3
-    assert status["drops"].get("tf", 0) >= 1  # the tf gap was seen, counted, and survived
+    print(f"faults: before the restart at t={t_kill:.1f} s: {len(before)} poses, mean {before.mean():.3f} m, max "
+          f"{before.max():.3f} m, status {first}; after: {len(after)} poses, mean {after.mean():.3f} m, max "
+          f"{after.max():.3f} m; status {status}")
+    assert "resumed from the saved map->odom" in nodes.log(amcl)
+    assert before.max() < 0.3 and first["drops"].get("tf", 0) >= 1  # LiDAR silence and tf gap survived
+    assert first["frames"] < 30  # the camera was silent from t = 1 s
+    assert status["drops"].get("no_camera_info", 0) > 0  # the restarted node waited for the camera
+    assert status["fixes"].get("applied", 0) >= 1  # and used the markers once it was back
+    assert len(after) >= 20 and after.mean() < 0.1 and after.max() < 0.3

@@ -14,6 +14,32 @@ NODES = {
 }
 
 
+def _register_demo(sub) -> None:
+    p = sub.add_parser("demo", help="run launch/cedri.launch on a route and report the error against ground truth")
+    p.add_argument("--route", default="1", help="route name (1, 2, 3) or START:GOAL node ids (default 1)")
+    p.add_argument("--no-markers", action="store_true", help="AMCL only (no camera, no marker fixes)")
+    p.add_argument("--record", metavar="BAG", help="record the run to this ROS 1 bag (rosbag record)")
+    p.add_argument("--real-time-factor", type=float, default=1.0, help="simulated seconds per wall second")
+    p.set_defaults(func=_demo)
+
+
+def _demo(args) -> int:
+    from pathlib import Path
+
+    from tagloc.errors import ConfigError
+
+    try:
+        from tagloc.ros.demo import run_demo
+    except ImportError as exc:
+        raise ConfigError(f"ROS 1 is not installed ({exc}); on Debian 12 run scripts/setup.sh as root") from None
+    result = run_demo(args.route, markers=not args.no_markers, record=Path(args.record) if args.record else None,
+                      real_time_factor=args.real_time_factor)
+    print(f"route {args.route} ({'AMCL only' if args.no_markers else 'AMCL + markers'}): {result.summary()}")
+    if result.bag is not None:
+        print(f"recorded {result.bag}")
+    return 0
+
+
 def register(sub) -> None:
     p = sub.add_parser(
         "ros",
@@ -23,9 +49,12 @@ def register(sub) -> None:
         + "\n".join(f"  {text}" for text in NODES.values()),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("node", choices=sorted(NODES))
-    p.add_argument("args", nargs=argparse.REMAINDER)
-    p.set_defaults(func=run)
+    nodes = p.add_subparsers(dest="node", metavar="NODE")
+    for name, text in NODES.items():
+        q = nodes.add_parser(name, help=text, add_help=False)
+        q.add_argument("args", nargs=argparse.REMAINDER)
+        q.set_defaults(func=run, node=name)
+    _register_demo(nodes)
 
 
 def run(args) -> int:

@@ -23,13 +23,13 @@ import time
 from pathlib import Path
 
 import numpy as np
-import rosgraph
 import rospy
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 
 from tagloc.errors import TaglocError
+from tagloc.ros.node import ensure_master
 
 TOLERANCE = 0.1
 
@@ -43,33 +43,13 @@ def _proc_cpu_rss(pid: int) -> tuple[float, float]:
     return cpu, rss / 1024.0
 
 
-def _start_master(workdir: Path) -> subprocess.Popen | None:
-    """Use the master at ROS_MASTER_URI if one answers, else start one on 127.0.0.1 at a free port."""
-    if rosgraph.is_master_online():
-        return None
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    os.environ.update(ROS_MASTER_URI=f"http://127.0.0.1:{port}/", ROS_HOSTNAME="127.0.0.1")
-    proc = subprocess.Popen(["rosmaster", "--core", "-p", str(port)], stdout=(workdir / "rosmaster.log").open("wb"),
-                            stderr=subprocess.STDOUT)
-    for _ in range(400):
-        if rosgraph.is_master_online():
-            return proc
-        time.sleep(0.05)
-    proc.kill()
-    raise TaglocError("rosmaster did not start")
-
-
 def run_load_bench(duration: float, fps: float = 30.0, warmup: float = 5.0) -> dict:
     """Run the load test for ``duration`` seconds of wall time after ``warmup``, images at ``fps`` (0: none)."""
     from tagloc.sim.simulation import start_pose
     from tagloc.sim.world import export_map, load_world
 
     work = Path(tempfile.mkdtemp(prefix="tagloc-bench-ros-"))
-    master = _start_master(work)
+    master = ensure_master(work)
     world = load_world("cedri")
     x, y, yaw = start_pose(world, world.waypoints.route("mapping"))
     map_yaml = export_map(world, work / "map")

@@ -3,14 +3,19 @@
 from __future__ import annotations
 
 import dataclasses
+import os
+import socket
+import subprocess
 import time
 from collections import Counter
+from pathlib import Path
 from typing import TypeVar
 
+import rosgraph
 import rospy
 
 from tagloc.config import config_from_mapping
-from tagloc.errors import ConfigError
+from tagloc.errors import ConfigError, TaglocError
 
 T = TypeVar("T")
 
@@ -68,3 +73,25 @@ class Drops:
         if now - self._last.get(kind, -1e9) >= self.period:
             self._last[kind] = now
             rospy.logwarn("%s (dropped; %d %s so far)", text, self.counts[kind], kind)
+
+
+def ensure_master(workdir: Path) -> subprocess.Popen | None:
+    """Use the master at ROS_MASTER_URI if one answers; else start ``rosmaster`` on 127.0.0.1 at a free port.
+
+    Sets ROS_MASTER_URI and ROS_HOSTNAME for this process and its children; the started master
+    (to stop when done), or None.
+    """
+    if rosgraph.is_master_online():
+        return None
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    os.environ.update(ROS_MASTER_URI=f"http://127.0.0.1:{port}/", ROS_HOSTNAME="127.0.0.1")
+    proc = subprocess.Popen(["rosmaster", "--core", "-p", str(port)], stdout=(workdir / "rosmaster.log").open("wb"),
+                            stderr=subprocess.STDOUT)
+    for _ in range(400):
+        if rosgraph.is_master_online():
+            return proc
+        time.sleep(0.05)
+    proc.kill()
+    raise TaglocError(f"rosmaster did not start (see {workdir / 'rosmaster.log'})")
