@@ -1,5 +1,6 @@
 """``tagloc ros markers``: aruco_detect's interface, poses checked against the simulator's truth."""
 
+import json
 import math
 
 import cv2
@@ -79,3 +80,62 @@ def test_markers_node_publishes_fiducial_transforms_and_robot_pose(nodes, rospy_
     assert got["pose"].header.frame_id == "map"
     assert math.hypot(pose.position.x - base[0], pose.position.y - base[1]) < 0.02
     assert abs(convert.yaw_from_quaternion(pose.orientation) - base[2]) < math.radians(1.0)
+
+
+def test_amcl_takes_detections_made_elsewhere(nodes, rospy_node, tmp_path):
+    """aruco_detect-style FiducialTransformArray and ar_track_alvar AlvarMarkers correct amcl (images unused)."""
+    rospy = rospy_node
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from nav_msgs.msg import Odometry
+    from std_msgs.msg import Bool, String
+
+    from tagloc.ros.msgs import message_class
+    from tagloc.sim.world import export_map
+    from tests.ros.test_amcl import Recorder, amcl_args, errors_against_truth, route_start
+
+    rospy.set_param("/use_sim_time", True)
+    Transforms = message_class("fiducial_msgs/FiducialTransformArray")
+    Alvar, AlvarMarkers = message_class("ar_track_alvar_msgs/AlvarMarker"), message_class(
+        "ar_track_alvar_msgs/AlvarMarkers")
+    fid_pub = rospy.Publisher("/fiducial_transforms", Transforms, queue_size=5)
+    alvar_pub = rospy.Publisher("/ar_pose_marker", AlvarMarkers, queue_size=5)
+    count = [0]
+
+    def relay(msg):  # alternate frames between the two detection formats
+        count[0] += 1
+        if count[0] % 2:
+            fid_pub.publish(msg)
+            return
+        out = AlvarMarkers(header=msg.header)
+        for f in msg.transforms:
+            m = Alvar(header=msg.header, id=f.fiducial_id, confidence=100)
+            m.pose.header = msg.header
+            m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z = (
+                f.transform.translation.x, f.transform.translation.y, f.transform.translation.z)
+            m.pose.pose.orientation = f.transform.rotation
+            out.markers.append(m)
+        alvar_pub.publish(out)
+
+    relay_sub = rospy.Subscriber("/aruco/fiducial_transforms", Transforms, relay, queue_size=5)
+    rec = Recorder(rospy, {"/amcl_pose": PoseWithCovarianceStamped, "/base_pose_ground_truth": Odometry,
+                           "/robot_cedri/goal_reached": Bool, "/amcl/status": String})
+    try:
+        nodes.start("map_server", str(export_map("cedri", tmp_path / "map")))
+        nodes.start(*amcl_args(route_start("0:3", 3), "_marker_db:=cedri", "_trigger:=request",
+                               "image:=/no_images", "camera_info:=camera/camera_info"))
+        nodes.start("markers", "camera:=camera/image_raw", "camera_info:=camera/camera_info", "_dictionary:=20",
+                    "_fiducial_len:=0.2", "fiducial_transforms:=/aruco/fiducial_transforms")
+        nodes.start("sim", "_route:=0:3", "_drive:=cmd_vel", "_seed:=1")
+        route = nodes.start("route", "_route:=0:3", "navigation_request:=/amcl/navigation_request")
+        wait_for(lambda: any(m.data for m in rec.get("/robot_cedri/goal_reached")), 120, "the end of the route",
+                 route, nodes)
+    finally:
+        relay_sub.unregister()
+        rec.close()
+        rospy.delete_param("/use_sim_time")
+    status = json.loads(rec.get("/amcl/status")[-1].data)
+    err = errors_against_truth(rec.get("/amcl_pose"), rec.get("/base_pose_ground_truth"))
+    print(f"external detections: {len(err)} poses, mean {err.mean():.3f} m, max {err.max():.3f} m; status {status}")
+    assert status["detections_in"]["fiducial_transforms"] > 5 and status["detections_in"]["ar_pose_marker"] > 5
+    assert status["frames"] > 10 and status["fixes"].get("applied", 0) >= 1
+    assert err.mean() < 0.1

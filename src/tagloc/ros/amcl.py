@@ -39,6 +39,7 @@ import dataclasses
 import json
 import math
 import threading
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
@@ -136,6 +137,7 @@ class AmclNode:
         self.laser_frame = None
         self.last_tf = None
         self.navigation_requests = 0
+        self.external: Counter[str] = Counter()
         self.rng = np.random.default_rng(node.seed)
         self.tf_buffer = tf2_ros.Buffer(cache_time=rospy.Duration(30.0))
         self.tf_listener = tf2_ros.TransformListener(self.tf_buffer)
@@ -364,8 +366,9 @@ class AmclNode:
             except TaglocError as exc:
                 self.drops.drop("image", f"bad image: {exc}")
 
-    def external_fix(self, stamp, poses) -> None:
+    def external_fix(self, stamp, poses, source: str) -> None:
         with self.lock:
+            self.external[source] += 1
             if self.loc is None:
                 return
             try:
@@ -376,12 +379,12 @@ class AmclNode:
     def on_alvar(self, msg) -> None:
         poses = [(m.id, convert.matrix_from_pose_msg(m.pose.pose.position, m.pose.pose.orientation))
                  for m in msg.markers]
-        self.external_fix(msg.header.stamp, poses)
+        self.external_fix(msg.header.stamp, poses, "ar_pose_marker")
 
     def on_fiducials(self, msg) -> None:
         poses = [(f.fiducial_id, convert.matrix_from_pose_msg(f.transform.translation, f.transform.rotation))
                  for f in msg.transforms]
-        self.external_fix(msg.header.stamp, poses)
+        self.external_fix(msg.header.stamp, poses, "fiducial_transforms")
 
     # -- timers --------------------------------------------------------------------------
     def save_pose(self, _event) -> None:
@@ -399,7 +402,7 @@ class AmclNode:
     def publish_status(self, _event) -> None:
         with self.lock:
             state = {"time": rospy.get_time(), "drops": dict(self.drops.counts),
-                     "navigation_requests": self.navigation_requests}
+                     "navigation_requests": self.navigation_requests, "detections_in": dict(self.external)}
             if self.loc is not None:
                 s = self.loc.status()
                 last = s.last_fix
