@@ -348,9 +348,8 @@ class AmclNode:
             est = self.loc.estimate()
             self.fix_pub.publish(convert.pose_cov_to_msg(outcome.base_in_map, est.cov * 0.0,
                                                          self.node.global_frame_id, stamp))
-        if outcome.fate == "applied":
+        if outcome.fate == "applied":  # the tf follows with the next scan, as amcl sends it only there
             self.publish_estimate(stamp)
-            self.publish_tf(stamp)
 
     def on_image(self, msg) -> None:
         try:
