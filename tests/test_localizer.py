@@ -14,7 +14,7 @@ import pytest
 
 from tagloc.errors import ConfigError, FormatError, InputError
 from tagloc.filters import AmclConfig
-from tagloc.geometry import compose
+from tagloc.geometry import compose, invert, transform_from_se2, transform_from_xyzrpy
 from tagloc.localizer import (
     FATES,
     LaserSpec,
@@ -26,7 +26,6 @@ from tagloc.localizer import (
 from tagloc.maps import OccupancyGrid, raycast
 from tagloc.markers.camera import camera_preset
 from tagloc.markers.database import Marker, MarkerDatabase
-from tagloc.markers.se3 import invert, transform_from_se2, transform_from_xyzrpy
 
 BEAMS = np.linspace(-0.75 * math.pi, 0.75 * math.pi, 181)
 CAMERA_IN_BASE = (0.0, 0.0, 0.3, 0.0, 0.0, 0.0)
@@ -234,6 +233,7 @@ def test_config_yaml_round_trip_and_errors(tmp_path):
     cfg = LocalizerConfig.from_yaml(preset_path("cedri_tracking"))
     assert cfg.amcl.max_particles == 3000 and cfg.amcl.odom_model_type == "diff-corrected"
     assert LocalizerConfig.from_yaml(preset_path("cedri_global")).amcl.max_particles == 10000
+    assert LocalizerConfig.from_yaml(preset_path("hallway_bench")).amcl.odom_alpha4 == 0.08
     assert LocalizerConfig.from_mapping(cfg.to_mapping()) == cfg
     # a ROS amcl params file is a valid localizer config
     ros = tmp_path / "amcl.yaml"

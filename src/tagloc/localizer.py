@@ -507,9 +507,8 @@ class Localizer:
             reasons = ",".join(sorted({o.reason for o in observations}))
             self._corrector.on_frame(self._amcl, None)
             return self._outcome(FixOutcome(t, "gated", reasons, estimate_before=before))
-        if self._amcl.odom_ref is None:
-            self._amcl.anchor(odom_f)
-        ref = self._amcl.odom_ref
+        # The particles' instant; before the first scan, the frame's own (anchored if the fix is applied).
+        ref = self._amcl.odom_ref if self._amcl.odom_ref is not None else odom_f
         delta = relative(odom_f, ref)
         kept = accepted
         if self.config.corrector.screen and self._corrector.wants_fix():
@@ -521,7 +520,7 @@ class Localizer:
             scan_fit = None
             if self._weighed_scan is not None:
                 scan = self._weighed_scan
-                scan_fit = lambda poses: self._amcl.scan_likelihood(poses, scan)  # noqa: E731
+                scan_fit = lambda poses: self._amcl.scan_log_likelihood(poses, scan)  # noqa: E731
             keep = {id(o) for o in self._corrector.screen(self._amcl, moved, scan_fit)}
             kept = [o for o, m in zip(accepted, moved, strict=True) if id(m) in keep]
             if not kept:
