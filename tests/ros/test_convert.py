@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from tagloc.errors import InputError
+from tagloc.geometry import transform_from_xyzrpy
 from tagloc.maps import OccupancyGrid
 from tagloc.markers.camera import CameraModel
-from tagloc.markers.se3 import transform_from_xyzrpy
 from tagloc.ros import convert as cv
 
 

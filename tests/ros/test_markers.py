@@ -6,7 +6,7 @@ import math
 import cv2
 import numpy as np
 
-from tagloc.markers.se3 import invert
+from tagloc.geometry import invert
 from tagloc.sim.camera import CeilingCamera, CeilingCameraConfig
 from tagloc.sim.world import load_world
 from tests.ros.conftest import wait_for

@@ -55,10 +55,9 @@ from std_srvs.srv import Empty, EmptyResponse, Trigger, TriggerResponse
 from tagloc.config import config_from_mapping
 from tagloc.errors import ConfigError, InputError, TaglocError
 from tagloc.filters.amcl import AmclConfig
-from tagloc.geometry import compose
+from tagloc.geometry import compose, se2_from_transform
 from tagloc.localizer import LaserSpec, Localizer, LocalizerConfig, preset_path
 from tagloc.markers.database import load_marker_db
-from tagloc.markers.se3 import se2_from_transform
 from tagloc.ros import convert
 from tagloc.ros.msgs import message_class
 from tagloc.ros.node import Drops, init_node, read_params

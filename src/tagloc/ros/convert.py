@@ -25,9 +25,9 @@ from nav_msgs.msg import MapMetaData, OccupancyGrid, Odometry
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, LaserScan
 
 from tagloc.errors import InputError
+from tagloc.geometry import transform_from_se2
 from tagloc.maps import OccupancyGrid as Grid
 from tagloc.markers.camera import CameraModel
-from tagloc.markers.se3 import transform_from_se2
 
 _COV_INDEX = np.array([0, 1, 5])
 

@@ -28,7 +28,7 @@ from std_msgs.msg import Bool, String
 from std_srvs.srv import Trigger
 
 from tagloc.errors import InputError
-from tagloc.markers.se3 import se2_from_transform
+from tagloc.geometry import se2_from_transform
 from tagloc.planning.pursuit import PurePursuit, PurePursuitConfig
 from tagloc.ros import convert
 from tagloc.ros.node import Drops, init_node, read_params

@@ -34,7 +34,7 @@ from sensor_msgs.msg import CameraInfo, Image, LaserScan
 from std_msgs.msg import Bool
 
 from tagloc.errors import InputError
-from tagloc.markers.se3 import transform_from_se2, transform_from_xyzrpy
+from tagloc.geometry import transform_from_se2, transform_from_xyzrpy
 from tagloc.ros import convert
 from tagloc.ros.node import init_node, read_params
 from tagloc.sim.camera import CeilingCameraConfig
