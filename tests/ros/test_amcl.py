@@ -171,6 +171,7 @@ def test_amcl_interface_services_params_and_bad_input(nodes, rospy_node, cedri_m
     pub.publish(convert.pose_cov_to_msg(target, np.diag([0.01, 0.01, 0.005]), "map", rospy.Time(0)))
     wait_for(lambda: len(rec.get("/amcl_pose")) > n_before, 20, "amcl_pose after /initialpose", amcl, nodes)
     moved = rec.get("/amcl_pose")[-1].pose.pose.position
+    pub.unregister()  # latched: later tests' amcl nodes must not receive it
     assert math.hypot(moved.x - target[0], moved.y - target[1]) < 0.3
 
     # request_nomotion_update: the robot stands still, yet the next scan updates the filter.
@@ -204,6 +205,11 @@ def test_amcl_interface_services_params_and_bad_input(nodes, rospy_node, cedri_m
         stamp = rec.get("/scan")[-1].header.stamp  # simulated time, as amcl's tf buffer has it
         bad.publish(convert.scan_msg(np.ones(10), -1.0, 0.2, 0.06, 10.0, "laser", stamp))
         rospy.sleep(0.05)
+    for _ in range(10):  # all-NaN ranges, stamped 1 s in the past
+        last = rec.get("/scan")[-1]
+        bad.publish(convert.scan_msg(np.full(len(last.ranges), np.nan), last.angle_min, last.angle_increment,
+                                     last.range_min, last.range_max, "laser", last.header.stamp - rospy.Duration(1.0)))
+        rospy.sleep(0.05)
     coarse = OccupancyGrid(header=grid_msg.header, info=grid_msg.info, data=grid_msg.data)
     coarse.info.resolution = 0.1
     map_pub = rospy.Publisher("/map", OccupancyGrid, queue_size=1)
@@ -214,8 +220,12 @@ def test_amcl_interface_services_params_and_bad_input(nodes, rospy_node, cedri_m
         msgs = rec.get("/amcl/status")
         return json.loads(msgs[-1].data)["drops"] if msgs else {}
 
-    wait_for(lambda: drops().get("scan", 0) >= 1 and drops().get("map_resolution", 0) == 1, 10,
-             "the bad scan and map counted", amcl, nodes)
+    def localizer_drops():
+        msgs = rec.get("/amcl/status")
+        return json.loads(msgs[-1].data).get("localizer_drops", {}) if msgs else {}
+
+    wait_for(lambda: drops().get("scan", 0) >= 1 and drops().get("map_resolution", 0) == 1
+             and localizer_drops().get("scan_backwards", 0) >= 1, 10, "the bad scans and map counted", amcl, nodes)
     assert amcl.poll() is None
     # The pose is saved to ~initial_pose_* for a restart.
     wait_for(lambda: abs(rospy.get_param("/amcl/initial_pose_x", 1e9) - start[0]) < 0.3, 5, "the saved pose",
@@ -241,6 +251,12 @@ def test_faults_restart_amcl_mid_route_and_sensor_silences(nodes, rospy_node, ce
                "_save_pose_rate:=2.0")
     nodes.start("map_server", str(cedri_map))
     amcl = nodes.start(*amcl_args(start, *markers))
+
+    def subscribed(topic):
+        return any(t == topic and "/amcl" in who for t, who in rospy.get_master().getSystemState()[2][1])
+
+    # The camera falls silent at t = 1 s: amcl must be listening to camera_info before the simulator starts.
+    wait_for(lambda: subscribed("/camera/camera_info"), 60, "amcl to subscribe camera_info", amcl, nodes)
     nodes.start("sim", "_route:=1", "_drive:=cmd_vel", "_seed:=1", "_faults:=camera@1+20,scan@5+2,tf@8+1")
     route = nodes.start("route", "_route:=1", "navigation_request:=/amcl/navigation_request")
 
@@ -250,10 +266,11 @@ def test_faults_restart_amcl_mid_route_and_sensor_silences(nodes, rospy_node, ce
 
     wait_for(lambda: sim_now() > 10.0, 60, "t = 10 s", route, nodes)
     first = json.loads(rec.get("/amcl/status")[-1].data)
-    nodes.stop(amcl)
     t_kill = sim_now()
+    nodes.stop(amcl)
     saved = rospy.get_param("/amcl/saved_odom_in_map")
-    assert len(saved) == 4 and t_kill - 2.0 <= saved[3] <= t_kill
+    # Saved at 2 Hz, stamped with the last weighed scan (one per 0.1 m of travel).
+    assert len(saved) == 4 and t_kill - 3.0 <= saved[3] <= sim_now()
     n_before = len(rec.get("/amcl_pose"))
     # Restarted with the launch file's initial pose (route start); it resumes from the saved map->odom.
     amcl = nodes.start(*amcl_args(start, *markers))

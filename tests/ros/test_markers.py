@@ -61,7 +61,7 @@ def test_markers_node_publishes_fiducial_transforms_and_robot_pose(nodes, rospy_
         return len(got) == 3
 
     wait_for(published, 30, "fiducial_transforms, fiducial_vertices and marker_pose", proc, nodes)
-    for s in subs:
+    for s in [*subs, info_pub, img_pub]:
         s.unregister()
     assert Transforms._md5sum == got["tf"]._md5sum
     found = {t.fiducial_id: t for t in got["tf"].transforms}
