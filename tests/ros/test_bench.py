@@ -20,5 +20,5 @@ def test_amcl_under_load_30_s(ros_env, tmp_path):
     assert r["rss_mib"]["growth_percent"] < 5.0
     assert r["scans_dropped"] <= 0.1 * r["scans_seen"]
     # The bar is p99 < 50 ms. On this shared 2-core machine the scan path alone measured p99 25-49 ms
-    # and with 30 fps images 59-67 ms (84 ms over 10 minutes): asserted at 150 ms, a guard against regressions.
+    # and with 30 fps images 59-67 ms (60-84 ms over 10 minutes): asserted at 150 ms, a guard against regressions.
     assert r["latency_ms"]["p99"] < 150.0
