@@ -255,9 +255,9 @@ def test_faults_restart_amcl_mid_route_and_sensor_silences(nodes, rospy_node, ce
     def subscribed(topic):
         return any(t == topic and "/amcl" in who for t, who in rospy.get_master().getSystemState()[2][1])
 
-    # The camera falls silent at t = 1 s: amcl must be listening to camera_info before the simulator starts.
+    # The camera falls silent at t = 3 s: amcl must be listening to camera_info before the simulator starts.
     wait_for(lambda: subscribed("/camera/camera_info"), 60, "amcl to subscribe camera_info", amcl, nodes)
-    nodes.start("sim", "_route:=1", "_drive:=cmd_vel", "_seed:=1", "_faults:=camera@1+20,scan@5+2,tf@8+1")
+    nodes.start("sim", "_route:=1", "_drive:=cmd_vel", "_seed:=1", "_faults:=camera@3+20,scan@5+2,tf@8+1")
     route = nodes.start("route", "_route:=1", "navigation_request:=/amcl/navigation_request")
 
     def sim_now():
@@ -285,7 +285,7 @@ def test_faults_restart_amcl_mid_route_and_sensor_silences(nodes, rospy_node, ce
           f"{after.max():.3f} m; status {status}")
     assert "resumed from the saved map->odom" in nodes.log(amcl)
     assert before.max() < 0.3 and first["drops"].get("tf", 0) >= 1  # LiDAR silence and tf gap survived
-    assert first["frames"] < 30  # the camera was silent from t = 1 s
+    assert first["frames"] <= 31  # the camera was silent from t = 3 s (10 Hz)
     assert status["drops"].get("no_camera_info", 0) > 0  # the restarted node waited for the camera
     assert status["fixes"].get("applied", 0) >= 1  # and used the markers once it was back
     assert len(after) >= 20 and after.mean() < 0.1 and after.max() < 0.3
