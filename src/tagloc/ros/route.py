@@ -57,6 +57,7 @@ class RouteNode:
         self.follower: PurePursuit | None = None
         self.nodes: list[int] = []
         self.pending_route = cfg.route
+        self.pending_goal: int | None = None
         self.tf_buffer = tf2_ros.Buffer()
         self.tf_listener = tf2_ros.TransformListener(self.tf_buffer)
         self.cmd = rospy.Publisher("cmd_vel", Twist, queue_size=1)
@@ -130,11 +131,9 @@ class RouteNode:
         self.plan_to(self.graph.nearest(xy))
 
     def plan_to(self, goal: int) -> None:
-        pose = self.pose()
-        if pose is None:
-            return
+        """Route to ``goal`` from the robot's pose at the next control step that has one."""
         with self.lock:
-            self.start(self.graph.plan(pose[:2], goal), pose[:2])
+            self.pending_goal = goal
 
     def control(self, _event) -> None:
         with self.lock:
@@ -142,6 +141,9 @@ class RouteNode:
             if pose is not None and self.follower is None and self.pending_route:
                 self.start(self.graph.route(self.pending_route), pose[:2])
                 self.pending_route = ""
+            if pose is not None and self.pending_goal is not None:
+                self.start(self.graph.plan(pose[:2], self.pending_goal), pose[:2])
+                self.pending_goal = None
             if self.follower is None or self.follower.done:
                 return
             if pose is None:
