@@ -21,13 +21,14 @@ def register(subparsers) -> None:
     parser.add_argument("--odom-topic", help="recordings: Odometry topic (default: found by type, else /tf)")
     parser.add_argument("--force", action="store_true", help="overwrite existing outputs in --out")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--debug-png", type=Path, default=None,
+                        help="draw the map with the accepted and rejected loop closures into this PNG")
     parser.set_defaults(func=_map)
 
 
 def _map(args: argparse.Namespace) -> int:
+    from tagloc.experiments.mapping import draw_closures, is_sim_run, map_log, slam_config
     from tagloc.io.recordings import is_recording
-    from tagloc.slam.pipeline import map_log, slam_config
-    from tagloc.slam.simrun import is_sim_run
 
     overrides = {} if args.resolution is None else {"resolution": args.resolution}
     preset = args.preset or ("sim" if is_sim_run(args.log) else "default")
@@ -36,11 +37,15 @@ def _map(args: argparse.Namespace) -> int:
         from tagloc.experiments.recordings import map_recording
 
         topics = {k: v for k, v in (("scan", args.scan_topic), ("odom", args.odom_topic)) if v}
-        _, stats = map_recording(args.log, args.out, cfg, topics, force=args.force, progress=not args.quiet)
+        result, stats = map_recording(args.log, args.out, cfg, topics, force=args.force, progress=not args.quiet)
+        if args.debug_png is not None:
+            draw_closures(result, args.log.name, args.debug_png)
     else:
-        _, stats = map_log(args.log, args.out, cfg, force=args.force, progress=not args.quiet)
+        _, stats = map_log(args.log, args.out, cfg, force=args.force, progress=not args.quiet,
+                           debug_png=args.debug_png)
     print(f"{stats['scans']} scans, {stats['nodes']} nodes, {stats['submaps']} submaps, "
-          f"{stats['loop_closures']} loop closures", file=sys.stderr)
+          f"{stats['loop_closures']} loop closures; rejected candidates: "
+          + ", ".join(f"{k} {v}" for k, v in stats["loop_rejected"].items()), file=sys.stderr)
     print(f"wall {stats['wall_s']:.1f} s for {stats['duration_s']:.1f} s of data: "
           f"real-time factor {stats['realtime_factor']:.1f}x; wrote {args.out}/", file=sys.stderr)
     return 0

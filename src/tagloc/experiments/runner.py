@@ -1,8 +1,11 @@
 """One experiment run: the simulated CeDRI robot driving a route, localized by AMCL and markers.
 
-The robot drives closed loop on its own estimate (``drive="estimate"``, as the real robot
+The robot steers closed loop from its own estimate (``steer_from="estimate"``, as the real robot
 did: a lost filter sends it the wrong way, and that counts) or from ground truth
-(``drive="truth"``, which isolates localization). Per run:
+(``steer_from="truth"``, which isolates localization). What drives it is ``drive``: ``graph``, pure
+pursuit along the route's waypoints (the dissertation's runs), or ``nav``, the move_base-like
+navigation stack of :mod:`tagloc.planning.navigator` on the localization map (costmaps from the
+scans, A* through the route's waypoints, DWA, recoveries). Per run:
 
 1. The simulator emits ground truth and odometry at 50 Hz and LiDAR scans at the preset's rate.
 2. Odometry and scans go to :class:`tagloc.localizer.Localizer`, which applies ROS amcl's gates.
@@ -27,6 +30,7 @@ import numpy as np
 from tagloc.errors import ConfigError
 from tagloc.experiments.metrics import first_converged, run_metrics
 from tagloc.experiments.scenarios import Scenario
+from tagloc.filters.amcl import AmclConfig
 from tagloc.geometry import wrap_angle
 
 #: Scoring and camera rate [Hz].
@@ -48,35 +52,45 @@ GOAL_TOLERANCE = 0.5
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One run: scenario, route (1–3), seed, driving mode, map, and an optional route cut.
+    """One run: scenario, route (1–3), seed, what drives (``graph``, ``nav``), the pose it steers
+    from (``estimate``, ``truth``), map, and an optional route cut.
 
     ``waypoints`` keeps only the first K nodes of the route (a short segment for tests).
-    ``map_path`` None means the ground-truth map rasterised from the world.
+    ``map_path`` None means the ground-truth map rasterised from the world. ``markers_path`` is
+    a marker database file the Localizer uses instead of the world's true markers (a survey).
+    ``amcl`` replaces the AMCL parameters of the scenario's preset (a tuned config).
     """
 
     scenario: Scenario
     route: int
     seed: int
-    drive: str = "estimate"
+    drive: str = "graph"
+    steer_from: str = "estimate"
     map_path: str | None = None
     waypoints: int | None = None
+    markers_path: str | None = None
+    amcl: AmclConfig | None = None
 
     def __post_init__(self):
-        if self.drive not in ("estimate", "truth"):
-            raise ConfigError(f"drive={self.drive!r} must be 'estimate' or 'truth'")
+        if self.drive not in ("graph", "nav"):
+            raise ConfigError(f"drive={self.drive!r} must be 'graph' or 'nav'")
+        if self.steer_from not in ("estimate", "truth"):
+            raise ConfigError(f"steer_from={self.steer_from!r} must be 'estimate' or 'truth'")
 
     @property
     def key(self) -> str:
         return f"{self.scenario.name}_r{self.route}_s{self.seed}"
 
 
-def localizer_config(scenario: Scenario, dictionary: str):
+def localizer_config(scenario: Scenario, dictionary: str, amcl: AmclConfig | None = None):
     """The Localizer's config of a scenario: the tuned CeDRI preset (``tagloc/data/localizer``) with
     the scenario's marker policy, trigger, combination and gates. AMCL-only scenarios keep the
     markers, on trigger ``request`` with no request, to score AMCL against the fixes."""
     from tagloc.localizer import LocalizerConfig, preset_path
 
     cfg = LocalizerConfig.from_yaml(preset_path(f"cedri_{scenario.init}"))
+    if amcl is not None:
+        cfg = dataclasses.replace(cfg, amcl=amcl)
     gates = {} if scenario.gated else dict(max_viewing_angle=math.pi / 2, max_reprojection_error=1e9, edge_margin=0.0)
     corrector = cfg.corrector
     return dataclasses.replace(
@@ -132,10 +146,10 @@ def _camera_config(scenario: Scenario):
     return CeilingCameraConfig()
 
 
-def _localizer_database(world, scenario: Scenario):
-    from tagloc.markers.database import MarkerDatabase
+def _localizer_database(world, scenario: Scenario, markers_path: str | None = None):
+    from tagloc.markers.database import MarkerDatabase, load_marker_db
 
-    db = world.marker_database()
+    db = world.marker_database() if markers_path is None else load_marker_db(markers_path)
     if scenario.misplaced_marker is None:
         return db
     moved = []
@@ -217,17 +231,19 @@ class _Run:
         lidar_cfg = lidar_preset(scn.lidar)
         self.route_length = world.waypoints.path_length(nodes)
         max_duration = TIME_LIMIT_FACTOR * self.route_length / (0.5 * self.robot_cfg.max_vel_x) + 30.0
-        steer = "estimate" if spec.drive == "estimate" else "ground_truth"
+        steer = "estimate" if spec.steer_from == "estimate" else "ground_truth"
         self.sim = Simulation(world, nodes, robot=self.robot_cfg, lidar=lidar_cfg, camera=None,
                               people=PeopleConfig(count=scn.people), seed=_seed_for(spec),
-                              config=SimConfig(max_duration=max_duration, steer_from=steer))
+                              config=SimConfig(max_duration=max_duration, steer_from=steer, drive=spec.drive),
+                              nav_map=grid)
         rng_filter, rng_camera = (np.random.default_rng(s) for s in _filter_seed(spec).spawn(2))
         cam_cfg = _camera_config(scn)
         self.camera = CeilingCamera(cam_cfg, markers=world.marker_database(), ceiling_height=world.ceiling_height)
         self.rng_camera = rng_camera
         laser = LaserSpec(lidar_cfg.angles, lidar_cfg.range_min, lidar_cfg.range_max, tuple(lidar_cfg.laser_in_base))
-        self.loc = loc = Localizer(localizer_config(scn, cam_cfg.dictionary), grid, laser,
-                                   markers=_localizer_database(world, scn), camera=self.camera.camera,
+        self.loc = loc = Localizer(localizer_config(scn, cam_cfg.dictionary, spec.amcl), grid, laser,
+                                   markers=_localizer_database(world, scn, spec.markers_path),
+                                   camera=self.camera.camera,
                                    camera_in_base=cam_cfg.camera_in_base, rng=rng_filter)
         start = start_pose(world, nodes)
         if scn.init == "tracking":
@@ -308,6 +324,7 @@ class _Run:
         else:
             start_idx = first_converged(np.asarray(s["cov"]).reshape(-1, 3, 3), fixed if scn.uses_markers else None)
         record = {"scenario": scn.name, "route": spec.route, "seed": spec.seed, "drive": spec.drive,
+                  "steer_from": spec.steer_from,
                   "map": "gt" if spec.map_path is None else spec.map_path,
                   **run_metrics(t, est_arr, gt_arr, start_idx, np.asarray(s["distance"]))}
         goal = world.waypoints.poses[world.waypoints.index(self.nodes[-1]), :2]
@@ -325,6 +342,9 @@ class _Run:
             "route_length_m": float(self.route_length),
             "collision": bool(sim.collision_ticks > 0),
             "min_clearance_m": float(sim.min_clearance),
+            "min_people_clearance_m": float(sim.min_people_clearance) if scn.people else None,
+            "person_contacts": int(sim.person_contacts),
+            "person_contacts_moving": int(sim.person_contacts_moving),
             "laser_updates": int(status.laser_updates),
             "fixes_applied": int(applied),
             "corrections_accepted": int(applied),
@@ -334,6 +354,8 @@ class _Run:
             "marker_vs_amcl_err_mean_m": float(np.mean(mva)) if mva else None,
             "marker_vs_amcl_err_max_m": float(np.max(mva)) if mva else None,
         })
+        if sim.navigator is not None:
+            record.update(_nav_metrics(sim.navigator))
         if scn.misplaced_marker is not None:
             record["misplaced_marker"] = scn.misplaced_marker
             record["misplaced_marker_flagged"] = bool(loc.corrector.monitor.is_flagged(scn.misplaced_marker))
@@ -343,6 +365,16 @@ class _Run:
         traces = {"t": t, "est": est_arr, "gt": gt_arr, "distance": np.asarray(s["distance"]),
                   "fixes": np.asarray(self.fixes).reshape(-1, 3), "teleport": self.teleport}
         return record, traces
+
+
+def _nav_metrics(nav) -> dict:
+    """The navigation stack's counters: plans, re-plans, recoveries and its CPU times [ms]."""
+    st = nav.stats
+    return {"nav_state": nav.state, "nav_plans": st.plans, "nav_blocked_replans": st.blocked_replans,
+            "recoveries": len(st.recoveries), "recovery_counts": st.recovery_counts(),
+            "local_step_ms_median": float(np.median(st.local_step_s) * 1e3) if st.local_step_s else None,
+            "costmap_update_ms_median": float(np.median(st.costmap_update_s) * 1e3) if st.costmap_update_s else None,
+            "nav_cpu_s": float(sum(st.local_step_s) + sum(st.costmap_update_s))}
 
 
 def _kidnap_metrics(t, err, kidnap_t, first_fix_t) -> dict:
