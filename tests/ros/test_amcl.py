@@ -107,7 +107,7 @@ def test_closed_loop_route_1_within_experiment_error(nodes, rospy_node, cedri_ma
     poses, truths = rec.get("/amcl_pose"), rec.get("/base_pose_ground_truth")
     err = errors_against_truth(poses, truths)
     status = json.loads(rec.get("/amcl/status")[-1].data)
-    record, _ = run_one(RunSpec(scn, 1, 0, drive="estimate"))
+    record, _ = run_one(RunSpec(scn, 1, 0, steer_from="estimate"))
     print(f"closed loop {scenario} route 1 on ROS: {len(err)} amcl_pose, mean error {err.mean():.3f} m, "
           f"max {err.max():.3f} m; tagloc experiment: mean {record['err_mean_m']:.3f} m, max "
           f"{record['err_max_m']:.3f} m; status {status}")
