@@ -6,7 +6,9 @@ that tick's time. :meth:`Simulation.step` returns the events of one tick; :meth:
 yields them until the goal is reached or ``max_duration`` passes. A caller that localizes
 the robot feeds its estimate back with :meth:`Simulation.set_estimate` and, with
 ``steer_from="estimate"``, the robot steers from that estimate carried forward by
-odometry (as move_base steers from tf map→odom→base_link).
+odometry (as move_base steers from tf map→odom→base_link). With ``steer_from="external"`` nothing
+steers: the robot obeys :meth:`Simulation.set_command` (a ROS ``cmd_vel``) and the route never
+completes by itself. The robot holds still for the first ``start_delay`` seconds.
 
 Two things drive it (``drive``): ``graph``, pure pursuit along the route's waypoints (the
 dissertation's runs, blind to anything not in the map), or ``nav``, the move_base-like
@@ -32,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tagloc.config import check_range
-from tagloc.errors import ConfigError
+from tagloc.errors import ConfigError, InputError
 from tagloc.geometry import compose, inverse
 from tagloc.maps.grid import OccupancyGrid
 from tagloc.planning.costmap import CostmapConfig
@@ -44,7 +46,7 @@ from tagloc.sim.people import People, PeopleConfig
 from tagloc.sim.robot import DiffDriveRobot, RobotConfig
 from tagloc.sim.world import World, rasterize
 
-STEER_FROM = ("ground_truth", "estimate")
+STEER_FROM = ("ground_truth", "estimate", "external")
 DRIVES = ("graph", "nav")
 #: A contact with a person counts as the robot's doing when it moves faster than this [m/s].
 CONTACT_MOVING_SPEED = 0.05
@@ -53,16 +55,19 @@ CONTACT_MOVING_SPEED = 0.05
 @dataclass(frozen=True)
 class SimConfig:
     """Clock and run limits: physics rate [Hz], longest run [s], the pose the robot steers from,
-    and what drives it (``graph``: pure pursuit on the waypoints; ``nav``: the navigation stack)."""
+    what drives it (``graph``: pure pursuit on the waypoints; ``nav``: the navigation stack), and a
+    still start [s]."""
 
     physics_rate_hz: float = 200.0
     max_duration: float = 900.0
     steer_from: str = "ground_truth"
     drive: str = "graph"
+    start_delay: float = 0.0
 
     def __post_init__(self):
         check_range("physics_rate_hz", self.physics_rate_hz, 50.0)
         check_range("max_duration", self.max_duration, 1e-3)
+        check_range("start_delay", self.start_delay, 0.0)
         if self.steer_from not in STEER_FROM:
             raise ValueError(f"steer_from={self.steer_from!r} is not one of {', '.join(STEER_FROM)}")
         if self.drive not in DRIVES:
@@ -247,6 +252,7 @@ class Simulation:
             "camera": _Clock(camera.rate_hz) if camera is not None else None,
         }
         self._cmd = (0.0, 0.0)
+        self._external = (0.0, 0.0)
         self._odom_in_map = self.robot.base_in_world
         self._started = False
         self.done = False
@@ -273,6 +279,14 @@ class Simulation:
         """Tell the follower where the robot is now (3,) [map frame], as amcl's map→odom would."""
         est = np.asarray(base_in_map, float)
         self._odom_in_map = compose(est, inverse(self.robot.base_in_odom))
+
+    def set_command(self, v: float, w: float) -> None:
+        """The velocity command (v [m/s], ω [rad/s]) with ``steer_from="external"`` (ROS ``cmd_vel``)."""
+        if self.config.steer_from != "external":
+            raise ConfigError("set_command needs steer_from='external' (the path follower is steering)")
+        if not (math.isfinite(v) and math.isfinite(w)):
+            raise InputError(f"velocity command ({v}, {w}) must be finite")
+        self._external = (float(v), float(w))
 
     def set_route(self, route: list[int]) -> None:
         """Drive through the nodes ``route`` from where the follower thinks the robot is now.
@@ -370,7 +384,11 @@ class Simulation:
                 robot.base_in_world, self._rng_camera, turn_rate=robot.w, accel=(robot.accel, robot.v * robot.w)
             )
             events.append(CameraFrame(t, image, robot.base_in_odom, robot.base_in_world))
-        if self._clocks["control"].due(t):
+        if t < self.config.start_delay:
+            self._cmd = (0.0, 0.0)
+        elif self.config.steer_from == "external":
+            self._cmd = self._external
+        elif self._clocks["control"].due(t):
             if self.navigator is None:
                 v, w, reached = self.follower.command(self.steering_pose())
                 indices = [k - self._first for k in reached]

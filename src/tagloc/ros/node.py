@@ -1,0 +1,97 @@
+"""What every tagloc node shares: start-up with ROS remaps, ``~param`` reading, counted drops."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import socket
+import subprocess
+import time
+from collections import Counter
+from pathlib import Path
+from typing import TypeVar
+
+import rosgraph
+import rospy
+
+from tagloc.config import config_from_mapping
+from tagloc.errors import ConfigError, TaglocError
+
+T = TypeVar("T")
+
+
+def init_node(name: str, argv: list[str]) -> list[str]:
+    """Join the master as ``name`` with ROS command-line ``argv`` (remaps, ``_param:=value``, ``__name:=``).
+
+    Returns the arguments that are not ROS's (``rospy.myargv``).
+    """
+    full = [f"tagloc-ros-{name}", *argv]
+    rospy.init_node(name, argv=full)
+    return rospy.myargv(full)[1:]
+
+
+def read_params(cls: type[T], skip: tuple[str, ...] = ()) -> T:
+    """The config ``cls`` from the node's private parameters ``~<field>``, each defaulting to the field's default.
+
+    Unknown types or values the dataclass refuses raise ConfigError naming the parameter.
+    """
+    values = {}
+    for field in dataclasses.fields(cls):
+        if field.name in skip:
+            continue
+        key = f"~{field.name}"
+        if rospy.has_param(key):
+            value = rospy.get_param(key)
+            # rosparam reads `_route:=1` as an int; a str field takes its text.
+            if field.type == "str" and isinstance(value, (int, float)) and not isinstance(value, bool):
+                value = str(value)
+            values[field.name] = value
+    return config_from_mapping(cls, values, f"{rospy.get_name()} parameters")
+
+
+def param(name: str, default):
+    """One private parameter ``~name`` of the same type as ``default``; ConfigError otherwise."""
+    value = rospy.get_param(f"~{name}", default)
+    if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if default is not None and type(value) is not type(default):
+        raise ConfigError(f"{rospy.get_name()}: parameter ~{name}={value!r} is not a {type(default).__name__}")
+    return value
+
+
+class Drops:
+    """Counted drops of bad input, each kind warned about at most once per ``period`` [s] of wall time."""
+
+    def __init__(self, period: float = 5.0):
+        self.period = period
+        self.counts: Counter[str] = Counter()
+        self._last: dict[str, float] = {}
+
+    def drop(self, kind: str, text: str) -> None:
+        self.counts[kind] += 1
+        now = time.monotonic()
+        if now - self._last.get(kind, -1e9) >= self.period:
+            self._last[kind] = now
+            rospy.logwarn("%s (dropped; %d %s so far)", text, self.counts[kind], kind)
+
+
+def ensure_master(workdir: Path) -> subprocess.Popen | None:
+    """Use the master at ROS_MASTER_URI if one answers; else start ``rosmaster`` on 127.0.0.1 at a free port.
+
+    Sets ROS_MASTER_URI and ROS_HOSTNAME for this process and its children; the started master
+    (to stop when done), or None.
+    """
+    if rosgraph.is_master_online():
+        return None
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    os.environ.update(ROS_MASTER_URI=f"http://127.0.0.1:{port}/", ROS_HOSTNAME="127.0.0.1")
+    proc = subprocess.Popen(["rosmaster", "--core", "-p", str(port)], stdout=(workdir / "rosmaster.log").open("wb"),
+                            stderr=subprocess.STDOUT)
+    for _ in range(400):
+        if rosgraph.is_master_online():
+            return proc
+        time.sleep(0.05)
+    proc.kill()
+    raise TaglocError(f"rosmaster did not start (see {workdir / 'rosmaster.log'})")
