@@ -25,7 +25,7 @@ from nav_msgs.msg import MapMetaData, OccupancyGrid, Odometry
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, LaserScan
 
 from tagloc.errors import InputError
-from tagloc.geometry import transform_from_se2
+from tagloc.geometry import quaternion_from_rotation, transform_from_se2
 from tagloc.maps import OccupancyGrid as Grid
 from tagloc.markers.camera import CameraModel
 
@@ -81,27 +81,6 @@ def matrix_from_pose_msg(position, orientation) -> np.ndarray:
     return t
 
 
-def quaternion_from_matrix(r) -> tuple[float, float, float, float]:
-    """Unit quaternion (x, y, z, w) of a 3×3 rotation (Shepperd's method, w >= 0)."""
-    r = np.asarray(r, float)
-    trace = r[0, 0] + r[1, 1] + r[2, 2]
-    if trace > 0.0:
-        s = 2.0 * math.sqrt(1.0 + trace)
-        q = ((r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, 0.25 * s)
-    else:
-        i = int(np.argmax(np.diag(r)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * math.sqrt(1.0 + r[i, i] - r[j, j] - r[k, k])
-        q = [0.0, 0.0, 0.0, (r[k, j] - r[j, k]) / s]
-        q[i] = 0.25 * s
-        q[j] = (r[j, i] + r[i, j]) / s
-        q[k] = (r[k, i] + r[i, k]) / s
-        if q[3] < 0.0:
-            q = [-v for v in q]
-        q = tuple(q)
-    return tuple(float(v) for v in q)
-
-
 def transform_msg(parent: str, child: str, stamp, matrix) -> TransformStamped:
     """TransformStamped for ``child_in_parent`` given as a 4×4 matrix."""
     m = np.asarray(matrix, float)
@@ -110,7 +89,7 @@ def transform_msg(parent: str, child: str, stamp, matrix) -> TransformStamped:
     msg.header.stamp = stamp
     msg.child_frame_id = child
     msg.transform.translation.x, msg.transform.translation.y, msg.transform.translation.z = (float(v) for v in m[:3, 3])
-    q = quaternion_from_matrix(m[:3, :3])
+    q = (float(v) for v in quaternion_from_rotation(m[:3, :3]))
     msg.transform.rotation.x, msg.transform.rotation.y, msg.transform.rotation.z, msg.transform.rotation.w = q
     return msg
 
