@@ -36,16 +36,35 @@ def _percentiles(values_ms: list[float]) -> dict:
             "max": float(v.max())}
 
 
+def s2plus_localizer(world, route_nodes, lidar, camera_cfg, particles: int, seed: int):
+    """The Localizer the benchmarks time: scenario S2+'s config at a fixed particle count, on the
+    world's ground-truth raster, started at the route's first node and asked for a fix."""
+    from tagloc.experiments.runner import localizer_config
+    from tagloc.experiments.scenarios import SCENARIOS
+    from tagloc.localizer import LaserSpec, Localizer
+    from tagloc.markers.camera import camera_preset
+    from tagloc.sim.simulation import start_pose
+    from tagloc.sim.world import rasterize
+
+    cfg = localizer_config(SCENARIOS["S2+"], camera_cfg.dictionary)
+    cfg = dataclasses.replace(cfg, amcl=dataclasses.replace(cfg.amcl, min_particles=particles,
+                                                            max_particles=particles))
+    loc = Localizer(cfg, rasterize(world, 0.05), LaserSpec(lidar.angles, lidar.range_min, lidar.range_max,
+                                                           tuple(lidar.laser_in_base)),
+                    markers=world.marker_database(), camera=camera_preset(camera_cfg.camera),
+                    camera_in_base=camera_cfg.camera_in_base, rng=np.random.default_rng(seed))
+    loc.set_pose(start_pose(world, route_nodes), np.diag([0.05**2, 0.05**2, math.radians(3.0) ** 2]))
+    loc.on_navigation_start()
+    return loc
+
+
 def run_localizer_bench(route: int = 1, particles: int = 2000, duration: float | None = None, seed: int = 0,
                         progress: bool = True) -> dict:
     """Replay one simulated route through the Localizer and time every call (module docstring)."""
-    from tagloc.experiments.runner import cedri_world, localizer_config
-    from tagloc.experiments.scenarios import SCENARIOS
-    from tagloc.localizer import LaserSpec, Localizer
+    from tagloc.experiments.runner import cedri_world
     from tagloc.sim.camera import CeilingCameraConfig
     from tagloc.sim.lidar import lidar_preset
-    from tagloc.sim.simulation import CameraFrame, Odometry, Scan, SimConfig, Simulation, start_pose
-    from tagloc.sim.world import rasterize
+    from tagloc.sim.simulation import CameraFrame, Odometry, Scan, SimConfig, Simulation
 
     world = cedri_world()
     nodes = world.waypoints.route(str(route))
@@ -54,17 +73,7 @@ def run_localizer_bench(route: int = 1, particles: int = 2000, duration: float |
     max_duration = duration if duration is not None else 600.0
     sim = Simulation(world, nodes, lidar=lidar, camera=camera_cfg, seed=seed,
                      config=SimConfig(max_duration=max_duration, steer_from="ground_truth"))
-    cfg = localizer_config(SCENARIOS["S2+"], camera_cfg.dictionary)
-    cfg = dataclasses.replace(cfg, amcl=dataclasses.replace(cfg.amcl, min_particles=particles,
-                                                            max_particles=particles))
-    from tagloc.markers.camera import camera_preset
-
-    loc = Localizer(cfg, rasterize(world, 0.05), LaserSpec(lidar.angles, lidar.range_min, lidar.range_max,
-                                                           tuple(lidar.laser_in_base)),
-                    markers=world.marker_database(), camera=camera_preset(camera_cfg.camera),
-                    camera_in_base=camera_cfg.camera_in_base, rng=np.random.default_rng(seed))
-    loc.set_pose(start_pose(world, nodes), np.diag([0.05**2, 0.05**2, math.radians(3.0) ** 2]))
-    loc.on_navigation_start()
+    loc = s2plus_localizer(world, nodes, lidar, camera_cfg, particles, seed)
     lat: dict[str, list[float]] = {"odom": [], "scan": [], "image": []}
     cpu = 0.0
     errors = []

@@ -19,7 +19,6 @@ first, minus 1), ``p99_ms`` and ``err_mean_m`` (one value per window), and the t
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 import sys
@@ -72,16 +71,13 @@ def run_soak(hours: float = 2.0, route: int = 1, particles: int = 1000, people: 
     import json
 
     from tagloc.atomic import write_text_atomic as write_atomic
-    from tagloc.experiments.runner import cedri_world, localizer_config
-    from tagloc.experiments.scenarios import SCENARIOS
-    from tagloc.localizer import LaserSpec, Localizer
-    from tagloc.markers.camera import camera_preset
+    from tagloc.bench.localizer import s2plus_localizer
+    from tagloc.experiments.runner import cedri_world
     from tagloc.sim.camera import CeilingCameraConfig
     from tagloc.sim.lidar import lidar_preset
     from tagloc.sim.people import PeopleConfig
     from tagloc.sim.robot import RobotConfig
-    from tagloc.sim.simulation import CameraFrame, Odometry, Scan, SimConfig, Simulation, start_pose
-    from tagloc.sim.world import rasterize
+    from tagloc.sim.simulation import CameraFrame, Odometry, Scan, SimConfig, Simulation
 
     if not (hours > 0 and window_s > 0):
         raise InputError(f"hours={hours} and window_s={window_s} must be > 0")
@@ -94,15 +90,7 @@ def run_soak(hours: float = 2.0, route: int = 1, particles: int = 1000, people: 
     camera_cfg = CeilingCameraConfig(camera="d435i_480", rate_hz=camera_hz)
     sim = Simulation(world, route_nodes, lidar=lidar, camera=camera_cfg, people=PeopleConfig(count=people), seed=seed,
                      config=SimConfig(max_duration=duration, steer_from="ground_truth"))
-    cfg = localizer_config(SCENARIOS["S2+"], camera_cfg.dictionary)
-    cfg = dataclasses.replace(cfg, amcl=dataclasses.replace(cfg.amcl, min_particles=particles,
-                                                            max_particles=particles))
-    loc = Localizer(cfg, rasterize(world, 0.05), LaserSpec(lidar.angles, lidar.range_min, lidar.range_max,
-                                                           tuple(lidar.laser_in_base)),
-                    markers=world.marker_database(), camera=camera_preset(camera_cfg.camera),
-                    camera_in_base=camera_cfg.camera_in_base, rng=np.random.default_rng(seed))
-    loc.set_pose(start_pose(world, route_nodes), np.diag([0.05**2, 0.05**2, math.radians(3.0) ** 2]))
-    loc.on_navigation_start()
+    loc = s2plus_localizer(world, route_nodes, lidar, camera_cfg, particles, seed)
     config = {"hours": hours, "route": route, "route_nodes": len(route_nodes), "particles": particles,
               "people": people, "camera_hz": camera_hz, "window_s": window_s, "seed": seed, "lidar": "ust10lx",
               "lidar_hz": lidar.rate_hz, "odom_hz": 50.0, "scenario": "S2+", "steer_from": "ground_truth"}

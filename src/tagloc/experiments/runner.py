@@ -186,7 +186,7 @@ def run_one(spec: RunSpec) -> tuple[dict, dict]:
 
     scn = spec.scenario
     run = _Run(spec)
-    sim, loc, world = run.sim, run.loc, run.world
+    sim, loc = run.sim, run.loc
     for ev in sim.run():
         if isinstance(ev, GroundTruth):
             run.on_truth(ev)
@@ -206,7 +206,7 @@ def run_one(spec: RunSpec) -> tuple[dict, dict]:
                 loc.on_waypoint()
             else:
                 run.on_frame(ev.stamp, waypoint=True)
-    return run.results(world)
+    return run.results()
 
 
 class _Run:
@@ -312,7 +312,7 @@ class _Run:
             # The estimate moved far (a kidnap recovered): re-plan from it, as /robot_cedri would.
             sim.set_route(self.world.waypoints.plan(now[:2], self.nodes[-1]))
 
-    def results(self, world) -> tuple[dict, dict]:
+    def results(self) -> tuple[dict, dict]:
         spec, scn, sim, loc = self.spec, self.spec.scenario, self.sim, self.loc
         s = self.samples
         t = np.asarray(s["t"])
@@ -327,6 +327,7 @@ class _Run:
                   "steer_from": spec.steer_from,
                   "map": "gt" if spec.map_path is None else spec.map_path,
                   **run_metrics(t, est_arr, gt_arr, start_idx, np.asarray(s["distance"]))}
+        world = self.world
         goal = world.waypoints.poses[world.waypoints.index(self.nodes[-1]), :2]
         summary = loc.marker_localizer.rejection_summary()
         rejections = {k: int(v) for k, v in summary.items() if k != "accepted"}
