@@ -8,10 +8,11 @@ import cv2
 import numpy as np
 import pytest
 
+from tagloc.cli import main
 from tagloc.errors import ConfigError, InputError
 from tagloc.geometry import matrix_from_rpy
 from tagloc.markers.calibration import BoardConfig, board_image, calibrate_camera, detect_board
-from tagloc.markers.camera import CameraModel, camera_preset
+from tagloc.markers.camera import CameraModel, camera_preset, load_camera_info
 
 _SUPERSAMPLE = 2
 _MARGIN = 0.02  # white paper around the board [m]
@@ -58,13 +59,13 @@ class BoardRenderer:
 
 
 def board_poses(board: BoardConfig, rng: np.random.Generator, n: int) -> list[np.ndarray]:
-    """Board poses in the optical frame: 0.35-0.55 m away, tilted up to 40 deg, spread over the view."""
+    """Board poses in the optical frame: 0.3-0.45 m away, tilted up to 40 deg, spread over the view."""
     w, h = board.size
     out = []
     for k in range(n):
         roll, pitch = rng.uniform(-0.7, 0.7, 2) if k else (0.0, 0.0)
         rot = matrix_from_rpy(roll, pitch, rng.uniform(-0.4, 0.4))
-        centre = [rng.uniform(-0.1, 0.1), rng.uniform(-0.07, 0.07), rng.uniform(0.4, 0.55)] if k else [0, 0, 0.5]
+        centre = [rng.uniform(-0.1, 0.1), rng.uniform(-0.07, 0.07), rng.uniform(0.3, 0.45)] if k else [0, 0, 0.45]
         t = np.eye(4)
         t[:3, :3] = rot
         t[:3, 3] = np.asarray(centre) - rot @ [w / 2, h / 2, 0.0]
@@ -84,7 +85,7 @@ def calibrated():
     camera, board = distorted_camera(), BoardConfig()
     renderer = BoardRenderer(camera, board)
     rng = np.random.default_rng(7)
-    views = [(f"view {k}", renderer.render(p, rng)) for k, p in enumerate(board_poses(board, rng, 10))]
+    views = [(f"view {k}", renderer.render(p, rng)) for k, p in enumerate(board_poses(board, rng, 14))]
     return camera, board, views, calibrate_camera(views, board, name="fitted")
 
 
@@ -135,4 +136,41 @@ def test_board_config_is_checked():
         BoardConfig(squares_x=12, squares_y=10, dictionary="DICT_4X4_50")
     with pytest.raises(ConfigError):
         board_image(BoardConfig(), 2)
-    assert math.isclose(BoardConfig().size[0], 0.252)
+    assert math.isclose(BoardConfig().size[0], 0.224)
+
+
+def test_camera_calibrate_command_writes_camera_info(calibrated, tmp_path, capsys):
+    camera, _, views, _ = calibrated
+    for source, image in views:
+        cv2.imwrite(str(tmp_path / f"{source.replace(' ', '_')}.png"), image)
+    (tmp_path / "notes.txt").write_text("not an image, not read")
+    out = tmp_path / "cam.yaml"
+    assert main(["camera", "calibrate", str(tmp_path), "--out", str(out), "--name", "cal"]) == 0
+    fit = load_camera_info(out)
+    for name in ("fx", "fy", "cx", "cy"):
+        assert abs(getattr(fit, name) - getattr(camera, name)) / getattr(camera, name) < 0.005
+    text = capsys.readouterr().out
+    assert f"{len(views)} view(s)" in text and "reprojection RMS" in text
+    assert main(["camera", "calibrate", str(tmp_path), "--out", str(out)]) == 1  # exists
+    assert "exists" in capsys.readouterr().err
+    assert main(["camera", "calibrate", str(tmp_path / "absent.png"), "--out", str(tmp_path / "x.yaml")]) == 1
+    assert "cannot read image" in capsys.readouterr().err
+
+
+def test_camera_board_is_drawn_at_true_size(tmp_path):
+    out = tmp_path / "board.png"
+    assert main(["camera", "board", "--out", str(out), "--dpi", "150"]) == 0
+    page = cv2.imread(str(out), cv2.IMREAD_GRAYSCALE)
+    assert abs(page.shape[1] - 297 / 25.4 * 150) <= 1 and abs(page.shape[0] - 210 / 25.4 * 150) <= 1  # A4
+    board = BoardConfig()
+    ids, obj, img = detect_board(page, board)
+    assert len(ids) == board.corners
+    # Corner spacing on the page: square_length at 150 dpi (a printer at 100 % keeps it).
+    scale = np.linalg.lstsq(obj[:, :2] - obj[:, :2].mean(0), img - img.mean(0), rcond=None)[0]
+    assert np.allclose(np.abs(np.diag(scale)), 150 / 0.0254, rtol=2e-3)
+    assert main(["camera", "board", "--out", str(out)]) == 1  # exists
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("squares_x: 7\nsquare_size: 0.03\n")
+    assert main(["camera", "board", "--out", str(tmp_path / "b.pdf"), "--board", str(bad)]) == 1
+    assert main(["camera", "board", "--out", str(tmp_path / "b.pdf")]) == 0
+    assert (tmp_path / "b.pdf").read_bytes()[:4] == b"%PDF"

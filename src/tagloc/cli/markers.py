@@ -143,14 +143,7 @@ def write_marker_sheets(db, out: Path, paper: str, dpi: int, force: bool) -> lis
                 ha="center",
                 fontsize=12,
             )
-            bar = fig.add_axes([left / width_mm, (bottom - 30.0) / height_mm, 100.0 / width_mm, 6.0 / height_mm])
-            bar.set_xlim(0, 100)
-            bar.set_ylim(0, 1)
-            for k in range(10):
-                bar.fill_between([10 * k, 10 * k + 10], 0, 1, color="black" if k % 2 == 0 else "white", lw=0)
-            bar.set_yticks([])
-            bar.set_xticks([0, 50, 100])
-            bar.set_xticklabels(["0", "50", "100 mm (check with a ruler)"], fontsize=8)
+            draw_scale_bar(fig, left, bottom - 30.0, width_mm, height_mm)
             if pdf:
                 pages.savefig(fig)
             else:
@@ -160,6 +153,18 @@ def write_marker_sheets(db, out: Path, paper: str, dpi: int, force: bool) -> lis
         if pages is not None:
             pages.close()
     return targets
+
+
+def draw_scale_bar(fig, left_mm: float, bottom_mm: float, page_w_mm: float, page_h_mm: float) -> None:
+    """A 100 mm bar in 10 mm steps on a page figure, its lower left corner at (left, bottom) [mm]."""
+    bar = fig.add_axes([left_mm / page_w_mm, bottom_mm / page_h_mm, 100.0 / page_w_mm, 6.0 / page_h_mm])
+    bar.set_xlim(0, 100)
+    bar.set_ylim(0, 1)
+    for k in range(10):
+        bar.fill_between([10 * k, 10 * k + 10], 0, 1, color="black" if k % 2 == 0 else "white", lw=0)
+    bar.set_yticks([])
+    bar.set_xticks([0, 50, 100])
+    bar.set_xticklabels(["0", "50", "100 mm (check with a ruler)"], fontsize=8)
 
 
 def _detect(args) -> int:

@@ -28,7 +28,7 @@ from tagloc.markers.dictionaries import check_dictionary, dictionary_length, get
 
 @dataclass(frozen=True)
 class BoardConfig:
-    """A ChArUco board. The default fits A4 landscape (252 × 180 mm) with 24 inner corners.
+    """A ChArUco board. The default (224 × 160 mm, 24 inner corners) fits A4 landscape.
 
     Parameters
     ----------
@@ -44,8 +44,8 @@ class BoardConfig:
 
     squares_x: int = 7
     squares_y: int = 5
-    square_length: float = 0.036
-    marker_length: float = 0.027
+    square_length: float = 0.032
+    marker_length: float = 0.024
     dictionary: str = "DICT_4X4_50"
 
     def __post_init__(self):
