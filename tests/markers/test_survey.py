@@ -206,3 +206,44 @@ def test_chain_markers_without_poses():
     assert result[3].anchor and not result[2].anchor and result[2].sightings > 10
     with pytest.raises(InputError, match="anchor"):
         chain_markers(cam.camera, sightings, {m.id: 0.2 for m in db}, db.dictionaries[0], {})
+
+
+def _drifting_errors(n, rng, sigma=(0.008, 0.008, math.radians(0.1))):
+    """Pose errors (n, 3) that drift slowly over a drive, as a SLAM trajectory's do: a few random
+    low-frequency sines per component, scaled to standard deviations ``sigma``."""
+    t = np.linspace(0.0, 1.0, n)
+    out = np.zeros((n, 3))
+    for c in range(3):
+        f = rng.uniform(0.5, 4.0, 4)
+        e = sum(np.sin(2 * math.pi * fk * t + rng.uniform(0, 2 * math.pi)) * rng.normal() for fk in f)
+        out[:, c] = sigma[c] * e / max(np.std(e), 1e-9)
+    return out
+
+
+def test_covariance_holds_the_pose_errors():
+    """With drifting pose errors (8 mm, 0.1°), the marker errors in the first marker's frame are
+    consistent with the survey's covariance: the squared Mahalanobis error over (x, y, yaw) of the
+    markers, over four drives, averages near 3 (χ² with 3 degrees of freedom) and stays below the
+    99 % bound; the covariance grows with the distance from the origin marker (its yaw error)."""
+    db = _markers()
+    true_cam = (0.0, 0.0, 0.30, 0.0, math.radians(1.0), 0.0)
+    sizes = {m.id: m.size for m in db}
+    nees, far, near = [], [], []
+    for seed in range(4):
+        rng = np.random.default_rng(100 + seed)
+        camera, poses, sightings = _drive(db, true_cam, rng)
+        noisy = poses + _drifting_errors(len(poses), rng)
+        result = survey(camera, CONFIGURED, noisy, sightings, sizes, db.dictionaries[0], origin="first")
+        first = db[result.markers[0].marker.id]
+        for s in result.markers[1:]:
+            t = db[s.marker.id]
+            # The truth in the first marker's frame (marker 0 is at the origin with yaw 0).
+            e = np.array([s.marker.x - (t.x - first.x), s.marker.y - (t.y - first.y), wrap_angle(s.marker.yaw - t.yaw)])
+            nees.append(float(e @ np.linalg.solve(s.cov[np.ix_([0, 1, 5], [0, 1, 5])], e)))
+        std = {s.marker.id: math.sqrt(s.cov[0, 0] + s.cov[1, 1]) for s in result.markers}
+        near.append(std[1])
+        far.append(std[5])
+    nees = np.array(nees)
+    assert 1.0 < nees.mean() < 6.0, nees
+    assert np.mean(nees < 11.34) >= 0.9, nees  # χ²₃ 99 %
+    assert np.mean(far) > np.mean(near)

@@ -340,17 +340,67 @@ def _move(params6: np.ndarray, frame: np.ndarray) -> np.ndarray:
     return np.concatenate([pos, rpy])
 
 
-def _moved_cov(params6, cov, frame) -> np.ndarray:
-    """Covariance moved with :func:`_move` (numerical Jacobian, angles wrapped)."""
-    jac = np.empty((6, 6))
-    base = _move(params6, frame)
-    for i in range(6):
-        d = np.zeros(6)
-        d[i] = 1e-7
-        diff = _move(params6 + d, frame) - base
+_PLANAR = [0, 1, 5]  # x, y, yaw among POSE_KEYS
+
+
+def _pose_uncertainty(problem: _Problem, jac: np.ndarray, r: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """The robot poses' share (6, 6) of every marker's covariance, over (x, y, yaw).
+
+    Each sighting's own marker shift ``δ = −(JₖᵀWJₖ)⁻¹JₖᵀWrₖ`` over (x, y, yaw) is what its robot
+    pose error (and pixel noise) moved it by. A marker is passed once or twice (there and back),
+    and a SLAM trajectory's error drifts slowly, so its sightings share a pass's error: the spread of
+    the shifts about the marker's mean is half the pose error variance when the two passes are
+    independent. Twice that spread, pooled over the markers (their mean), is the variance added to
+    every marker, undivided (as if a marker's sightings all had one error). Errors common to all
+    passes (a distorted trajectory) do not show in the data and are not in it. Checked against the
+    truth in the tests and the docs (the squared Mahalanobis error over markers and drives).
+    """
+    sw = np.sqrt(w)
+    covs = []
+    for j in range(problem.n_markers):
+        rows = np.flatnonzero(problem.marker_of == j)
+        if len(rows) < 2:
+            continue
+        shifts = []
+        for k in rows:
+            sl = slice(8 * k, 8 * k + 8)
+            a = jac[sl][:, 6 * j + np.array(_PLANAR)] * sw[sl, None]
+            shifts.append(-np.linalg.lstsq(a, sw[sl] * r[sl], rcond=None)[0])
+        covs.append(np.cov(np.array(shifts).T, ddof=1))
+    out = np.zeros((6, 6))
+    if covs:
+        out[np.ix_(_PLANAR, _PLANAR)] = 2.0 * np.mean(covs, axis=0)
+    return out
+
+
+def _output_cov(params: dict, cov: np.ndarray, ids: list, order: list, anchors: dict, origin: str, mid: int):
+    """Covariance (6, 6) of marker ``mid`` in the output frame, from the covariance ``cov`` of all
+    marker parameters in the poses' frame (rows ``6·ids.index(i)`` ...): the marker's own
+    uncertainty and that of the markers that fix the frame (anchors, or the first marker), by a
+    numerical Jacobian of :func:`_move` ∘ :func:`_planar_frame`."""
+    if anchors:
+        deps = [i for i in anchors if i in params]
+    else:
+        deps = [] if origin == "poses" else [order[0]]
+    deps = [mid] + [i for i in deps if i != mid]
+    cols = np.concatenate([6 * ids.index(i) + np.arange(6) for i in deps])
+
+    def out(values):
+        p = dict(params)
+        for n, i in enumerate(deps):
+            p[i] = values[6 * n : 6 * n + 6]
+        return _move(p[mid], _planar_frame(p, order, anchors, origin))
+
+    base_vals = np.concatenate([params[i] for i in deps])
+    base = out(base_vals)
+    jac = np.empty((6, len(base_vals)))
+    for c in range(len(base_vals)):
+        d = np.zeros_like(base_vals)
+        d[c] = 1e-7
+        diff = out(base_vals + d) - base
         diff[3:] = wrap_angle(diff[3:])
-        jac[:, i] = diff / 1e-7
-    return jac @ cov @ jac.T
+        jac[:, c] = diff / 1e-7
+    return jac @ cov[np.ix_(cols, cols)] @ jac.T
 
 
 def survey(
@@ -450,11 +500,15 @@ def survey(
             )
     params = {mid: x[6 * j : 6 * j + 6] for j, mid in enumerate(problem.ids)}
     frame = _planar_frame(params, order, anchors, origin)
+    total = cov.copy()
+    pose_cov = _pose_uncertainty(problem, jac, r, w)
+    for j in range(problem.n_markers):
+        total[6 * j : 6 * j + 6, 6 * j : 6 * j + 6] += pose_cov
     out = []
     for j, mid in enumerate(problem.ids):
         sel = problem.marker_of == j
         p = _move(params[mid], frame)
-        c = _moved_cov(params[mid], cov[6 * j : 6 * j + 6, 6 * j : 6 * j + 6], frame)
+        c = _output_cov(params, total, problem.ids, order, anchors, origin, mid)
         anchor = anchors.get(mid)
         if anchor is not None:
             p = np.array([getattr(anchor, k) for k in POSE_KEYS], float)
