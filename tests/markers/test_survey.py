@@ -208,9 +208,9 @@ def test_chain_markers_without_poses():
         chain_markers(cam.camera, sightings, {m.id: 0.2 for m in db}, db.dictionaries[0], {})
 
 
-def _drifting_errors(n, rng, sigma=(0.008, 0.008, math.radians(0.1))):
+def _drifting_errors(n, rng, sigma=(0.008, 0.008, 0.0017)):
     """Pose errors (n, 3) that drift slowly over a drive, as a SLAM trajectory's do: a few random
-    low-frequency sines per component, scaled to standard deviations ``sigma``."""
+    low-frequency sines per component, scaled to standard deviations ``sigma`` [m, m, rad]."""
     t = np.linspace(0.0, 1.0, n)
     out = np.zeros((n, 3))
     for c in range(3):
