@@ -79,6 +79,50 @@ def test_survey_of_the_run_as_a_bag(run, tmp_path, capsys):
     assert "anchor" in capsys.readouterr().err
 
 
+def test_survey_of_detections_made_elsewhere(run, tmp_path, capsys):
+    """A bag without images: aruco_detect's FiducialTransformArray (from the true poses, 1 mm and
+    0.1° of noise), camera_info, /tf_static, odometry and ground truth. The markers come out as
+    from the images."""
+    import numpy as np
+
+    from tagloc.geometry import invert, matrix_from_rpy, transform_from_se2, transform_from_xyzrpy
+    from tagloc.io.bagwriter import RecordingWriter
+    from tagloc.markers.camera import camera_preset
+    from tagloc.sim.log import load_run
+
+    log = load_run(run)
+    cam = log.meta["camera"]
+    camera_in_base = transform_from_xyzrpy(*cam["camera_in_base"])
+    gt_t, gt = log.ground_truth["stamp"], log.ground_truth["base_in_map"]
+    truth = load_marker_db("cedri")
+    rng = np.random.default_rng(5)
+    bag = tmp_path / "fiducials.bag"
+    with RecordingWriter(bag, "ros1") as w:
+        w.tf(gt_t[0], [("base_link", "camera", camera_in_base)], topic="/tf_static")
+        w.camera_info(gt_t[0], camera_preset(cam["camera"]))
+        for k, t in enumerate(log.odom["stamp"]):
+            w.odom(t, log.odom["base_in_odom"][k])
+            w.odom(t, gt[k], topic="/base_pose_ground_truth", frame_id="map")
+        for t in log.camera["stamp"]:
+            camera_in_map = transform_from_se2(gt[int(np.argmin(np.abs(gt_t - t)))]) @ camera_in_base
+            seen = []
+            for m in truth:
+                rel = invert(camera_in_map) @ m.marker_in_map()
+                if np.hypot(*rel[:2, 3]) < 1.5:  # the survey drops corners outside the image
+                    rel[:3, :3] = rel[:3, :3] @ matrix_from_rpy(*rng.normal(0.0, math.radians(0.1), 3))
+                    rel[:3, 3] += rng.normal(0.0, 0.001, 3)
+                    seen.append((m.id, rel))
+            w.fiducials(t, seen)
+    out = tmp_path / "fid.yaml"
+    assert main(["markers", "survey", str(bag), "--out", str(out), "--no-tilt", "--origin", "poses"]) == 0
+    assert "3 markers" in capsys.readouterr().out
+    db = load_marker_db(out)
+    assert db.ids == (0, 1, 3)
+    for m in db:  # a few steady sightings each, with 1 mm and 0.1° of noise
+        assert math.hypot(m.x - truth[m.id].x, m.y - truth[m.id].y) < 0.005
+        assert abs(m.z - truth[m.id].z) < 0.005 and abs(math.degrees(m.yaw - truth[m.id].yaw)) < 0.2
+
+
 def test_bad_input(run, tmp_path, capsys):
     out = str(tmp_path / "m.yaml")
     assert main(["markers", "survey", str(tmp_path / "drive.bag"), "--out", out]) == 1

@@ -94,6 +94,32 @@ def detect_sightings(images, camera, dictionary: str, steady) -> list[Sighting]:
     return out
 
 
+def fiducial_sightings(events, camera, sizes, steady) -> list[Sighting]:
+    """Sightings from detections made elsewhere (``Fixes`` events: aruco_detect's
+    FiducialTransformArray, ar_track_alvar's markers), for the frames where ``steady`` (F,) is true.
+
+    Each ``marker_in_camera`` is turned into the image corners it implies, the corners of the
+    marker's square (side from ``sizes``, a dict or one float) projected with ``camera``; the survey
+    then fits those as it fits detected corners. Markers with a corner behind the camera are
+    dropped.
+    """
+    from tagloc.markers.database import square_corners
+
+    out = []
+    for k, event in enumerate(events):
+        if not steady[k]:
+            continue
+        for marker_id, marker_in_camera in event.observations:
+            size = sizes.get(marker_id) if isinstance(sizes, dict) else float(sizes)
+            if size is None:
+                continue
+            t = np.asarray(marker_in_camera, float)
+            pts = square_corners(size) @ t[:3, :3].T + t[:3, 3]
+            if np.all(np.isfinite(pts)) and np.all(pts[:, 2] > 1e-3):
+                out.append(Sighting(k, int(marker_id), camera.project(pts)))
+    return out
+
+
 @dataclass(frozen=True)
 class RunSurvey:
     """A survey of a run with what went in: the result, the camera model, the pose source and the sightings."""
@@ -174,33 +200,39 @@ def _finish(camera, cam6, base, sightings, sizes, dictionary, anchors, origin, c
 
 
 def _survey_recording(path, poses, camera_in_base, camera, sizes, anchors, origin, config, max_accel) -> RunSurvey:
-    """:func:`survey_run` on a ROS bag or MCAP: its image and camera_info topics, the mount from
-    ``/tf_static`` (unless given), odometry for the acceleration gate, and poses from its ground
-    truth topic (``truth``), a TUM file, or none."""
+    """:func:`survey_run` on a ROS bag or MCAP: its image topic (else its detections made elsewhere,
+    :func:`fiducial_sightings`) and camera_info, the mount from ``/tf_static`` (unless given),
+    odometry for the acceleration gate, and poses from its ground truth topic (``truth``), a TUM
+    file, or none."""
     from tagloc.experiments.recordings import camera_model
     from tagloc.io.recordings import CameraInfo, Recording
     from tagloc.markers.camera import DEFAULT_CAMERA_IN_BASE
     from tagloc.markers.dictionaries import DEFAULT_DICTIONARY
 
     with Recording(path) as rec:
-        rec.require("image", "odom")
+        source = "fiducials" if "image" not in rec.streams and "fiducials" in rec.streams else "image"
+        rec.require(source, "odom")
         if camera is None:
             rec.require("camera_info")
             camera = camera_model(next(e for e in rec.events(["camera_info"]) if isinstance(e, CameraInfo)))
         if camera_in_base is None:
             try:
-                camera_in_base = rec.camera_in_base(next(iter(rec.events(["image"]))).frame_id)
+                camera_in_base = rec.camera_in_base(next(iter(rec.events([source]))).frame_id)
             except InputError:
                 camera_in_base = DEFAULT_CAMERA_IN_BASE
         odom = [(e.stamp, e.base_in_odom) for e in rec.events(["odom"])]
         truth = [(e.stamp, e.base_in_map) for e in rec.events(["ground_truth"])] if poses == "truth" else []
-        stamps = [e.stamp for e in rec.events(["image"])]
+        stamps = [e.stamp for e in rec.events([source])]
         if not odom or not stamps:
-            raise InputError(f"{path}: no odometry or no image messages")
+            raise InputError(f"{path}: no odometry or no {source} messages")
         t_odom, p_odom = np.array([o[0] for o in odom]), np.array([o[1] for o in odom])
         steady = accelerations(stamps, interpolate_poses(t_odom, p_odom, stamps, f"{path} odometry")) <= max_accel
         dictionary = sizes.dictionaries[0] if isinstance(sizes, MarkerDatabase) and len(sizes) else DEFAULT_DICTIONARY
-        sightings = detect_sightings((e.image for e in rec.events(["image"])), camera, dictionary, steady)
+        if source == "image":
+            sightings = detect_sightings((e.image for e in rec.events(["image"])), camera, dictionary, steady)
+        else:
+            size_of = {m.id: m.size for m in sizes} if isinstance(sizes, MarkerDatabase) else float(sizes)
+            sightings = fiducial_sightings(rec.events(["fiducials"]), camera, size_of, steady)
     if poses == "truth":
         if not truth:
             raise InputError(f"{path}: no ground-truth topic; give --poses TRAJ.tum or none")
