@@ -49,6 +49,29 @@ def test_raw(tmp_path):
     np.testing.assert_array_equal(grid.data, [[50, 1], [0, 100]])
 
 
+def test_raw_stores_bytes_as_map_server_does(tmp_path):
+    """map_server's raw mode puts the byte into int8 data: 255 is -1 (unknown), and negate applies."""
+    px = np.array([[255, 200, 128, 127]], dtype=np.uint8)
+    np.testing.assert_array_equal(load_map(write_map(tmp_path, px, mode="raw")).data, [[-1, -56, -128, 127]])
+    np.testing.assert_array_equal(load_map(write_map(tmp_path, px, mode="raw", negate=1)).data, [[0, 55, 127, -128]])
+
+
+def test_alpha_channel_follows_map_server():
+    """Trinary averages alpha in with the colours; scale leaves it out and marks alpha 0 unknown."""
+    from tagloc.maps.grid import pixels_to_occupancy
+
+    rgba = np.array([[[0, 0, 0, 255], [100, 100, 100, 0], [254, 254, 254, 0]]], dtype=np.uint8)
+    kw = dict(negate=False, occupied_thresh=0.65, free_thresh=0.196)
+    # trinary: means 63.75 (p 0.75, occupied), 75 (p 0.71, occupied), 190.5 (p 0.25, unknown)
+    np.testing.assert_array_equal(pixels_to_occupancy(rgba, mode="trinary", **kw), [[100, 100, -1]])
+    # scale: means 0 (occupied), 100 (p 0.61, in between but alpha 0: unknown), 254 (free)
+    np.testing.assert_array_equal(pixels_to_occupancy(rgba, mode="scale", **kw), [[100, -1, 0]])
+    opaque = rgba.copy()
+    opaque[..., 3] = 255
+    expected = int(1 + 98 * ((255 - 100) / 255 - 0.196) / (0.65 - 0.196))
+    np.testing.assert_array_equal(pixels_to_occupancy(opaque, mode="scale", **kw), [[100, expected, 0]])
+
+
 def test_thresholds_honoured(tmp_path):
     # 100 -> p=0.608 is occupied once occupied_thresh is 0.5; 200 and 205 (p~0.2) become free
     grid = load_map(write_map(tmp_path, PIXELS, occupied_thresh=0.5, free_thresh=0.25))

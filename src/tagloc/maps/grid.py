@@ -8,11 +8,18 @@ convention; its centre is at ((c + ½)·res, (r + ½)·res)).
 
 Loading honours every map_server field (ROS 1 ``map_server/src/image_loader.cpp``):
 
-* ``p = (255 − v)/255`` for a pixel value ``v`` (the mean of the colour channels), or
-  ``p = v/255`` with ``negate: 1``;
+* ``v`` is the mean of the pixel's channels; in ``trinary`` mode an alpha channel is averaged in
+  too, in the other modes it is left out. ``negate: 1`` makes it ``255 − v``;
+* ``p = (255 − v)/255``;
 * ``trinary`` (default): p > occupied_thresh → 100, p < free_thresh → 0, else -1;
-* ``scale``: as trinary at the two ends, and in between ``1 + 98·(p − free)/(occ − free)``;
-* ``raw``: the pixel value itself, no thresholds and no negation.
+* ``scale``: as trinary at the two ends, and in between ``1 + 98·(p − free)/(occ − free)``, or -1
+  where the pixel's alpha is 0;
+* ``raw``: ``v`` itself, truncated to a byte and stored as int8 as map_server stores it, so 255
+  becomes -1 (unknown) and 128…254 become -128…-2.
+
+One deliberate deviation: map_server reads the last channel of *every* multi-channel image as
+alpha in ``scale`` mode, so a pure-blue-free RGB pixel (blue = 0) turns unknown. Here only images
+with an alpha channel (grey + alpha, RGBA) have one.
 
 The image's top row is the map's highest y. Saving writes what ``map_saver`` writes: free
 (0…25) as 254, occupied (≥ 65) as 0, the rest as 205, with ``occupied_thresh: 0.65`` and
@@ -200,7 +207,10 @@ def load_map(yaml_path: str | Path) -> OccupancyGrid:
 
 
 def pixels_to_occupancy(pixels, *, negate: bool, occupied_thresh: float, free_thresh: float, mode: str):
-    """Convert an image (H, W) or (H, W, C) uint8, top row = max y, to occupancy data (row 0 = min y)."""
+    """Convert an image (H, W) or (H, W, C) uint8, top row = max y, to occupancy data (row 0 = min y).
+
+    C is 1 (grey), 2 (grey + alpha), 3 (RGB) or 4 (RGBA); the rules are map_server's (module doc).
+    """
     pixels = np.asarray(pixels)
     if pixels.ndim == 2 and pixels.dtype == np.uint8:
         # The same rule on each of the 256 grey levels, then one lookup per pixel (a building-sized map
@@ -209,19 +219,26 @@ def pixels_to_occupancy(pixels, *, negate: bool, occupied_thresh: float, free_th
         lut = pixels_to_occupancy(levels, negate=negate, occupied_thresh=occupied_thresh,
                                   free_thresh=free_thresh, mode=mode)[0]
         return lut[pixels[::-1]]
+    alpha = None
     if pixels.ndim == 3:
-        channels = pixels[..., :3] if pixels.shape[2] >= 3 else pixels[..., :1]
-        value = channels.astype(np.float64).mean(axis=2)
+        has_alpha = pixels.shape[2] in (2, 4)
+        averaged = pixels.shape[2] - 1 if has_alpha and mode != "trinary" else pixels.shape[2]
+        value = pixels[..., :averaged].astype(np.float64).mean(axis=2)[::-1]
+        if has_alpha:
+            alpha = pixels[..., -1][::-1]
     else:
-        value = pixels.astype(np.float64)
-    value = value[::-1]
+        value = pixels.astype(np.float64)[::-1]
+    if negate:
+        value = 255.0 - value
     if mode == "raw":
-        return np.clip(np.rint(value), -128, 127).astype(np.int16).astype(np.int8)
-    p = value / 255.0 if negate else (255.0 - value) / 255.0
+        return np.clip(value, 0, 255).astype(np.uint8).view(np.int8)
+    p = (255.0 - value) / 255.0
     out = np.full(p.shape, UNKNOWN, dtype=np.int8)
     if mode == "scale":
         ratio = (p - free_thresh) / (occupied_thresh - free_thresh)
         out = (1.0 + 98.0 * ratio).astype(np.int8)
+        if alpha is not None:
+            out[alpha == 0] = UNKNOWN
     out[p > occupied_thresh] = OCCUPIED
     out[p < free_thresh] = FREE
     return out
