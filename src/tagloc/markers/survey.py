@@ -20,9 +20,9 @@ configured: a horizontal offset looks like a tilt to markers at one height, and 
 with the markers' heights.
 
 Covariance: ``s² (JᵀJ)⁻¹`` of the (robustly weighted) Jacobian at the solution, with ``s²`` the
-residual variance per degree of freedom, so that scatter from pose errors and body tilt counts
-too. It is relative to the robot poses, which are held fixed: the uncertainty of the trajectory
-and of the frame's origin is not in it.
+residual variance per degree of freedom; plus the robot poses' share, from the spread of the
+single sightings (:func:`_pose_uncertainty`); carried into the output frame together with the
+uncertainty of the markers that fix it (:func:`_output_cov`).
 
 With a known database, :func:`estimate_tilt` fits the tilt alone; then any heading will do, as the
 markers' known poses tell the shift from the robot's position (poses from a localizer that does not
