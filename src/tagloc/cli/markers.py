@@ -238,7 +238,9 @@ def _describe(entry) -> str:
 
 def _run_arguments(parser) -> None:
     parser.add_argument(
-        "run", metavar="RUN", help="simulator run directory with camera frames, or a ROS 1/2 bag or MCAP with images"
+        "run", metavar="RUN",
+        help="simulator run directory with camera frames, or a ROS 1/2 bag or MCAP with images (or, without "
+        "images, FiducialTransformArray / AlvarMarkers detections)",
     )
     parser.add_argument(
         "--poses",
