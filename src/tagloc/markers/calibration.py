@@ -226,7 +226,11 @@ def calibrate_camera(
             f"only {len(used)} view(s) show the board with at least {min_corners} corners (need {min_views})"
         )
     flags = cv2.CALIB_RATIONAL_MODEL if distortion_model == "rational_polynomial" else 0
-    rms, k, dist, _, _, std_int, _, _ = cv2.calibrateCameraExtended(objs, imgs, size, None, None, flags=flags)
+    try:
+        rms, k, dist, _, _, std_int, _, _ = cv2.calibrateCameraExtended(objs, imgs, size, None, None, flags=flags)
+    except cv2.error as exc:
+        detail = str(exc).strip().splitlines()[-1][-120:]
+        raise InputError(f"OpenCV could not calibrate from these {len(used)} views: {detail}") from None
     n = DISTORTION_MODELS[distortion_model]
     dist = np.asarray(dist, float).ravel()[:n]
     std_int = np.asarray(std_int, float).ravel()
