@@ -132,3 +132,12 @@ def test_bad_input(run, tmp_path, capsys):
     assert main(["markers", "survey", str(run), "--out", str(tmp_path / "m.json")]) == 1
     assert main(["markers", "survey", str(run), "--out", out, "--poses", str(tmp_path / "none.tum")]) == 1
     assert "cannot read" in capsys.readouterr().err
+
+
+def test_camera_calibrate_reads_a_run(run, tmp_path, capsys):
+    """``tagloc camera calibrate RUN`` reads the run's frames; a ceiling drive shows no board."""
+    assert main(["camera", "calibrate", str(run), "--every", "10", "--out", str(tmp_path / "c.yaml")]) == 1
+    assert "only 0 view(s) show the board" in capsys.readouterr().err
+    assert not (tmp_path / "c.yaml").exists()
+    assert main(["camera", "calibrate", str(run), "--every", "0", "--out", str(tmp_path / "c.yaml")]) == 1
+    assert "--every 0" in capsys.readouterr().err
