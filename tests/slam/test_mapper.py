@@ -36,19 +36,18 @@ def intel_prefix(tmp_path_factory):
     return _write_prefix(src, tmp_path_factory.mktemp("intel") / "intel_prefix.clf", "FLASER", N_PREFIX)
 
 
-# log, relations, scan line kind, scans, bound on the mean relation error [m], [deg], range of the median
-# loop-score threshold of the submaps (measured: see docs/slam.md)
+# log, relations, scan line kind, scans, bound on the mean relation error [m], [deg] (measured: see docs/slam.md)
 PREFIXES = {
-    "intel": ("intel-lab/intel.clf.bz2", "intel-lab/intel.relations", "FLASER", N_PREFIX, 0.03, 0.5, (0.5, 0.55)),
-    "aces": ("aces/aces.clf.bz2", "aces/aces.relations", "FLASER", 1500, 0.05, 0.5, (0.4, 0.55)),
+    "intel": ("intel-lab/intel.clf.bz2", "intel-lab/intel.relations", "FLASER", N_PREFIX, 0.03, 0.5),
+    "aces": ("aces/aces.clf.bz2", "aces/aces.relations", "FLASER", 1500, 0.05, 0.5),
     "fr-clinic": ("fr-clinic/fr-clinic_robotlaser.clf.bz2", "fr-clinic/fr-clinic.relations", "ROBOTLASER1", 900,
-                  0.10, 1.0, (0.2, 0.4)),
+                  0.10, 1.0),
 }
 
 
 @pytest.mark.parametrize("name", list(PREFIXES))
 def test_log_prefix_maps_with_bounded_error(name, tmp_path):
-    log_file, relations, kind, n, max_trans, max_rot, (lo_score, hi_score) = PREFIXES[name]
+    log_file, relations, kind, n, max_trans, max_rot = PREFIXES[name]
     path = _write_prefix(shared_path("datasets", *log_file.split("/")), tmp_path / "prefix.clf", kind, n)
     log = read_carmen(path)
     assert len(log) == n
@@ -68,9 +67,6 @@ def test_log_prefix_maps_with_bounded_error(name, tmp_path):
     rejected = res.stats["loop_rejected"]
     assert res.stats["loop_candidates"] == res.stats["loop_closures"] + sum(rejected.values())
     assert len(res.closures["status"]) == res.stats["loop_candidates"] - rejected["score"]
-    # The hospital's sparse far scans match their own submaps at about 0.44, so its submaps take loops
-    # from about 0.7 of that; Intel's and ACES's dense scans keep min_score (0.55) or just below it.
-    assert lo_score <= res.stats["loop_min_score_median"] <= hi_score
 
 
 def test_map_cli_writes_outputs_and_refuses_to_overwrite(intel_prefix, tmp_path, capsys):

@@ -43,7 +43,7 @@ class SlamConfig:
     refine_max_iterations: int = 20
     # Loop closure: branch-and-bound search of a node against older finished submaps.
     constraint_sampling: int = 8
-    max_constraint_distance: float = 12.0
+    max_constraint_distance: float = 6.0
     max_submaps_per_node: int = 6
     loop_linear_search_window: float = 3.0
     loop_angular_search_window: float = math.radians(20.0)
@@ -56,8 +56,6 @@ class SlamConfig:
     max_loop_angular_search_window: float = math.radians(30.0)
     branch_and_bound_depth: int = 7
     min_score: float = 0.55
-    # A submap whose own scans match it with median score m takes loops from min(min_score, this × m).
-    loop_min_relative_score: float = 0.7
     # Loop-closure verification (tagloc.slam.closures): free space, odometry drift, group consistency.
     loop_max_see_through_fraction: float = 0.1
     loop_see_through_margin: float = 0.3
@@ -78,7 +76,7 @@ class SlamConfig:
     loop_translation_sigma: float = 0.02
     loop_rotation_sigma: float = math.radians(0.5)
     huber_scale: float = 3.0
-    dcs_phi: float = 50.0
+    dcs_phi: float = 9.0
     optimizer_max_iterations: int = 20
 
     def __post_init__(self):
@@ -108,7 +106,6 @@ class SlamConfig:
         check_range("max_submaps_per_node", self.max_submaps_per_node, 0)
         check_range("branch_and_bound_depth", self.branch_and_bound_depth, 1, 12)
         check_range("min_score", self.min_score, 0.0, 1.0)
-        check_range("loop_min_relative_score", self.loop_min_relative_score, 0.0, 1.0)
         check_range("loop_max_see_through_fraction", self.loop_max_see_through_fraction, 0.0, 1.0)
         for name in ("loop_see_through_margin", "loop_drift_translation", "loop_drift_rotation", "loop_drift_growth",
                      "loop_drift_angular_growth", "loop_group_distance", "loop_consistency_translation",

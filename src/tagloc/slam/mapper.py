@@ -89,9 +89,6 @@ class _Submap:
                                     cfg.min_probability, cfg.max_probability)
         self.nodes: list[int] = []
         self.finished = False
-        # Scores of the local scan matches against this submap (its own scans' agreement with it).
-        self.local_scores: list[float] = []
-        self.min_score = cfg.min_score
 
     @property
     def pose_local(self) -> np.ndarray:
@@ -197,8 +194,8 @@ class _Graph:
             guess = relative(self.submap_global[s], g)
             ang = wide_ang if old else cfg.loop_angular_search_window
             best, score = branch_and_bound(self.grids(s), points, guess, cfg.resolution, lin, ang,
-                                           cfg.loop_angular_step, sm.min_score)
-            if score < sm.min_score:
+                                           cfg.loop_angular_step, cfg.min_score)
+            if score < cfg.min_score:
                 self.rejected["score"] += 1
                 continue
             pose, _ = refine(sm.grid.prob, points, best, best, cfg.resolution, cfg.ceres_occupied_space_weight,
@@ -320,8 +317,7 @@ def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 
             pose = compose(local[k - 1], relative(laser_odom[k - 1], laser_odom[k]))
             if active and len(hits) >= 3:
                 sm = graph.submaps[active[0]]
-                pose, score = _match_local(sm.grid, hits, pose, cfg)
-                sm.local_scores.append(score)
+                pose = _match_local(sm.grid, hits, pose, cfg)
         local[k] = pose
         if graph.node_local:
             d = relative(graph.node_local[-1], pose)
@@ -357,8 +353,6 @@ def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 
         "loop_closures": graph.loop_closures - graph.rejected["switched_off"],
         "loop_candidates": len(graph.closures) + graph.rejected["score"],
         "loop_rejected": dict(graph.rejected),
-        "loop_min_score_median": float(np.median([sm.min_score for sm in graph.submaps if sm.finished]))
-        if any(sm.finished for sm in graph.submaps) else cfg.min_score,
         "constraints": len(graph.edges),
         "slam_s": t_graph,
         "map_s": time.perf_counter() - t_start - t_graph,
@@ -392,7 +386,7 @@ def closure_table(graph: _Graph) -> dict:
 def _match_local(grid: ProbabilityGrid, hits, prediction, cfg: SlamConfig):
     o = np.array([grid.origin[0], grid.origin[1], 0.0])
     guess = prediction - o
-    best, score = correlative_search(grid.prob, hits, guess, cfg.resolution, cfg.csm_linear_search_window,
+    best, _ = correlative_search(grid.prob, hits, guess, cfg.resolution, cfg.csm_linear_search_window,
                                  cfg.csm_angular_search_window, cfg.csm_angular_step,
                                  cfg.csm_translation_delta_cost_weight, cfg.csm_rotation_delta_cost_weight)
     prior = np.array([guess[0], guess[1], best[2]])
@@ -401,7 +395,7 @@ def _match_local(grid: ProbabilityGrid, hits, prediction, cfg: SlamConfig):
                      cfg.min_probability)
     pose = pose + o
     pose[2] = wrap_angle(pose[2])
-    return pose, score
+    return pose
 
 
 def _add_node(graph: _Graph, active: list[int], k: int, pose, hits, misses, cfg: SlamConfig) -> list[int]:
@@ -442,10 +436,6 @@ def _finish(graph: _Graph, s: int) -> None:
     sm.grid.freeze()
     shift = sm.pose_local - old
     sm.finished = True
-    if sm.local_scores:
-        # Sparse scans (far walls hit once per pass) score low even at the right pose: a loop match
-        # must reach what this submap's own scans reach, scaled, or min_score if that is lower.
-        sm.min_score = min(graph.cfg.min_score, graph.cfg.loop_min_relative_score * float(np.median(sm.local_scores)))
     centre = np.mean([graph.node_local[i][:2] for i in sm.nodes], axis=0)
     sm.center_in_submap = np.array([centre[0] - sm.grid.origin[0], centre[1] - sm.grid.origin[1], 0.0])
     graph.submap_global[s] = compose(graph.submap_global[s], shift)

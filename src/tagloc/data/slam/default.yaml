@@ -32,7 +32,7 @@ refine_max_iterations: 20
 
 # Loop closure: branch-and-bound search of every n-th node against nearby finished submaps
 constraint_sampling: 8
-max_constraint_distance: 12.0         # node to submap centre [m]
+max_constraint_distance: 6.0          # node to submap centre [m]
 max_submaps_per_node: 6
 loop_linear_search_window: 3.0        # [m]
 loop_angular_search_window: 0.3490659 # [rad] (20 deg)
@@ -44,9 +44,6 @@ max_loop_linear_search_window: 8.0    # [m]
 max_loop_angular_search_window: 0.5235988  # [rad] (30 deg)
 branch_and_bound_depth: 7
 min_score: 0.55                       # mean cell probability a match needs
-# ... or less in a submap its own scans match poorly (sparse far scans): at most this fraction of
-# the median score of the local matches against the submap
-loop_min_relative_score: 0.7
 
 # Loop-closure verification (docs/slam.md): a candidate that scores min_score must also pass
 # free space: at most this fraction of its rays may cross a wall of the submap, ignoring the last
@@ -76,5 +73,5 @@ odometry_rotation_sigma: 0.0052360    # [rad]
 loop_translation_sigma: 0.02          # [m]
 loop_rotation_sigma: 0.0087266        # [rad]
 huber_scale: 3.0                      # in sigmas of the whitened residual
-dcs_phi: 50.0                         # DCS Phi, in units of the whitened squared residual (about 7 sigma)
+dcs_phi: 9.0                          # DCS Phi, in units of the whitened squared residual (3 sigma)
 optimizer_max_iterations: 20
