@@ -41,3 +41,22 @@ def test_sim_run_without_camera_is_not_aligned(tmp_path):
     stats = json.loads((out / "stats.json").read_text())
     assert stats["alignment"] is None
     assert stats["marker_frames"] == {"frames": 0}
+
+
+def test_debug_png_preview_keeps_walls_and_unknown():
+    from tagloc.experiments.mapping import preview_grid
+    from tagloc.maps import OccupancyGrid
+
+    data = np.zeros((10, 4501), np.int8)
+    data[:, 3000:] = -1  # never observed
+    data[7, 1234] = 100  # one wall cell
+    grid = OccupancyGrid(data, 0.05, (1.0, -2.0, 0.0))
+    small = preview_grid(grid, max_cells=2000)
+    k = 3  # ceil(4501 / 2000)
+    assert small.data.shape == (4, 1501)
+    assert small.resolution == pytest.approx(0.05 * k)
+    assert small.origin == grid.origin
+    assert small.data[7 // k, 1234 // k] == 100
+    assert (small.data == 100).sum() == 1
+    assert np.all(small.data[:, 1000:] == -1) and np.all(small.data[:, :1000][small.data[:, :1000] != 100] == 0)
+    assert preview_grid(OccupancyGrid(data[:, :2000], 0.05)).data.shape == (10, 2000)

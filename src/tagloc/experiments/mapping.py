@@ -301,12 +301,32 @@ def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None
     return result, stats
 
 
+#: Longest side [cells] of the map drawn by ``--debug-png`` (the figure is 880 pixels wide).
+PREVIEW_CELLS = 2000
+
+
+def preview_grid(grid: OccupancyGrid, max_cells: int = PREVIEW_CELLS) -> OccupancyGrid:
+    """``grid`` reduced by whole blocks of k × k cells so that no side exceeds ``max_cells``.
+
+    Each block takes its most occupied cell (unknown, -1, only when the whole block is unknown), so
+    thin walls stay visible. Drawing the full hospital map (5,209 × 9,569 cells) took 4 GB.
+    """
+    h, w = grid.data.shape
+    k = -(-max(h, w) // max_cells)
+    if k <= 1:
+        return grid
+    padded = np.full((-(-h // k) * k, -(-w // k) * k), -1, np.int8)
+    padded[:h, :w] = grid.data
+    blocks = padded.reshape(padded.shape[0] // k, k, padded.shape[1] // k, k).max(axis=(1, 3))
+    return OccupancyGrid(blocks, grid.resolution * k, grid.origin)
+
+
 def draw_closures(result: SlamResult, name: str, png: str | Path) -> None:
     """Draw ``result``'s map with its accepted and rejected loop closures (``tagloc map --debug-png``)."""
     from tagloc.experiments.plots import draw_slam_debug
 
     rej = ", ".join(f"{k} {v}" for k, v in result.stats["loop_rejected"].items())
-    draw_slam_debug(result.grid, result.poses, result.closures,
+    draw_slam_debug(preview_grid(result.grid), result.poses, result.closures,
                     f"{name}: {result.stats['loop_closures']} loop closures; rejected: {rej}", Path(png))
 
 
