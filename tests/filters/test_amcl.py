@@ -156,6 +156,23 @@ def test_global_localization_is_uniform_over_free_cells(room):
     assert np.std(p[:, 2]) == pytest.approx(math.pi / math.sqrt(3), rel=0.02)
 
 
+def test_global_localization_draws_as_from_the_argwhere_index(room):
+    """The flat int32 free-cell index draws the very poses a (F, 2) ``np.argwhere`` index would, from
+    the same random numbers: per particle one uniform picks the cell, two place the pose in it, one
+    draws the yaw (a NumPy reference of ROS's uniform global localization)."""
+    f = make(room, seed=7, max_particles=3000, min_particles=100)
+    assert f._free_cells.dtype == np.int32 and f._free_cells.size == room.free.sum()
+    f.global_localization()
+    cells = np.argwhere(room.free)
+    rng = np.random.default_rng(7)
+    rng.standard_normal((3000, 3))  # the constructor's reset
+    u = rng.random((3000, 4))
+    pick = cells[(u[:, 0] * len(cells)).astype(np.int64)]
+    gx, gy = (pick[:, 1] + u[:, 1]) * room.resolution, (pick[:, 0] + u[:, 2]) * room.resolution
+    expect = np.column_stack([gx + room.origin[0], gy + room.origin[1], u[:, 3] * 2 * math.pi - math.pi])
+    np.testing.assert_allclose(f.particles, expect, rtol=0, atol=1e-12)
+
+
 def test_recovery_injects_random_particles_at_rate_w_diff(room):
     f = make(room, max_particles=4000, min_particles=4000)
     f.reset(TRUTH, np.diag([1e-4, 1e-4, 1e-4]))

@@ -35,7 +35,7 @@ def _kld_counts(w, particles, min_n, max_n, reps, seed):
     sizes = []
     for _ in range(reps):
         m = kld_resample(particles if particles is not None else src, w, n, dst, min_n, max_n, limits, 0.0,
-                         np.zeros((1, 2), np.int64), np.zeros(6), 0.05, rng, pool, table.keys, table.stamps,
+                         np.zeros(1, np.int32), 1, np.zeros(6), 0.05, rng, pool, table.keys, table.stamps,
                          table.values, table.next_generation())
         counts += np.bincount(dst[:m, 0].astype(int), minlength=n) / m
         sizes.append(m)
@@ -96,7 +96,7 @@ def test_kld_resample_with_a_fixed_count_is_the_systematic_resampler():
     src = np.column_stack([np.arange(n, dtype=float), np.zeros(n), np.zeros(n)])
     dst = np.zeros((n, 3))
     table = BinTable(n)
-    m = kld_resample(src, w, n, dst, n, n, kld_limits(n, n, 0.01, 0.99), 0.0, np.zeros((1, 2), np.int64),
+    m = kld_resample(src, w, n, dst, n, n, kld_limits(n, n, 0.01, 0.99), 0.0, np.zeros(1, np.int32), 1,
                      np.zeros(6), 0.05, np.random.default_rng(31), np.zeros(n, np.int64), table.keys, table.stamps,
                      table.values, table.next_generation())
     assert m == n

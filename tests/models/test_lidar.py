@@ -10,7 +10,7 @@ from tagloc.maps import OccupancyGrid, cast_ray
 from tagloc.maps.raycast import blocking_mask
 from tagloc.models import BeamModel, LaserSetup, LikelihoodFieldModel, LikelihoodFieldProbModel
 from tagloc.models.beam import box_clearance, trace_rays
-from tagloc.models.likelihood import surface_distance_field
+from tagloc.models.likelihood import surface_distance_field, table_in_place
 
 Z_HIT, Z_RAND, SIGMA, RMAX, MAX_DIST = 0.8, 0.2, 1.0, 5.0, 3.0
 REL = 1e-6  # the distance field is float32
@@ -113,6 +113,15 @@ def test_surface_field_measures_depth_into_solid_blocks():
     data[1:6, 1:6] = 100
     d = surface_distance_field(OccupancyGrid(data, 1.0), 10.0)
     assert d[3, 3] == 2.0 and d[2, 3] == 1.0 and d[1, 1] == 0.0 and d[0, 0] == pytest.approx(math.sqrt(2))
+
+
+def test_table_in_place_is_the_lookup_in_the_distances_own_memory():
+    d2 = np.random.default_rng(2).integers(0, 1682, (37, 53)).astype(np.int32)
+    lut = np.sqrt(np.arange(1682.0)) * 0.05
+    expect = lut.astype(np.float32)[d2]
+    table = table_in_place(d2, lut)
+    assert table.dtype == np.float32 and np.shares_memory(table, d2)
+    np.testing.assert_array_equal(table, expect)
 
 
 def test_fast_tracer_equals_exact_dda_on_a_cluttered_map():

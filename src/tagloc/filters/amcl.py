@@ -17,7 +17,7 @@ import numpy as np
 from tagloc.errors import ConfigError, InputError
 from tagloc.filters.clusters import all_near_mean, cluster_stats
 from tagloc.filters.kld import BinTable, count_bins, kld_limits
-from tagloc.filters.resampling import fill_random, kld_resample, sample_gaussian_poses
+from tagloc.filters.resampling import fill_random, free_cell_index, kld_resample, sample_gaussian_poses
 from tagloc.maps import OccupancyGrid
 from tagloc.models.beam import BeamModel
 from tagloc.models.lidar import LASER_MODELS, LaserSetup, grid_frame
@@ -196,10 +196,9 @@ class Amcl:
         self.laser = LaserSetup(np.asarray(beam_angles, float), tuple(laser_in_base), float(rmin), float(rmax),
                                 cfg.laser_max_beams)
         self.model = self._make_model()
-        free = np.argwhere(grid.free)
-        if free.size == 0:
+        self._free_cells = free_cell_index(grid.free)
+        if self._free_cells.size == 0:
             raise ConfigError("the map has no free cell")
-        self._free_cells = np.ascontiguousarray(free.astype(np.int64))
         self._frame = np.array(grid_frame(grid))
         n = cfg.max_particles
         self._parts = np.zeros((n, 3))
@@ -282,7 +281,7 @@ class Amcl:
     def global_localization(self) -> None:
         """``max_particles`` poses uniform over the free cells, yaw uniform (ROS global_localization)."""
         n = self.cfg.max_particles
-        fill_random(self._parts, n, self._free_cells, self._frame, self.grid.resolution, self.rng)
+        fill_random(self._parts, n, self._free_cells, self.grid.width, self._frame, self.grid.resolution, self.rng)
         self._n = n
         self._restart()
 
@@ -406,8 +405,8 @@ class Amcl:
             w_diff = max(0.0, 1.0 - self.w_fast / self.w_slow)
         t = self._bins
         m = kld_resample(self._parts, self._w, n, self._other, self.cfg.min_particles, self.cfg.max_particles,
-                         self._limits, w_diff, self._free_cells, self._frame, self.grid.resolution, self.rng,
-                         self._pool, t.keys, t.stamps, t.values, t.next_generation())
+                         self._limits, w_diff, self._free_cells, self.grid.width, self._frame, self.grid.resolution,
+                         self.rng, self._pool, t.keys, t.stamps, t.values, t.next_generation())
         if w_diff > 0:
             self.w_slow = self.w_fast = 0.0
         self._parts, self._other = self._other, self._parts

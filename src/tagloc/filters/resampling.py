@@ -92,30 +92,58 @@ def sample_gaussian_poses(pose, cov, n: int, rng: np.random.Generator) -> np.nda
     return out
 
 
+def free_cell_index(free: np.ndarray) -> np.ndarray:
+    """Flat indices (F,) of the True cells of ``free`` (H, W), in row-major order (``row · W + col``).
+
+    int32 when the grid has fewer than 2³¹ cells (a quarter of ``np.argwhere``'s (F, 2) int64:
+    270 MB instead of 1.1 GB for a 73 M-cell building floor), else int64; filled in place, with
+    no temporary the size of the result.
+    """
+    mask = np.ascontiguousarray(free, dtype=np.bool_).reshape(-1)
+    dtype = np.int32 if mask.size <= np.iinfo(np.int32).max else np.int64
+    out = np.empty(int(np.count_nonzero(mask)), dtype)
+    _fill_true_indices(mask, out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _fill_true_indices(mask, out):
+    k = 0
+    for i in range(mask.size):
+        if mask[i]:
+            out[k] = i
+            k += 1
+
+
 @numba.njit(cache=True, inline="always")
-def random_free_pose(free_cells, frame, res, rng, out, i):
-    """Write into ``out[i]`` a pose uniform over the free cells and yaw uniform in [−π, π)."""
+def random_free_pose(free_cells, width, frame, res, rng, out, i):
+    """Write into ``out[i]`` a pose uniform over the free cells and yaw uniform in [−π, π).
+
+    ``free_cells`` are flat cell indices (:func:`free_cell_index`) of a grid ``width`` cells wide.
+    """
     ox, oy, c0, s0 = frame[0], frame[1], frame[2], frame[3]
-    f = int(rng.random() * free_cells.shape[0])
-    gx = (free_cells[f, 1] + rng.random()) * res
-    gy = (free_cells[f, 0] + rng.random()) * res
+    cell = np.int64(free_cells[int(rng.random() * free_cells.shape[0])])
+    row = cell // width
+    gx = (cell - row * width + rng.random()) * res
+    gy = (row + rng.random()) * res
     out[i, 0] = ox + c0 * gx - s0 * gy
     out[i, 1] = oy + s0 * gx + c0 * gy
     out[i, 2] = rng.random() * 2.0 * math.pi - math.pi
 
 
 @numba.njit(cache=True, nogil=True)
-def fill_random(out, n, free_cells, frame, res, rng):
+def fill_random(out, n, free_cells, width, frame, res, rng):
     for i in range(n):
-        random_free_pose(free_cells, frame, res, rng, out, i)
+        random_free_pose(free_cells, width, frame, res, rng, out, i)
 
 
 @numba.njit(cache=True, nogil=True)
-def kld_resample(src, weights, n_src, dst, min_n, max_n, limits, w_diff, free_cells, frame, res, rng,
+def kld_resample(src, weights, n_src, dst, min_n, max_n, limits, w_diff, free_cells, width, frame, res, rng,
                  pool, keys, stamps, values, gen):
     """Resample ``src[:n_src]`` (normalised ``weights``) into ``dst``; returns the new count.
 
-    ``pool`` (max_n,) int64 is scratch space; ``keys/stamps/values/gen`` a cleared
+    ``free_cells`` / ``width``: the injection's free cells (:func:`random_free_pose`). ``pool``
+    (max_n,) int64 is scratch space; ``keys/stamps/values/gen`` a cleared
     :class:`tagloc.filters.kld.BinTable`.
     """
     systematic_indices(weights, n_src, max_n, rng.random(), pool)
@@ -131,7 +159,7 @@ def kld_resample(src, weights, n_src, dst, min_n, max_n, limits, w_diff, free_ce
             pool[j] = pool[count]
             pool[count] = idx
         if w_diff > 0.0 and rng.random() < w_diff:
-            random_free_pose(free_cells, frame, res, rng, dst, count)
+            random_free_pose(free_cells, width, frame, res, rng, dst, count)
         else:
             dst[count, 0] = src[idx, 0]
             dst[count, 1] = src[idx, 1]

@@ -87,6 +87,25 @@ def _masked_sums(temp, n, mask, logp):
         logp[j] = acc
 
 
+@numba.njit(cache=True, nogil=True)
+def _lookup_into(d2, lut, out):
+    """out.flat[i] = lut[d2.flat[i]]; ``out`` may be ``d2``'s own buffer (each element is read before it
+    is written, and no other one is)."""
+    src = d2.reshape(-1)
+    dst = out.reshape(-1)
+    for i in range(src.size):
+        dst[i] = lut[src[i]]
+
+
+def table_in_place(d2: np.ndarray, lut: np.ndarray) -> np.ndarray:
+    """``lut[d2]`` as float32 (H, W), written over ``d2`` (int32, C-contiguous): the field's build then
+    holds one (H, W) array of 4-byte cells instead of two (290 MB less on a 73 M-cell map). ``d2`` is
+    consumed."""
+    out = d2.view(np.float32)
+    _lookup_into(d2, np.ascontiguousarray(lut, dtype=np.float32), out)
+    return out
+
+
 def surface_cells(grid) -> np.ndarray:
     """Obstacle cells (H, W) bool with at least one 4-neighbour inside the grid that is not an obstacle."""
     occ = grid.occupied
@@ -97,9 +116,10 @@ def surface_cells(grid) -> np.ndarray:
 
 def surface_distance_field(grid, max_dist: float) -> np.ndarray:
     """Distance [m] from each cell centre to the nearest obstacle surface cell (:func:`surface_cells`),
-    capped at ``max_dist``. Returns float64 (H, W); ``max_dist`` everywhere when there is none."""
+    capped at ``max_dist``. Returns float32 (H, W); ``max_dist`` everywhere when there is none."""
     cap = cap_cells(max_dist, grid.resolution)
-    return distance_lookup(cap, grid.resolution, max_dist)[squared_cell_distances(surface_cells(grid), cap)]
+    return table_in_place(squared_cell_distances(surface_cells(grid), cap), distance_lookup(cap, grid.resolution,
+                                                                                              max_dist))
 
 
 class _FieldBase:
@@ -125,7 +145,8 @@ class _FieldBase:
         self._tables(squared_cell_distances(surface_cells(grid) if surface else grid.occupied, cap))
 
     def _tables(self, d2: np.ndarray) -> None:
-        """Build the per-cell tables from the squared distances ``d2`` (H, W) [cells²]: ``lut[d2]``."""
+        """Build the per-cell tables from the squared distances ``d2`` (H, W) [cells²]: ``lut[d2]``, in
+        ``d2``'s memory (:func:`table_in_place`)."""
         raise NotImplementedError
 
     def _endpoints(self, ranges):
@@ -143,7 +164,7 @@ class LikelihoodFieldModel(_FieldBase):
                          likelihood_max_dist=likelihood_max_dist, surface=surface)
 
     def _tables(self, d2):
-        self.table = (self.pz_lut**3).astype(np.float32)[d2]
+        self.table = table_in_place(d2, self.pz_lut**3)
         self.outside = self.pz_outside**3
 
     def weigh(self, particles, n, weights, ranges, converged=False):
@@ -197,9 +218,9 @@ class LikelihoodFieldProbModel(_FieldBase):
         self.last_skipped = 0
 
     def _tables(self, d2):
-        self.table = np.log(self.pz_lut).astype(np.float32)[d2]
-        self.outside = math.log(self.pz_outside)
         self.near = (self.dist_lut < self.beam_skip_distance)[d2]
+        self.table = table_in_place(d2, np.log(self.pz_lut))
+        self.outside = math.log(self.pz_outside)
 
     def _log_likelihoods(self, particles, n, ranges, skip):
         """Σ log pz (n,) per particle, and the skipped-beam count (0 when no beam was skipped)."""
