@@ -68,6 +68,7 @@ else:
 BENCH_REGISTRARS.append(importlib.import_module("tagloc.cli.bench_localizer").register_bench)
 BENCH_REGISTRARS.append(importlib.import_module("tagloc.cli.bench_soak").register_bench)
 BENCH_REGISTRARS.append(importlib.import_module("tagloc.cli.bench_ros").register_bench)
+BENCH_REGISTRARS.append(importlib.import_module("tagloc.cli.bench_bigmap").register_bench)
 
 
 def register(subparsers) -> None:

@@ -1,6 +1,6 @@
-"""A building-sized map: load, likelihood field, free-cell index and global localization on 10813 × 6743 cells.
+"""``tagloc bench bigmap``: load, likelihood field, free-cell index and global localization on 10813 × 6743 cells.
 
-    python benchmarks/bigmap.py --json OUT.json [--particles 50000] [--seed 0]
+    tagloc bench bigmap --json OUT.json [--particles 50000] [--seed 0]
 
 The grid is the size users reported for Nav2 (PR #4941: 13.4 s to build amcl's likelihood field)
 and beluga (issue #468: 22 s): 10813 × 6743 cells at 5 cm, 73 M cells, 540 m × 337 m. Walls,
@@ -21,6 +21,10 @@ steps (loading the map onwards) and not of drawing it:
   ``updates_ms_particles`` the first eight as (ms, particles before the update);
 - ``rss_peak_mb``: peak resident memory of the measuring process, and ``step_rss_peak_mb`` per step.
 
+The summary also says how many updates kept all ``max_particles`` (``updates_at_max``) and the
+median update time while they did (``global_update_at_max_ms``), the cost of global localization
+before the particles gather.
+
 Times are wall clock on this machine, and ``cpu_s`` the CPU time of each step: the steps are
 single-threaded, so on an idle core the wall time is the CPU time; on a loaded machine only the
 CPU time is comparable. The bars are checked on both. Numba's kernels are loaded on a small map
@@ -29,7 +33,6 @@ first, outside the timings. The Nav2 and beluga figures are theirs, on their mac
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
@@ -158,6 +161,9 @@ def measure(map_yaml: Path, particles: int, seed: int) -> dict:
     steps.rss_mb["free_index_s"] = steps.rss_mb.pop("filter_init_s")
     s["first_update_ms"], s["first_update_particles"] = updates[0]
     s["global_update_ms"] = float(np.median([u[0] for u in updates[1:]]))
+    at_max = [ms for ms, n in updates if n == particles]
+    s["updates_at_max"] = len(at_max)
+    s["global_update_at_max_ms"] = float(np.median(at_max)) if at_max else None
     s["updates_ms_particles"] = updates[:8]
     s["particles_after"] = int(len(amcl.particles))
     s["cpu_s"] = {k: v for k, v in steps.cpu.items() if not k.startswith("update")}
@@ -166,27 +172,19 @@ def measure(map_yaml: Path, particles: int, seed: int) -> dict:
     return s
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--json", required=True, help="write the results here")
-    ap.add_argument("--particles", type=int, default=50000, help="max_particles of global localization")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--measure", help=argparse.SUPPRESS)
-    args = ap.parse_args()
-    if args.measure:
-        print(json.dumps(measure(Path(args.measure), args.particles, args.seed)))
-        return
+def run_benchmark(particles: int = 50000, seed: int = 0) -> dict:
+    """Draw the map, measure it in a fresh process (``python -m tagloc.bench.bigmap MAP``), check the bars.
+
+    Returns ``{"summary", "bars", "meets_bars", "peers", "cpu_count"}``.
+    """
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        map_yaml = _make_map(Path(tmp), args.seed)
+        map_yaml = _make_map(Path(tmp), seed)
         draw_s = time.perf_counter() - t0
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(Path(__file__).resolve().parents[1] / "src"),
-                                                           os.environ.get("PYTHONPATH", "")]))
-        proc = subprocess.run([sys.executable, __file__, "--json", args.json, "--particles", str(args.particles),
-                               "--seed", str(args.seed), "--measure", str(map_yaml)],
-                              env=env, capture_output=True, text=True, check=False)
+        proc = subprocess.run([sys.executable, "-m", "tagloc.bench.bigmap", str(map_yaml), str(particles), str(seed)],
+                              capture_output=True, text=True, check=False)
         if proc.returncode:
-            sys.exit(f"bigmap: the measuring process failed:\n{proc.stderr}")
+            raise RuntimeError(f"bigmap: the measuring process failed:\n{proc.stderr}")
         summary = json.loads(proc.stdout.strip().splitlines()[-1])
     summary["draw_s"] = draw_s
     rss = summary["step_rss_peak_mb"]
@@ -198,24 +196,29 @@ def main() -> None:
             "likelihood_field_rss_mb": max(rss["load_s"], rss["likelihood_field_s"],
                                            rss["likelihood_field_surface_s"]) <= BAR_RSS_MB,
             "rss_peak_mb": summary["rss_peak_mb"] <= BAR_RSS_MB}
-    result = {"summary": summary, "bars": {"likelihood_field_s": BAR_LIKELIHOOD_FIELD_S, "rss_peak_mb": BAR_RSS_MB},
-              "meets_bars": bars, "peers": PEERS, "cpu_count": os.cpu_count(),
-              "command": " ".join(["python", "benchmarks/bigmap.py", *sys.argv[1:]])}
+    return {"summary": summary, "bars": {"likelihood_field_s": BAR_LIKELIHOOD_FIELD_S, "rss_peak_mb": BAR_RSS_MB},
+            "meets_bars": bars, "peers": PEERS, "cpu_count": os.cpu_count()}
+
+
+def report_lines(result: dict) -> list[str]:
+    """The printed report: every figure (with its CPU time and peak RSS), the updates, the bars, the peers."""
+    summary = result["summary"]
+    lines = []
     for key, value in summary.items():
         if key in ("cpu_s", "step_rss_peak_mb", "updates_ms_particles"):
             continue
         cpu = summary["cpu_s"].get(key)
         text = f"{value:.3f}" if isinstance(value, float) else str(value)
         rss = summary["step_rss_peak_mb"].get(key)
-        print(f"{key:<28} {text}" + (f"   (cpu {cpu:.3f} s, peak rss {rss:.0f} MB)" if cpu is not None else ""))
-    print("updates (ms, particles):", ", ".join(f"{ms:.1f}/{n}" for ms, n in summary["updates_ms_particles"]))
-    for key, ok in bars.items():
-        print(f"bar {key:<24} {'met' if ok else 'MISSED'}")
-    print(f"peers (theirs, their machines): Nav2 {PEERS['nav2_likelihood_field_s']} s, "
-          f"beluga {PEERS['beluga_likelihood_field_s']} s; ratio ours/Nav2 "
-          f"{summary['likelihood_field_s'] / PEERS['nav2_likelihood_field_s']:.2f}")
-    Path(args.json).write_text(json.dumps(result, indent=1, sort_keys=True))
+        lines.append(f"{key:<28} {text}" + (f"   (cpu {cpu:.3f} s, peak rss {rss:.0f} MB)" if cpu is not None else ""))
+    lines.append("updates (ms, particles): " + ", ".join(f"{ms:.1f}/{n}" for ms, n in summary["updates_ms_particles"]))
+    lines += [f"bar {key:<30} {'met' if ok else 'MISSED'}" for key, ok in result["meets_bars"].items()]
+    peers = result["peers"]
+    lines.append(f"peers (theirs, their machines): Nav2 {peers['nav2_likelihood_field_s']} s, "
+                 f"beluga {peers['beluga_likelihood_field_s']} s; ratio ours/Nav2 "
+                 f"{summary['likelihood_field_s'] / peers['nav2_likelihood_field_s']:.2f}")
+    return lines
 
 
-if __name__ == "__main__":
-    main()
+if __name__ == "__main__":  # the measuring process of run_benchmark: MAP_YAML PARTICLES SEED
+    print(json.dumps(measure(Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]))))
