@@ -1,8 +1,10 @@
-"""tagloc tune on a tiny budget: the study is stored, resumes, and writes a best config that loads."""
+"""tagloc tune on a tiny budget: the study is stored, resumes, and writes a best config that loads; on the
+simulator and on a prefix of a real log (Intel) against tagloc map's trajectory."""
 
 import csv
 import dataclasses
 import logging
+import shutil
 
 import numpy as np
 import pytest
@@ -11,8 +13,9 @@ from tagloc.errors import ConfigError
 from tagloc.experiments.experiment import run_task
 from tagloc.experiments.runner import RunSpec
 from tagloc.experiments.scenarios import SCENARIOS
-from tagloc.experiments.tune import base_amcl, parse_space, score, tune
+from tagloc.experiments.tune import base_amcl, log_score, parse_space, replay_task, score, tune, tune_log
 from tagloc.localizer import LocalizerConfig
+from tests.conftest import shared_path
 
 SPACE = {"odom_alpha1": [0.01, 0.5], "laser_sigma_hit": [0.05, 0.3, "log"], "max_particles": [500, 3000]}
 
@@ -98,3 +101,68 @@ def test_bad_search_spaces():
     space = parse_space({"laser_model_type": ["beam", "likelihood_field"], "max_particles": [100, 2000]})
     assert [(p.kind, p.choices, p.low, p.high) for p in space] == [
         ("choice", ("beam", "likelihood_field"), None, None), ("int", (), 100.0, 2000.0)]
+
+
+def _log_prefix(src, dst, seconds):
+    """The first ``seconds`` of a recording's scans and odometry, with its laser extrinsics, as a ROS 1 bag."""
+    from tagloc.geometry import transform_from_se2
+    from tagloc.io.bagwriter import RecordingWriter
+    from tagloc.io.recordings import Recording, Scan
+
+    with Recording(src) as rec, RecordingWriter(dst, "ros1") as w:
+        start = None
+        for e in rec.events(["scan", "odom"]):
+            start = e.stamp if start is None else start
+            if e.stamp - start > seconds:
+                break
+            if isinstance(e, Scan):
+                if not w.counts.get("/tf_static"):
+                    w.tf(e.stamp, [("base_link", e.frame_id, transform_from_se2(rec.laser_in_base(e.frame_id)))],
+                         topic="/tf_static")
+                w.scan(e.stamp, e.ranges, e.angle_min, e.angle_increment, e.range_min, e.range_max,
+                       frame_id=e.frame_id)
+            else:
+                w.odom(e.stamp, e.base_in_odom)
+
+
+def test_tune_on_a_real_log_against_its_slam_trajectory(scheduler, tmp_path):
+    """The Intel lab's first 60 s (3 m driven): tagloc map gives the map and the reference trajectory,
+    and each trial replays the log through the Localizer (tagloc localize) and is scored against it."""
+    from optuna.trial import TrialState
+
+    from tagloc.experiments.recordings import map_recording
+    from tagloc.io.tum import read_tum
+    from tagloc.slam.config import SlamConfig
+
+    bag = tmp_path / "intel60.bag"
+    _log_prefix(shared_path("datasets", "intel-lab", "intel.sort.bag"), bag, 60.0)
+    map_recording(bag, tmp_path / "map", SlamConfig())
+    ref = read_tum(tmp_path / "map" / "trajectory.tum")
+    assert len(ref[0]) > 250
+    space = parse_space({"laser_sigma_hit": [0.05, 0.3, "log"], "update_min_d": [0.05, 0.3]})
+    out = tmp_path / "tune"
+    args = (space, bag, tmp_path / "map" / "map.yaml", tmp_path / "map" / "trajectory.tum", 1)
+    first = tune_log(*args, 2, out, scheduler=scheduler, progress=False)
+    trials = _study(out).get_trials()
+    assert [t.state for t in trials] == [TrialState.COMPLETE] * 2
+    values = [t.value for t in trials]
+    assert values[0] != values[1] and first["best"]["value_tuning_seeds"] == min(values)
+    # On its own SLAM map the replay follows the SLAM trajectory to centimetres.
+    assert 0.005 < min(values) < 0.2
+    cfg = LocalizerConfig.from_yaml(out / "best.yaml")
+    assert cfg == dataclasses.replace(LocalizerConfig(), amcl=dataclasses.replace(
+        LocalizerConfig().amcl, **first["best"]["params"]))
+    # The best trial's score comes back from a replay here, outside Dask.
+    again = replay_task((str(bag), str(tmp_path / "map" / "map.yaml"), cfg, tuple(ref[1][0]), 0))
+    assert len(again[0]) == len(ref[0])
+    assert log_score("mean", [again], *ref) == first["best"]["value_tuning_seeds"]
+    ev = first["evaluation"]
+    assert ev["tuned_unseen"]["err_scored"] == len(ref[0]) and 0 < ev["preset_unseen"]["value"] < 0.2
+    # Resumed to 3 trials; another log, map or reference is another study.
+    tune_log(*args, 3, out, scheduler=scheduler, progress=False)
+    assert [t.value for t in _study(out).get_trials()][:2] == values and len(_study(out).get_trials()) == 3
+    shutil.copy(tmp_path / "map" / "trajectory.tum", tmp_path / "other.tum")
+    with pytest.raises(ConfigError, match="another setup"):
+        tune_log(*args[:3], tmp_path / "other.tum", 1, 3, out, scheduler=scheduler, progress=False)
+    with pytest.raises(ConfigError, match="on a recorded log, use mean or p95"):
+        tune_log(*args, 3, tmp_path / "goal", objective="goal", scheduler=scheduler, progress=False)

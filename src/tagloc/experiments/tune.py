@@ -10,9 +10,17 @@ with one objective:
   converges late, or never, counts its error before convergence too); minimised;
 - ``goal``: the share of runs that reach their goal (global-localization scenarios); maximised.
 
+:func:`tune_log` tunes on a recorded log instead (a ROS 1/2 bag or MCAP): a trial replays it
+through the Localizer with seeds 0..N-1 (:func:`replay_task`, what ``tagloc localize`` does), on a
+given map, tracking from the reference trajectory's first pose, and scores the mean or p95 position
+error against that reference (a ``tagloc map`` trajectory of the same log, or any TUM file), at
+the trajectory's stamps within 50 ms of a reference stamp
+(:func:`tagloc.experiments.recordings.trajectory_errors`).
+
 The study lives in ``DIR/study.db`` (Optuna's RDB storage on SQLite): running the same command
 again resumes it up to ``--trials`` finished trials. Then the best config is run again on seeds
-N..2N-1, which no trial saw, beside the preset on the same seeds (``DIR/tune.json``).
+N..2N-1, which no trial saw, beside the preset on the same seeds (``DIR/tune.json``); on a log the
+unseen seeds are the filter's only (the data is the same), and the preset is the starting config.
 
 Outputs under ``DIR``: ``best.yaml`` (a Localizer config: the preset with the best trial's
 parameters; ``tagloc experiment --config`` reads it), ``trials.csv``, ``tune.json``,
@@ -134,6 +142,97 @@ def _preset(scenario: Scenario):
     return LocalizerConfig.from_yaml(preset_path(f"cedri_{scenario.init}"))
 
 
+@dataclass
+class _Sim:
+    """Trials on the simulated CeDRI routes: one :func:`run_task` per route and seed."""
+
+    scenario: Scenario
+    routes: list
+    steer_from: str
+    map_path: str | None
+    waypoints: int | None
+
+    def base(self):
+        return _preset(self.scenario)
+
+    def tasks(self, amcl: AmclConfig, seeds: range) -> list:
+        from tagloc.experiments.runner import RunSpec
+
+        return [(run_task, (RunSpec(self.scenario, r, s, steer_from=self.steer_from, map_path=self.map_path,
+                                    waypoints=self.waypoints), amcl), f"route{r}-seed{s}")
+                for r in self.routes for s in seeds]
+
+    def score(self, objective: str, results: list) -> float:
+        return score(objective, results)
+
+    def extra(self, results: list) -> dict:
+        return {"goal_reached": float(np.mean([rec["goal_reached"] for rec, _ in results]))}
+
+    def describe(self) -> str:
+        return f"scenario {self.scenario.name}, routes {self.routes}; the cedri_{self.scenario.init} preset"
+
+
+@dataclass
+class _Log:
+    """Trials on a recorded log: one :func:`replay_task` per seed, scored against the reference."""
+
+    recording: str
+    map_path: str
+    reference: tuple  # (times (M,), poses (M, 3))
+    config: object  # LocalizerConfig the trials start from
+
+    def base(self):
+        return self.config
+
+    def tasks(self, amcl: AmclConfig, seeds: range) -> list:
+        cfg = dataclasses.replace(self.config, amcl=amcl)
+        pose = tuple(float(v) for v in self.reference[1][0])
+        return [(replay_task, (self.recording, self.map_path, cfg, pose, s), f"seed{s}") for s in seeds]
+
+    def score(self, objective: str, results: list) -> float:
+        return log_score(objective, results, *self.reference)
+
+    def extra(self, results: list) -> dict:
+        from tagloc.experiments.recordings import trajectory_errors
+
+        times = np.concatenate([t for t, _ in results])
+        return {"err_scored": trajectory_errors(times, np.concatenate([p for _, p in results]),
+                                                *self.reference)["err_scored"], "scans": int(times.size)}
+
+    def describe(self) -> str:
+        return f"log {Path(self.recording).name} against {len(self.reference[0])} reference poses"
+
+
+def replay_task(task: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """One Dask task: :func:`tagloc.experiments.recordings.localize_recording` of a recording.
+
+    ``task`` is ``(recording path, map_server YAML, LocalizerConfig, initial pose (3,), seed)``; the
+    map is loaded once per worker. The replay's files go to a temporary folder; returns its
+    trajectory: stamps (K,) [s] and base_link in map (K, 3) at every scan.
+    """
+    import tempfile
+
+    from tagloc.experiments.recordings import localize_recording
+    from tagloc.experiments.runner import load_experiment_map
+
+    recording, map_path, cfg, pose, seed = task
+    with tempfile.TemporaryDirectory(prefix="tagloc-tune-") as tmp:
+        res = localize_recording(recording, load_experiment_map(map_path), tmp, cfg, initial_pose=pose, seed=seed)
+    return res.times, res.poses
+
+
+def log_score(objective: str, results: list, ref_times, ref_poses) -> float:
+    """Mean or p95 position error [m] of the trajectories ``results`` ((times, poses) pairs, pooled)
+    against the reference; inf when no stamp of theirs is within 50 ms of a reference stamp."""
+    from tagloc.experiments.recordings import trajectory_errors
+
+    if objective not in ("mean", "p95"):
+        raise ConfigError(f"--objective {objective!r}: on a recorded log, use mean or p95")
+    err = trajectory_errors(np.concatenate([t for t, _ in results]), np.concatenate([p for _, p in results]),
+                            ref_times, ref_poses)
+    return err[f"err_{objective}_m"] if err["err_scored"] else math.inf
+
+
 def tune(
     space: list[Param],
     scenario: Scenario,
@@ -156,43 +255,90 @@ def tune(
     Returns the content of ``tune.json``: the setup, the best trial (number, parameters, value on
     the tuning seeds) and the evaluation on the unseen seeds (tuned and preset).
     """
+    from tagloc.experiments.runner import cedri_world, check_map_covers, load_experiment_map
+
+    if objective not in OBJECTIVES:
+        raise ConfigError(f"--objective {objective!r} is not one of {', '.join(OBJECTIVES)}")
+    grid = load_experiment_map(map_path)
+    for r in routes:
+        check_map_covers(grid, cedri_world(), cedri_world().waypoints.route(str(r)))
+    setup = {"space": [dataclasses.asdict(p) for p in space], "scenario": scenario.name, "routes": routes,
+             "seeds": seeds, "objective": objective, "steer_from": steer_from,
+             "map": "gt" if map_path is None else map_path,
+             "waypoints": waypoints}
+    problem = _Sim(scenario, routes, steer_from, map_path, waypoints)
+    return _run_study(problem, setup, space, seeds, trials, out, objective, sampler, scheduler, workers, progress)
+
+
+def tune_log(
+    space: list[Param],
+    recording: str | Path,
+    map_path: str | Path,
+    reference: str | Path,
+    seeds: int,
+    trials: int,
+    out: str | Path,
+    *,
+    config: str | Path | None = None,
+    objective: str = "mean",
+    sampler: str = "tpe",
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+) -> dict:
+    """:func:`tune` on a recorded log (module docstring): each trial replays ``recording`` on the map
+    ``map_path`` (map_server YAML) with seeds 0..N-1 and is scored against the TUM trajectory
+    ``reference``. ``config`` is the Localizer YAML the trials start from (default: LocalizerConfig()).
+
+    Paths are made absolute: a cluster's workers must see them at the same place.
+    """
+    from tagloc.io.recordings import Recording
+    from tagloc.io.tum import read_tum
+    from tagloc.localizer import LocalizerConfig
+    from tagloc.maps import load_map
+
+    if objective not in ("mean", "p95"):
+        raise ConfigError(f"--objective {objective!r}: on a recorded log, use mean or p95")
+    recording, map_path, reference = (str(Path(p).resolve()) for p in (recording, map_path, reference))
+    with Recording(recording) as rec:
+        rec.require("scan", "odom")
+    load_map(map_path)
+    ref = read_tum(reference)
+    if len(ref[0]) < 2:
+        raise ConfigError(f"{reference}: a reference trajectory needs at least 2 poses, has {len(ref[0])}")
+    base = LocalizerConfig.from_yaml(config) if config else LocalizerConfig()
+    setup = {"space": [dataclasses.asdict(p) for p in space], "log": recording, "map": map_path,
+             "reference": reference, "config": None if config is None else str(Path(config).resolve()),
+             "seeds": seeds, "objective": objective}
+    problem = _Log(recording, map_path, ref, base)
+    return _run_study(problem, setup, space, seeds, trials, out, objective, sampler, scheduler, workers, progress)
+
+
+def _run_study(problem, setup: dict, space: list[Param], seeds: int, trials: int, out, objective: str, sampler: str,
+               scheduler: str | None, workers: int | None, progress: bool) -> dict:
+    """The study loop of :func:`tune` and :func:`tune_log` (``problem``: :class:`_Sim` or :class:`_Log`)."""
     import optuna
     from distributed import as_completed
     from tqdm import tqdm
 
     from tagloc.experiments.engine import dask_client
-    from tagloc.experiments.runner import RunSpec, cedri_world, check_map_covers, load_experiment_map
 
-    if objective not in OBJECTIVES:
-        raise ConfigError(f"--objective {objective!r} is not one of {', '.join(OBJECTIVES)}")
     if sampler not in SAMPLERS:
         raise ConfigError(f"--sampler {sampler!r} is not one of {', '.join(SAMPLERS)}")
     if seeds < 1 or trials < 1:
         raise ConfigError(f"--seeds and --trials must be >= 1, got {seeds} and {trials}")
-    grid = load_experiment_map(map_path)
-    for r in routes:
-        check_map_covers(grid, cedri_world(), cedri_world().waypoints.route(str(r)))
     out = Path(out)
     (out / "figures").mkdir(parents=True, exist_ok=True)
-    setup = {"space": [dataclasses.asdict(p) for p in space], "scenario": scenario.name, "routes": routes,
-             "seeds": seeds, "objective": objective, "steer_from": steer_from,
-             "map": "gt" if map_path is None else map_path,
-             "waypoints": waypoints}
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = _open_study(out, setup, objective, sampler)
-    base = base_amcl(scenario)
-
-    def specs(seed_range):
-        return [RunSpec(scenario, r, s, steer_from=steer_from, map_path=map_path, waypoints=waypoints)
-                for r in routes for s in seed_range]
-
-    train = specs(range(seeds))
+    base = problem.base().amcl
+    n_train = len(problem.tasks(base, range(seeds)))
     done = _finished(study)
     bar = tqdm(total=trials, initial=min(done, trials), desc="trials", unit="trial", disable=not progress,
                file=sys.stderr)
     with dask_client(scheduler, workers, progress) as client:
         n_workers = max(1, len(client.scheduler_info()["workers"]))
-        in_flight = math.ceil(n_workers / len(train)) + 1
+        in_flight = math.ceil(n_workers / n_train) + 1
         tag = uuid.uuid4().hex[:8]
         pending: dict = {}  # trial number -> (trial, number of runs, finished runs)
         owner: dict = {}  # task key -> trial number
@@ -208,9 +354,10 @@ def tune(
                     done += 1
                     bar.update()
                     continue
-                pending[trial.number] = (trial, len(train), [])
-                for spec in train:
-                    fut = client.submit(run_task, (spec, amcl), key=f"trial{trial.number}-{spec.key}-{tag}")
+                tasks = problem.tasks(amcl, range(seeds))
+                pending[trial.number] = (trial, len(tasks), [])
+                for fn, arg, key in tasks:
+                    fut = client.submit(fn, arg, key=f"trial{trial.number}-{key}-{tag}")
                     owner[fut.key] = trial.number
                     stream.add(fut)
             if not pending:
@@ -219,7 +366,7 @@ def tune(
             trial, n_runs, runs = pending[owner.pop(fut.key)]
             runs.append(fut.result())
             if len(runs) == n_runs:
-                study.tell(trial, score(objective, runs))
+                study.tell(trial, problem.score(objective, runs))
                 del pending[trial.number]
                 done += 1
                 bar.update()
@@ -227,16 +374,17 @@ def tune(
         bar.close()
         best = study.best_trial
         tuned = dataclasses.replace(base, **best.params)
-        unseen = specs(range(seeds, 2 * seeds))
-        evaluation = _evaluate(client, objective, {"tuned_unseen": (tuned, unseen), "preset_unseen": (base, unseen),
-                                                   "preset_tuning_seeds": (base, train)})
+        unseen = range(seeds, 2 * seeds)
+        evaluation = _evaluate(client, problem, objective, {"tuned_unseen": (tuned, unseen),
+                                                            "preset_unseen": (base, unseen),
+                                                            "preset_tuning_seeds": (base, range(seeds))})
     summary = {
         "setup": setup,
         "trials": _finished(study),
         "best": {"number": best.number, "params": best.params, "value_tuning_seeds": best.value},
         "evaluation": {"seeds_unseen": [seeds, 2 * seeds - 1], **evaluation},
     }
-    _write_outputs(out, study, scenario, tuned, summary)
+    _write_outputs(out, study, problem, tuned, summary)
     return summary
 
 
@@ -266,33 +414,30 @@ def _finished(study) -> int:
     return len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.PRUNED)))
 
 
-def _evaluate(client, objective: str, cases: dict) -> dict:
-    """Score each case, ``name -> (AmclConfig, specs)``, with its runs as Dask tasks."""
+def _evaluate(client, problem, objective: str, cases: dict) -> dict:
+    """Score each case, ``name -> (AmclConfig, seeds)``, with its runs as Dask tasks."""
     from distributed import wait
 
-    futs = {name: [client.submit(run_task, (spec, amcl), pure=False) for spec in specs]
-            for name, (amcl, specs) in cases.items()}
+    futs = {name: [client.submit(fn, arg, pure=False) for fn, arg, _ in problem.tasks(amcl, seeds)]
+            for name, (amcl, seeds) in cases.items()}
     wait([f for fs in futs.values() for f in fs])
     out = {}
     for name, fs in futs.items():
         runs = [f.result() for f in fs]
-        out[name] = {"value": score(objective, runs),
-                     "goal_reached": float(np.mean([rec["goal_reached"] for rec, _ in runs])),
-                     "runs": len(runs)}
+        out[name] = {"value": problem.score(objective, runs), **problem.extra(runs), "runs": len(runs)}
     return out
 
 
-def _write_outputs(out: Path, study, scenario: Scenario, tuned: AmclConfig, summary: dict) -> None:
+def _write_outputs(out: Path, study, problem, tuned: AmclConfig, summary: dict) -> None:
     import yaml
 
     from tagloc.atomic import write_text_atomic as write_atomic
 
-    cfg = dataclasses.replace(_preset(scenario), amcl=tuned)
+    cfg = dataclasses.replace(problem.base(), amcl=tuned)
     best = summary["best"]
     header = (f"# tagloc tune: trial {best['number']} of study {out / 'study.db'}, {summary['setup']['objective']} "
-              f"= {best['value_tuning_seeds']:.6g} on scenario {scenario.name}, routes {summary['setup']['routes']}.\n"
-              f"# The cedri_{scenario.init} preset with the tuned parameters: "
-              f"{', '.join(sorted(best['params']))}.\n")
+              f"= {best['value_tuning_seeds']:.6g} on {problem.describe()},\n"
+              f"# with the tuned parameters: {', '.join(sorted(best['params']))}.\n")
     write_atomic(out / "best.yaml", header + yaml.safe_dump(cfg.to_mapping(), sort_keys=False))
     write_atomic(out / "trials.csv", _trials_csv(study))
     write_atomic(out / "tune.json", json.dumps(summary, indent=1, sort_keys=True))
