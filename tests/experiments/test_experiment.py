@@ -127,8 +127,8 @@ def _free_port() -> int:
 
 @pytest.fixture
 def dask_cluster():
-    """A real ``dask scheduler`` and two single-threaded ``dask worker`` processes (no nanny: a killed
-    worker stays dead), stopped afterwards."""
+    """A real ``dask scheduler`` (with its dashboard on a free port) and two single-threaded ``dask worker``
+    processes (no nanny: a killed worker stays dead), stopped afterwards."""
     import subprocess
     import sys
 
@@ -136,15 +136,16 @@ def dask_cluster():
 
     dask = str(Path(sys.executable).with_name("dask"))
     address = f"tcp://127.0.0.1:{_free_port()}"
+    dashboard = f"127.0.0.1:{_free_port()}"
     procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1],
-                               "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+                               "--dashboard-address", dashboard], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
     try:
         procs += [subprocess.Popen([dask, "worker", address, "--nthreads", "1", "--no-nanny", "--name", f"w{k}",
                                     "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
                   for k in range(2)]
         client = Client(address, timeout=60)
         client.wait_for_workers(2, timeout=120)
-        yield address, client, procs[1:]
+        yield address, client, procs[1:], dashboard
         client.close()
     finally:
         for p in procs:
@@ -155,14 +156,15 @@ def dask_cluster():
 def test_scheduler_with_two_dask_workers_one_killed_mid_run(short_run, dask_cluster, tmp_path):
     """tagloc experiment --scheduler on a real dask scheduler with two dask workers; one worker is killed
     (SIGKILL) while it runs a task: its run is redone on the other, and results.json is the same, byte
-    for byte, as the local cluster's."""
+    for byte, as the local cluster's. The dashboard address tagloc prints answers over HTTP."""
     import os
     import signal
     import subprocess
     import sys
     import time
+    import urllib.request
 
-    address, client, workers = dask_cluster
+    address, client, workers, dashboard = dask_cluster
     pids = client.run(os.getpid)
     by_pid = {p.pid: p for p in workers}
     assert set(pids.values()) == set(by_pid)
@@ -185,6 +187,8 @@ def test_scheduler_with_two_dask_workers_one_killed_mid_run(short_run, dask_clus
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 0, err
     assert victim.wait(timeout=30) == -signal.SIGKILL
-    assert f"dask: scheduler {address}, 2 worker(s)" in err
+    assert f"dask: scheduler {address}, 2 worker(s), dashboard http://{dashboard}/status" in err
+    with urllib.request.urlopen(f"http://{dashboard}/status", timeout=30) as page:  # bokeh's page
+        assert page.status == 200 and b"Bokeh" in page.read()
     assert len(client.scheduler_info()["workers"]) == 1
     assert (out / "results.json").read_bytes() == (short_run[0] / "results.json").read_bytes()

@@ -77,7 +77,7 @@ def describe(client) -> str:
         host = client.scheduler.address.split("://", 1)[-1].rsplit(":", 1)[0]
         line += f", dashboard http://{host}:{dashboard}/status"
     else:
-        line += ", no dashboard (install bokeh for one)"
+        line += ", no dashboard"
     return line
 
 
