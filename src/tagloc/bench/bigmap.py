@@ -23,7 +23,8 @@ steps (loading the map onwards) and not of drawing it:
 
 The summary also says how many updates kept all ``max_particles`` (``updates_at_max``) and the
 median update time while they did (``global_update_at_max_ms``), the cost of global localization
-before the particles gather.
+before the particles gather; ``first_update_cpu_ms`` and ``global_update_at_max_cpu_ms`` are the
+same in CPU time.
 
 Times are wall clock on this machine, and ``cpu_s`` the CPU time of each step: the steps are
 single-threaded, so on an idle core the wall time is the CPU time; on a loaded machine only the
@@ -152,19 +153,20 @@ def measure(map_yaml: Path, particles: int, seed: int) -> dict:
         ranges[~np.isfinite(ranges)] = lidar.range_max
         n = len(amcl.particles)
         steps(f"update{k}", lambda r=ranges, x=x: amcl.update(np.array([x, 0.0, 0.0]), r))
-        updates.append((steps.wall.pop(f"update{k}") * 1e3, n))
+        updates.append((steps.wall.pop(f"update{k}") * 1e3, n, steps.cpu.pop(f"update{k}") * 1e3))
     s = {"cells": int(grid.data.size), "height": grid.height, "width": grid.width, "resolution_m": grid.resolution,
          "free_cells": int(grid.free.sum()), "max_particles": particles, **steps.wall}
     # The free-cell index is the rest of the filter's constructor after its own likelihood field.
     s["free_index_s"] = s.pop("filter_init_s") - s["likelihood_field_s"]
     steps.cpu["free_index_s"] = steps.cpu.pop("filter_init_s") - steps.cpu["likelihood_field_s"]
     steps.rss_mb["free_index_s"] = steps.rss_mb.pop("filter_init_s")
-    s["first_update_ms"], s["first_update_particles"] = updates[0]
+    s["first_update_ms"], s["first_update_particles"], s["first_update_cpu_ms"] = updates[0]
     s["global_update_ms"] = float(np.median([u[0] for u in updates[1:]]))
-    at_max = [ms for ms, n in updates if n == particles]
+    at_max = [(ms, cpu) for ms, n, cpu in updates if n == particles]
     s["updates_at_max"] = len(at_max)
-    s["global_update_at_max_ms"] = float(np.median(at_max)) if at_max else None
-    s["updates_ms_particles"] = updates[:8]
+    s["global_update_at_max_ms"] = float(np.median([ms for ms, _ in at_max]))
+    s["global_update_at_max_cpu_ms"] = float(np.median([cpu for _, cpu in at_max]))
+    s["updates_ms_particles"] = [(ms, n) for ms, n, _ in updates[:8]]
     s["particles_after"] = int(len(amcl.particles))
     s["cpu_s"] = {k: v for k, v in steps.cpu.items() if not k.startswith("update")}
     s["step_rss_peak_mb"] = {k: v for k, v in steps.rss_mb.items() if not k.startswith("update")}

@@ -6,7 +6,7 @@ nearest obstacle of its column (capped), then the lower envelope of parabolas al
 (Felzenszwalb & Huttenlocher, "Distance Transforms of Sampled Functions", Theory of Computing
 8, 2012, Algorithm 1) gives the squared distance in cells², an integer. Everything else is a
 table lookup on that integer. Written in numba for a building-sized map (10813 × 6743 cells:
-``benchmarks/bigmap.py``), where scipy's transform, with its float64 result and index arrays,
+``tagloc bench bigmap``), where scipy's transform, with its float64 result and index arrays,
 took several times as long and as much memory.
 """
 

@@ -18,7 +18,7 @@ walls (like the benchmark's hallway) poses facing thick walls look as good as th
 
 Speed: ``pz³`` (or ``log pz``) is precomputed for every cell once per map (float32), so a beam
 costs one rigid transform, two floors and one table lookup; beam end points are computed in grid
-coordinates [cells]. See ``tagloc bench amcl`` for the timings, and ``benchmarks/bigmap.py`` for
+coordinates [cells]. See ``tagloc bench amcl`` for the timings, and ``tagloc bench bigmap`` for
 the build on a building-sized map.
 """
 
