@@ -7,10 +7,11 @@ import pytest
 
 from tagloc.errors import InputError
 from tagloc.maps import OccupancyGrid, cast_ray
+from tagloc.maps.distance import table_in_place
 from tagloc.maps.raycast import blocking_mask
 from tagloc.models import BeamModel, LaserSetup, LikelihoodFieldModel, LikelihoodFieldProbModel
 from tagloc.models.beam import box_clearance, trace_rays
-from tagloc.models.likelihood import surface_distance_field, table_in_place
+from tagloc.models.likelihood import surface_distance_field
 
 Z_HIT, Z_RAND, SIGMA, RMAX, MAX_DIST = 0.8, 0.2, 1.0, 5.0, 3.0
 REL = 1e-6  # the distance field is float32

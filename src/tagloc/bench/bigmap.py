@@ -13,8 +13,9 @@ steps (loading the map onwards) and not of drawing it:
   (``laser_likelihood_max_dist`` cap) and its surface variant;
 - ``likelihood_field_s`` / ``likelihood_field_surface_s``: the whole likelihood-field build (the
   distance field and the per-cell table the scan weighting reads), what Nav2 and beluga timed;
-- ``free_index_s``: building the filter (:class:`tagloc.filters.amcl.Amcl`) minus its
-  likelihood field: the free-cell index for global localization and the particle storage;
+- ``free_index_s``: the free-cell index for global localization
+  (:func:`tagloc.filters.resampling.free_cell_index`), and ``filter_init_s`` the whole filter's
+  constructor (:class:`tagloc.filters.amcl.Amcl`: its likelihood field, that index, the particle storage);
 - ``first_update_ms``: the first scan after ``global_localization`` with ``max_particles``
   particles (anchor and weigh), ``global_update_ms`` the median of the next updates (motion,
   weighing, KLD resampling) while the robot drives 10 m along a corridor, and
@@ -113,6 +114,7 @@ class _Steps:
 def measure(map_yaml: Path, particles: int, seed: int) -> dict:
     """Time every step on the map (see the module docstring); returns the summary."""
     from tagloc.filters.amcl import Amcl, AmclConfig
+    from tagloc.filters.resampling import free_cell_index
     from tagloc.maps import OccupancyGrid, distance_field, load_map
     from tagloc.maps.raycast import raycast
     from tagloc.models.lidar import LaserSetup
@@ -142,6 +144,7 @@ def measure(map_yaml: Path, particles: int, seed: int) -> dict:
     for key, step in field_steps(grid).items():
         steps(key, step)
     rng = np.random.default_rng(seed)
+    steps("free_index_s", lambda: free_cell_index(grid.free))
     amcl = steps("filter_init_s", lambda: Amcl(cfg, grid, lidar.angles, rng=rng, range_min=lidar.range_min,
                                                range_max=lidar.range_max))
     steps("global_localization_s", amcl.global_localization)
@@ -156,10 +159,6 @@ def measure(map_yaml: Path, particles: int, seed: int) -> dict:
         updates.append((steps.wall.pop(f"update{k}") * 1e3, n, steps.cpu.pop(f"update{k}") * 1e3))
     s = {"cells": int(grid.data.size), "height": grid.height, "width": grid.width, "resolution_m": grid.resolution,
          "free_cells": int(grid.free.sum()), "max_particles": particles, **steps.wall}
-    # The free-cell index is the rest of the filter's constructor after its own likelihood field.
-    s["free_index_s"] = s.pop("filter_init_s") - s["likelihood_field_s"]
-    steps.cpu["free_index_s"] = steps.cpu.pop("filter_init_s") - steps.cpu["likelihood_field_s"]
-    steps.rss_mb["free_index_s"] = steps.rss_mb.pop("filter_init_s")
     s["first_update_ms"], s["first_update_particles"], s["first_update_cpu_ms"] = updates[0]
     s["global_update_ms"] = float(np.median([u[0] for u in updates[1:]]))
     at_max = [(ms, cpu) for ms, n, cpu in updates if n == particles]

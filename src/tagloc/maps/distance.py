@@ -104,6 +104,25 @@ def distance_lookup(cap: int, resolution: float, max_dist: float) -> np.ndarray:
     return np.minimum(np.sqrt(np.arange(cap * cap + 1, dtype=np.float64)) * resolution, max_dist)
 
 
+@numba.njit(cache=True, nogil=True)
+def _lookup_into(d2, lut, out):
+    """out.flat[i] = lut[d2.flat[i]]; ``out`` may be ``d2``'s own buffer (each element is read before it
+    is written, and no other one is)."""
+    src = d2.reshape(-1)
+    dst = out.reshape(-1)
+    for i in range(src.size):
+        dst[i] = lut[src[i]]
+
+
+def table_in_place(d2: np.ndarray, lut: np.ndarray) -> np.ndarray:
+    """``lut[d2]`` as float32 (H, W), written over ``d2`` (int32, C-contiguous): the field's build then
+    holds one (H, W) array of 4-byte cells instead of two (290 MB less on a 73 M-cell map). ``d2`` is
+    consumed."""
+    out = d2.view(np.float32)
+    _lookup_into(d2, np.ascontiguousarray(lut, dtype=np.float32), out)
+    return out
+
+
 def distance_field(grid: OccupancyGrid, max_dist: float) -> np.ndarray:
     """Distance [m] from each cell centre to the nearest obstacle cell centre, capped at ``max_dist``.
 
@@ -117,4 +136,4 @@ def distance_field(grid: OccupancyGrid, max_dist: float) -> np.ndarray:
     """
     cap = cap_cells(max_dist, grid.resolution)
     d2 = squared_cell_distances(grid.occupied, cap)
-    return distance_lookup(cap, grid.resolution, max_dist).astype(np.float32)[d2]
+    return table_in_place(d2, distance_lookup(cap, grid.resolution, max_dist))

@@ -29,7 +29,7 @@ import math
 import numba
 import numpy as np
 
-from tagloc.maps.distance import cap_cells, distance_lookup, squared_cell_distances
+from tagloc.maps.distance import cap_cells, distance_lookup, squared_cell_distances, table_in_place
 from tagloc.models.lidar import LaserSetup, end_cell, grid_frame, pose_in_grid
 
 
@@ -85,25 +85,6 @@ def _masked_sums(temp, n, mask, logp):
             if mask[b]:
                 acc += temp[j, b]
         logp[j] = acc
-
-
-@numba.njit(cache=True, nogil=True)
-def _lookup_into(d2, lut, out):
-    """out.flat[i] = lut[d2.flat[i]]; ``out`` may be ``d2``'s own buffer (each element is read before it
-    is written, and no other one is)."""
-    src = d2.reshape(-1)
-    dst = out.reshape(-1)
-    for i in range(src.size):
-        dst[i] = lut[src[i]]
-
-
-def table_in_place(d2: np.ndarray, lut: np.ndarray) -> np.ndarray:
-    """``lut[d2]`` as float32 (H, W), written over ``d2`` (int32, C-contiguous): the field's build then
-    holds one (H, W) array of 4-byte cells instead of two (290 MB less on a 73 M-cell map). ``d2`` is
-    consumed."""
-    out = d2.view(np.float32)
-    _lookup_into(d2, np.ascontiguousarray(lut, dtype=np.float32), out)
-    return out
 
 
 def surface_cells(grid) -> np.ndarray:
