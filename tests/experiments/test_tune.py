@@ -9,7 +9,7 @@ import shutil
 import numpy as np
 import pytest
 
-from tagloc.errors import ConfigError
+from tagloc.errors import ConfigError, InputError
 from tagloc.experiments.experiment import run_task
 from tagloc.experiments.runner import RunSpec
 from tagloc.experiments.scenarios import SCENARIOS
@@ -103,39 +103,20 @@ def test_bad_search_spaces():
         ("choice", ("beam", "likelihood_field"), None, None), ("int", (), 100.0, 2000.0)]
 
 
-def _log_prefix(src, dst, seconds):
-    """The first ``seconds`` of a recording's scans and odometry, with its laser extrinsics, as a ROS 1 bag."""
-    from tagloc.geometry import transform_from_se2
-    from tagloc.io.bagwriter import RecordingWriter
-    from tagloc.io.recordings import Recording, Scan
-
-    with Recording(src) as rec, RecordingWriter(dst, "ros1") as w:
-        start = None
-        for e in rec.events(["scan", "odom"]):
-            start = e.stamp if start is None else start
-            if e.stamp - start > seconds:
-                break
-            if isinstance(e, Scan):
-                if not w.counts.get("/tf_static"):
-                    w.tf(e.stamp, [("base_link", e.frame_id, transform_from_se2(rec.laser_in_base(e.frame_id)))],
-                         topic="/tf_static")
-                w.scan(e.stamp, e.ranges, e.angle_min, e.angle_increment, e.range_min, e.range_max,
-                       frame_id=e.frame_id)
-            else:
-                w.odom(e.stamp, e.base_in_odom)
-
-
 def test_tune_on_a_real_log_against_its_slam_trajectory(scheduler, tmp_path):
     """The Intel lab's first 60 s (3 m driven): tagloc map gives the map and the reference trajectory,
     and each trial replays the log through the Localizer (tagloc localize) and is scored against it."""
     from optuna.trial import TrialState
 
-    from tagloc.experiments.recordings import map_recording
+    from tagloc.experiments.recordings import cut_recording, map_recording
     from tagloc.io.tum import read_tum
     from tagloc.slam.config import SlamConfig
 
     bag = tmp_path / "intel60.bag"
-    _log_prefix(shared_path("datasets", "intel-lab", "intel.sort.bag"), bag, 60.0)
+    intel = shared_path("datasets", "intel-lab", "intel.sort.bag")
+    with pytest.raises(InputError, match="need 0 <= start < end"):
+        cut_recording(intel, bag, 60.0, 10.0)
+    assert cut_recording(intel, bag, 0.0, 60.0) == 306
     map_recording(bag, tmp_path / "map", SlamConfig())
     ref = read_tum(tmp_path / "map" / "trajectory.tum")
     assert len(ref[0]) > 250

@@ -414,3 +414,33 @@ def write_run_bag(run, path: str | Path, fmt: str = "ros1") -> dict[str, int]:
                 w.image(stamp, run.camera_frame(k))
         return dict(w.counts)
 
+
+
+def cut_recording(path: str | Path, out: str | Path, start_s: float, end_s: float, topics=None) -> int:
+    """Write the scans and odometry of ``path`` between ``start_s`` and ``end_s`` [s after its first scan or
+    odometry stamp] as a ROS 1 bag ``out``, with the laser's static transform; returns the scans written.
+
+    A window of a long log, to tune on one part and check on another (``benchmarks/tune_log.py``).
+    """
+    if not 0.0 <= start_s < end_s:
+        raise InputError(f"window [{start_s}, {end_s}] s: need 0 <= start < end")
+    scans = 0
+    with Recording(path, topics) as rec, RecordingWriter(out, "ros1") as w:
+        rec.require("scan", "odom")
+        first = None
+        for e in rec.events(["scan", "odom"]):
+            first = e.stamp if first is None else first
+            if e.stamp - first > end_s:
+                break
+            if e.stamp - first < start_s:
+                continue
+            if isinstance(e, Scan):
+                if not scans:
+                    w.tf(e.stamp, [("base_link", e.frame_id, transform_from_se2(rec.laser_in_base(e.frame_id)))],
+                         topic="/tf_static")
+                scans += 1
+                w.scan(e.stamp, e.ranges, e.angle_min, e.angle_increment, e.range_min, e.range_max,
+                       frame_id=e.frame_id)
+            else:
+                w.odom(e.stamp, e.base_in_odom)
+    return scans
