@@ -147,3 +147,19 @@ def test_tune_on_a_real_log_against_its_slam_trajectory(scheduler, tmp_path):
         tune_log(*args[:3], tmp_path / "other.tum", 1, 3, out, scheduler=scheduler, progress=False)
     with pytest.raises(ConfigError, match="on a recorded log, use mean or p95"):
         tune_log(*args, 3, tmp_path / "goal", objective="goal", scheduler=scheduler, progress=False)
+
+
+def test_cli_keeps_the_simulator_and_the_log_apart(tmp_path, capsys):
+    from tagloc.cli import main
+
+    (tmp_path / "space.yaml").write_text("odom_alpha1: [0.01, 0.5]\n")
+    base = ["tune", "--space", str(tmp_path / "space.yaml"), "--trials", "1", "--out", str(tmp_path / "out")]
+    cases = [([], "give --scenario (simulated routes) or --log (a recording)"),
+             (["--log", "x.bag", "--scenario", "S1", "--routes", "1"], "--scenario, --routes are for the simulator"),
+             (["--log", "x.bag", "--map", "m.yaml"], "--log needs --map (the map_server YAML"),
+             (["--scenario", "S1", "--reference", "r.tum"], "--reference and --config go with --log")]
+    for extra, message in cases:
+        assert main(base + extra) == 1
+        err = capsys.readouterr().err
+        assert message in err, err
+    assert not (tmp_path / "out").exists()
