@@ -400,3 +400,55 @@ def test_a_clock_reset_starts_the_timeline_anew(corridor):
     assert loc.status().drops == {"odom_backwards": 1, "clock_reset": 1}
     assert updated.index(True) == 21 and sum(updated) == 1  # |dx| > update_min_d = 0.2 m at x = 0.21
     assert np.hypot(*(loc.base_in_map()[:2] - [1.29, 0.0])) < 0.03
+
+
+def test_detect_then_on_detections_is_on_image(corridor, markers):
+    """on_image in two halves (a node detects outside its lock) gives the same outcome, and detect changes nothing."""
+    from tagloc.sim.camera import CeilingCamera, CeilingCameraConfig
+
+    truth = np.array([3.05, 0.02, 0.1])
+    image = CeilingCamera(CeilingCameraConfig(camera_in_base=CAMERA_IN_BASE), markers).render(
+        truth, np.random.default_rng(4))
+    whole, halves = (make(corridor, markers, trigger="always") for _ in range(2))
+    for loc in (whole, halves):
+        loc.set_pose(truth, np.diag([0.05**2, 0.05**2, 0.03**2]))
+        loc.on_odom(0.0, [0.0, 0.0, 0.0])
+    before = halves.particles.copy(), halves.status()
+    detections = halves.detect(image)
+    assert sorted(d.id for d in detections) == [3, 4]
+    np.testing.assert_array_equal(halves.particles, before[0])
+    assert halves.status() == before[1]
+    a, b = whole.on_image(0.0, image), halves.on_detections(0.0, detections)
+    assert a.fate == b.fate == "applied" and a.marker_ids == b.marker_ids and len(a.marker_ids) >= 1
+    np.testing.assert_array_equal(a.base_in_map, b.base_in_map)
+    np.testing.assert_array_equal(a.cov, b.cov)
+    np.testing.assert_array_equal(whole.particles, halves.particles)
+    assert np.hypot(*(a.base_in_map[:2] - truth[:2])) < 0.02
+    assert halves.on_detections(0.05, []) is None and halves.status().frames == 2
+    with pytest.raises(InputError):
+        halves.on_detections(0.1, [(3, np.eye(4))])
+    with pytest.raises(InputError):
+        halves.detect(np.zeros((4, 4), np.float32))
+    assert halves.status().drops == {"frame_invalid": 1}  # detect counts nothing; on_detections counts its own
+
+
+def test_fix_outcome_carries_the_covariance_the_corrector_used(corridor, markers):
+    """FixOutcome.cov is the solver's covariance of the fix; a reset at the particles' instant draws from it."""
+    from tagloc.markers.localize import MarkerLocalizer
+
+    policy = dataclasses.replace(LocalizerConfig().corrector.policy, policy="reset", min_std_xy=1e-4,
+                                 min_std_yaw=1e-4)
+    loc = make(corridor, markers, trigger="always", policy=policy)
+    loc.set_pose([4.0, 0.0, 0.0], np.diag([0.05**2, 0.05**2, 0.03**2]))
+    loc.on_odom(0.0, [0.0, 0.0, 0.0])
+    assert loc.on_scan(0.0, scan_at(corridor, [4.0, 0.0, 0.0]))
+    seen = marker_seen(markers, 4, [4.0, 0.01, 0.02])
+    out = loc.on_fix(0.0, [(4, seen)])
+    assert out.fate == "applied" and out.reason == "reset"
+    reference = MarkerLocalizer(loc.config.markers, camera_preset("d435i_480"), CAMERA_IN_BASE, markers)
+    np.testing.assert_allclose(out.cov, reference.observe_pose(4, seen).cov, rtol=1e-12)
+    # The particles were drawn from N(fix, cov): each sample variance within 5 sigma (sqrt(2/N)) of cov's.
+    n = loc.particles.shape[0]
+    sample = np.cov(loc.particles.T)
+    tolerance = 5.0 * math.sqrt(2.0 / n)
+    np.testing.assert_allclose(np.diag(sample), np.diag(out.cov), rtol=tolerance)

@@ -7,6 +7,7 @@ A ROS node, a recording replay and the simulator runner all drive the same objec
     loc.on_odom(t, base_in_odom)      # 50 Hz
     loc.on_scan(t, ranges)            # ROS amcl's laserReceived: gated by update_min_d / update_min_a
     loc.on_image(t, image)            # detect, solve, gate, screen, correct
+    # or, detecting on another thread: loc.on_detections(t, loc.detect(image))
     base_in_map = compose(loc.odom_in_map(), base_in_odom)
 
 Timing (what ``experiments/runner.py`` used to handle by hand):
@@ -57,7 +58,7 @@ from tagloc.errors import ConfigError, FormatError, InputError, TaglocError
 from tagloc.filters.amcl import Amcl, AmclConfig, Estimate
 from tagloc.geometry import compose, inverse, relative, wrap_angle
 from tagloc.maps import OccupancyGrid
-from tagloc.markers.detection import DetectorConfig, MarkerDetector
+from tagloc.markers.detection import Detection, DetectorConfig, MarkerDetector
 from tagloc.markers.localize import MarkerFix, MarkerLocalizer, MarkerLocalizerConfig, MarkerObservation
 from tagloc.yamlio import finite_number, key_names, read_yaml
 
@@ -213,6 +214,9 @@ class FixOutcome:
         Markers of the fix (accepted markers for ``gated``/``held``: empty).
     base_in_map : ndarray, shape (3,) or None
         The fix at the frame's instant [m, m, rad], when there was one.
+    cov : ndarray, shape (3, 3) or None
+        Its covariance [m², rad²] over (x, y, yaw), with ``base_in_map``. The corrector gets both
+        carried to the particles' instant (:func:`_carry`).
     estimate_before : ndarray, shape (3,) or None
         The localizer's pose at the frame's instant before any correction.
     """
@@ -222,6 +226,7 @@ class FixOutcome:
     reason: str = ""
     marker_ids: tuple[int, ...] = ()
     base_in_map: np.ndarray | None = None
+    cov: np.ndarray | None = None
     estimate_before: np.ndarray | None = None
 
 
@@ -387,6 +392,7 @@ class Localizer:
             if camera_in_base is None:
                 raise ConfigError("markers and camera given without camera_in_base")
             self._markers = MarkerLocalizer(config.markers, camera, camera_in_base, markers)
+            self._detector = MarkerDetector(config.detector, camera)
         self._corrector = MarkerCorrector(config.corrector, rng)
         self._last_scan_stamp = -math.inf
         self._last_frame_stamp = -math.inf
@@ -514,12 +520,36 @@ class Localizer:
     def on_image(self, stamp: float, image) -> FixOutcome | None:
         """Detect the markers in one camera image and correct as the trigger and policy say.
 
-        Returns None when no marker was detected; else the frame's :class:`FixOutcome`.
+        Returns None when no marker was detected; else the frame's :class:`FixOutcome`. The same
+        as ``on_detections(stamp, detect(image))``.
+        """
+        return self._on_detections(stamp, self.detect(image))
+
+    def detect(self, image) -> list[Detection]:
+        """The markers OpenCV finds in one camera image (grey or BGR uint8), their ids and corners [px].
+
+        Reads only the detector and camera model and changes nothing, so a node may call it on its
+        image thread, outside the lock its other events share, and hand the list to
+        :meth:`on_detections` (the slow part of a frame runs in parallel with scans). A bad image
+        is an InputError, not counted here (``on_image`` and ``on_detections`` count theirs).
         """
         self._require_markers()
-        if self._detector is None:
-            self._detector = MarkerDetector(self.config.detector, self._markers.camera)
-        detections = self._detector.detect(image, "camera frame")
+        return self._detector.detect(image, "camera frame")
+
+    @_counted("frame")
+    def on_detections(self, stamp: float, detections: Iterable[Detection]) -> FixOutcome | None:
+        """The second half of :meth:`on_image`: solve, gate, screen and correct with the frame's detections.
+
+        ``detections`` are :meth:`detect`'s, from the image stamped ``stamp`` [s]. Returns None
+        when there are none; else the frame's :class:`FixOutcome`.
+        """
+        return self._on_detections(stamp, detections)
+
+    def _on_detections(self, stamp, detections) -> FixOutcome | None:
+        self._require_markers()
+        detections = list(detections)
+        if not all(isinstance(d, Detection) for d in detections):
+            raise InputError("detections must be tagloc.markers.detection.Detection objects (Localizer.detect)")
         if not detections:
             self._frames += 1
             self._corrector.on_frame(self._amcl, None)
@@ -607,7 +637,7 @@ class Localizer:
         pose_ref, cov_ref = _carry(fix.base_in_map, fix.cov, delta)
         event = self._corrector.on_frame(self._amcl, MarkerFix(pose_ref, cov_ref, fix.marker_ids))
         common = dict(marker_ids=tuple(fix.marker_ids), base_in_map=np.asarray(fix.base_in_map, float),
-                      estimate_before=before)
+                      cov=np.asarray(fix.cov, float), estimate_before=before)
         if event.action == "none":
             return self._outcome(FixOutcome(t, "not_triggered", **common))
         if event.action == "suspect":

@@ -2,6 +2,7 @@
 
 import json
 import math
+import struct
 import threading
 
 import numpy as np
@@ -31,17 +32,28 @@ def route_start(route: str, waypoints: int):
 
 
 class Recorder:
-    """Keeps every message of some topics (thread-safe), with the callback's arrival order."""
+    """Keeps every message of some topics (thread-safe), with the callback's arrival order.
+
+    A topic of type None is kept as its messages' header stamps [s] only, read from the raw bytes
+    (``rospy.AnyMsg``), so that big messages (particle clouds) cost this process no decoding.
+    The queues are deep: a loaded test process must not lose ground truth.
+    """
 
     def __init__(self, rospy, topics: dict):
         self.lock = threading.Lock()
         self.msgs = {name: [] for name in topics}
-        self.subs = [rospy.Subscriber(name, kind, self._cb, callback_args=name, queue_size=50)
+        self.subs = [rospy.Subscriber(name, kind or rospy.AnyMsg, self._cb if kind else self._stamp,
+                                      callback_args=name, queue_size=1000)
                      for name, kind in topics.items()]
 
     def _cb(self, msg, name):
         with self.lock:
             self.msgs[name].append(msg)
+
+    def _stamp(self, msg, name):
+        _seq, secs, nsecs = struct.unpack_from("<3I", msg._buff)  # std_msgs/Header first
+        with self.lock:
+            self.msgs[name].append(secs + 1e-9 * nsecs)
 
     def get(self, name):
         with self.lock:
@@ -59,14 +71,21 @@ def amcl_args(start, *extra, config="cedri_tracking"):
             "_initial_cov_aa:=0.0027", *extra)
 
 
-def errors_against_truth(poses, truths):
-    """Position error [m] of each amcl_pose against the ground truth at its stamp (interpolated)."""
+def errors_against_truth(poses, truths, max_gap: float = 0.1):
+    """Position error [m] of each amcl_pose against the ground truth at its stamp (interpolated).
+
+    Poses whose bracketing truth samples (50 Hz) are more than ``max_gap`` [s] apart are left out:
+    interpolating across a gap would count the path's curvature as error.
+    """
     t_gt = np.array([m.header.stamp.to_sec() for m in truths])
     xy_gt = np.array([[m.pose.pose.position.x, m.pose.pose.position.y] for m in truths])
     out = []
     for m in poses:
         t = m.header.stamp.to_sec()
         if t < t_gt[0] or t > t_gt[-1]:
+            continue
+        k = int(np.searchsorted(t_gt, t))
+        if t_gt[k] - t_gt[max(k - 1, 0)] > max_gap:
             continue
         gx, gy = np.interp(t, t_gt, xy_gt[:, 0]), np.interp(t, t_gt, xy_gt[:, 1])
         out.append(math.hypot(m.pose.pose.position.x - gx, m.pose.pose.position.y - gy))
@@ -84,6 +103,7 @@ def test_closed_loop_route_1_within_experiment_error(nodes, rospy_node, cedri_ma
 
     from tagloc.experiments.runner import RunSpec, localizer_config, run_one
     from tagloc.experiments.scenarios import parse_scenarios
+    from tagloc.ros.msgs import message_class
     from tagloc.sim.camera import CeilingCameraConfig
 
     scn = parse_scenarios(scenario)[0]
@@ -92,10 +112,12 @@ def test_closed_loop_route_1_within_experiment_error(nodes, rospy_node, cedri_ma
     config.write_text(yaml.safe_dump(localizer_config(scn, CeilingCameraConfig().dictionary).to_mapping()))
     start = route_start("1", 6)
     rec = Recorder(rospy, {"/amcl_pose": PoseWithCovarianceStamped, "/base_pose_ground_truth": Odometry,
-                           "/robot_cedri/goal_reached": Bool, "/amcl/status": String})
+                           "/robot_cedri/goal_reached": Bool, "/amcl/status": String, "/particlecloud": None,
+                           "/diagnostics": message_class("diagnostic_msgs/DiagnosticArray")})
     nodes.start("map_server", str(cedri_map))
+    # With markers, ROS's default (every update's cloud); without, ~gui_publish_rate caps the clouds at 2 Hz.
     extra = ["_marker_db:=cedri", "_trigger:=request", "image:=camera/image_raw",
-             "camera_info:=camera/camera_info"] if markers else []
+             "camera_info:=camera/camera_info"] if markers else ["_gui_publish_rate:=2.0"]
     nodes.start(*amcl_args(start, *extra, config=config))
     # Seed 1: the world noise of `tagloc experiment`'s seed 0 on route 1 (seed * 1000 + route).
     nodes.start("sim", f"_camera:={str(markers).lower()}", "_route:=1", "_drive:=cmd_vel", "_seed:=1")
@@ -111,11 +133,24 @@ def test_closed_loop_route_1_within_experiment_error(nodes, rospy_node, cedri_ma
     print(f"closed loop {scenario} route 1 on ROS: {len(err)} amcl_pose, mean error {err.mean():.3f} m, "
           f"max {err.max():.3f} m; tagloc experiment: mean {record['err_mean_m']:.3f} m, max "
           f"{record['err_max_m']:.3f} m; status {status}")
-    assert len(err) >= 50
+    assert len(err) >= 0.9 * len(poses) >= 50  # ground truth for nearly every estimate
     assert err.mean() <= 1.5 * record["err_mean_m"]
     assert err.max() < 0.2  # the worst instant is one sample, too noisy for a ratio: an absolute bound
     if markers:
         assert status["navigation_requests"] >= 5 and status["fixes"].get("applied", 0) >= 1
+    clouds = rec.get("/particlecloud")
+    if markers:  # gui_publish_rate -1 (ROS's default): a cloud with every estimate
+        assert len(clouds) == len(poses)
+    else:  # at most 2 Hz (stamps are the scans', up to a scan's latency from the publish instant)
+        span = poses[-1].header.stamp.to_sec() - poses[0].header.stamp.to_sec()
+        assert np.diff(clouds).min() >= 0.5 - 0.1 and len(clouds) <= 2.0 * span + 2
+        assert len(poses) > 1.5 * len(clouds)
+    # amcl's diagnostics: tracking, the standard deviations are below the default warn levels.
+    diag = rec.get("/diagnostics")[-1].status[0]
+    values = {kv.key: float(kv.value) for kv in diag.values}
+    assert diag.name == "amcl: Standard deviation" and diag.level == diag.OK and diag.message == "OK"
+    assert values["std_warn_level_x"] == 0.2 and values["std_warn_level_yaw"] == 0.1
+    assert 0 < values["std_x"] < 0.2 and 0 < values["std_yaw"] < 0.1
 
 
 def test_amcl_interface_services_params_and_bad_input(nodes, rospy_node, cedri_map, sim_time):
@@ -129,15 +164,17 @@ def test_amcl_interface_services_params_and_bad_input(nodes, rospy_node, cedri_m
     from tf2_msgs.msg import TFMessage
 
     from tagloc.ros import convert
+    from tagloc.ros.msgs import message_class
 
     start = route_start("1", 6)
     rec = Recorder(rospy, {"/amcl_pose": PoseWithCovarianceStamped, "/particlecloud": PoseArray,
-                           "/amcl/status": String, "/tf": TFMessage, "/scan": LaserScan})
+                           "/amcl/status": String, "/tf": TFMessage, "/scan": LaserScan,
+                           "/diagnostics": message_class("diagnostic_msgs/DiagnosticArray")})
     nodes.start("map_server", str(cedri_map))
     # The robot stands still at the route's start; amcl reads its map from the latched topic.
     nodes.start("sim", "_camera:=false", "_start_delay:=1000")
     amcl = nodes.start(*amcl_args(start, "_min_particles:=100", "_max_particles:=300", "_use_map_topic:=true",
-                                  "_save_pose_rate:=2.0"))
+                                  "_save_pose_rate:=2.0", "_std_warn_level_yaw:=1e-6"))
     wait_for(lambda: rec.get("/particlecloud"), 60, "the first particlecloud", amcl, nodes)
     assert len(rec.get("/particlecloud")[0].poses) == 300  # ~max_particles took effect (pf_init draws max)
     topics = dict(rospy.get_published_topics())
@@ -164,7 +201,21 @@ def test_amcl_interface_services_params_and_bad_input(nodes, rospy_node, cedri_m
     scan_stamps = {round(m.header.stamp.to_sec() + 0.1, 6) for m in rec.get("/scan")}
     assert round(tf.header.stamp.to_sec(), 6) in scan_stamps
 
-    # /initialpose moves the estimate (2 m along the hallway).
+    # ~std_warn_level_yaw 1e-6: amcl's diagnostics warn; x and y keep their defaults (0.2 m) and pass.
+    diag = wait_for(lambda: rec.get("/diagnostics"), 10, "/diagnostics", amcl, nodes)[-1].status[0]
+    values = {kv.key: float(kv.value) for kv in diag.values}
+    assert diag.name == "amcl: Standard deviation" and diag.level == diag.WARN and diag.message == "Too large"
+    assert values["std_warn_level_yaw"] == 1e-6 and values["std_warn_level_x"] == 0.2
+    assert values["std_yaw"] > 1e-6 and values["std_x"] < 0.2
+
+    def updates():
+        msgs = rec.get("/amcl/status")
+        return json.loads(msgs[-1].data).get("laser_updates", 0) if msgs else 0
+
+    # /initialpose moves the estimate (2 m along the hallway), and the next scan is weighed although the
+    # robot stands still (ROS 1 amcl's pf_init_ = false; Nav2's force_update_after_initialpose).
+    wait_for(lambda: updates() > 0, 10, "a status message", amcl, nodes)
+    before = updates()
     target = (start[0] + 2.0, start[1], start[2])
     n_before = len(rec.get("/amcl_pose"))
     pub = rospy.Publisher("/initialpose", PoseWithCovarianceStamped, queue_size=1, latch=True)
@@ -173,13 +224,9 @@ def test_amcl_interface_services_params_and_bad_input(nodes, rospy_node, cedri_m
     moved = rec.get("/amcl_pose")[-1].pose.pose.position
     pub.unregister()  # latched: later tests' amcl nodes must not receive it
     assert math.hypot(moved.x - target[0], moved.y - target[1]) < 0.3
+    wait_for(lambda: updates() > before, 10, "the update after /initialpose", amcl, nodes)
 
     # request_nomotion_update: the robot stands still, yet the next scan updates the filter.
-    def updates():
-        msgs = rec.get("/amcl/status")
-        return json.loads(msgs[-1].data).get("laser_updates", 0) if msgs else 0
-
-    wait_for(lambda: updates() > 0, 10, "a status message", amcl, nodes)
     before = updates()
     rospy.ServiceProxy("/request_nomotion_update", Empty)()
     wait_for(lambda: updates() > before, 10, "a no-motion update", amcl, nodes)

@@ -134,3 +134,18 @@ def test_camera_info_round_trip():
     msg.K = [0.0] * 9
     with pytest.raises(InputError):
         cv.camera_from_info(msg)
+
+
+def test_run_time_message_classes_have_the_published_md5_sums():
+    """genpy's classes from our field lists carry the MD5 sums of the released packages' messages."""
+    from tagloc.ros.msgs import message_class
+
+    published = {  # as in each package's generated Python (``_md5sum``), and in bags recorded with them
+        "diagnostic_msgs/DiagnosticArray": "60810da900de1dd6ddd437c3503511da",
+        "diagnostic_msgs/DiagnosticStatus": "d0ce08bc6e5ba34c7754f563a9cabaf1",
+        "diagnostic_msgs/KeyValue": "cf57fdc6617a881a88c16e768132149c",
+        "ar_track_alvar_msgs/AlvarMarkers": "943fe17bfb0b4ea7890368d0b25ad0ad",
+    }
+    assert {name: message_class(name)._md5sum for name in published} == published
+    status = message_class("diagnostic_msgs/DiagnosticStatus")
+    assert (status.OK, status.WARN, status.ERROR, status.STALE) == (0, 1, 2, 3)

@@ -1,5 +1,6 @@
 """``tagloc ros markers``: aruco_detect's interface, poses checked against the simulator's truth."""
 
+import itertools
 import json
 import math
 
@@ -89,6 +90,11 @@ def test_amcl_takes_detections_made_elsewhere(nodes, rospy_node, tmp_path):
     from nav_msgs.msg import Odometry
     from std_msgs.msg import Bool, String
 
+    from tagloc.localizer import LocalizerConfig, preset_path
+    from tagloc.markers.camera import load_camera
+    from tagloc.markers.database import load_marker_db
+    from tagloc.markers.localize import MarkerLocalizer
+    from tagloc.ros import convert
     from tagloc.ros.msgs import message_class
     from tagloc.sim.world import export_map
     from tests.ros.test_amcl import Recorder, amcl_args, errors_against_truth, route_start
@@ -100,9 +106,13 @@ def test_amcl_takes_detections_made_elsewhere(nodes, rospy_node, tmp_path):
     fid_pub = rospy.Publisher("/fiducial_transforms", Transforms, queue_size=5)
     alvar_pub = rospy.Publisher("/ar_pose_marker", AlvarMarkers, queue_size=5)
     count = [0]
+    relayed = {}  # stamp [s] -> [(marker id, marker_in_camera 4x4)]
 
     def relay(msg):  # alternate frames between the two detection formats
         count[0] += 1
+        relayed[msg.header.stamp.to_sec()] = [
+            (f.fiducial_id, convert.matrix_from_pose_msg(f.transform.translation, f.transform.rotation))
+            for f in msg.transforms]
         if count[0] % 2:
             fid_pub.publish(msg)
             return
@@ -118,7 +128,8 @@ def test_amcl_takes_detections_made_elsewhere(nodes, rospy_node, tmp_path):
 
     relay_sub = rospy.Subscriber("/aruco/fiducial_transforms", Transforms, relay, queue_size=5)
     rec = Recorder(rospy, {"/amcl_pose": PoseWithCovarianceStamped, "/base_pose_ground_truth": Odometry,
-                           "/robot_cedri/goal_reached": Bool, "/amcl/status": String})
+                           "/robot_cedri/goal_reached": Bool, "/amcl/status": String,
+                           "/amcl/marker_fix": PoseWithCovarianceStamped})
     try:
         nodes.start("map_server", str(export_map("cedri", tmp_path / "map")))
         nodes.start(*amcl_args(route_start("0:3", 3), "_marker_db:=cedri", "_trigger:=request",
@@ -139,3 +150,26 @@ def test_amcl_takes_detections_made_elsewhere(nodes, rospy_node, tmp_path):
     assert status["detections_in"]["fiducial_transforms"] > 5 and status["detections_in"]["ar_pose_marker"] > 5
     assert status["frames"] > 10 and status["fixes"].get("applied", 0) >= 1
     assert err.mean() < 0.1
+    # ~marker_fix carries the fix's covariance: that of the marker solver the corrector took it from,
+    # recomputed here from the relayed detections (same config, camera model and camera_in_base).
+    sim_camera = CeilingCameraConfig()
+    reference = MarkerLocalizer(LocalizerConfig.from_yaml(preset_path("cedri_tracking")).markers,
+                                load_camera(sim_camera.camera), sim_camera.camera_in_base, load_marker_db("cedri"))
+    fixes = rec.get("/amcl/marker_fix")
+    checked = 0
+    for fix in fixes:
+        seen = relayed.get(fix.header.stamp.to_sec())
+        if seen is None:
+            continue
+        accepted = [o for o in (reference.observe_pose(i, m) for i, m in seen) if o.accepted]
+        cov = np.asarray(fix.pose.covariance).reshape(6, 6)
+        assert not np.delete(np.delete(cov, [0, 1, 5], 0), [0, 1, 5], 1).any()  # ROS's layout: z, roll, pitch 0
+        pose = convert.pose_from_msg(fix.pose.pose)
+        # The markers the consistency screen kept: one of the subsets of those that passed the gates.
+        candidates = [reference.combine(list(kept)) for r in range(1, len(accepted) + 1)
+                      for kept in itertools.combinations(accepted, r)]
+        assert any(np.allclose(cov[np.ix_([0, 1, 5], [0, 1, 5])], c.cov, rtol=1e-9, atol=1e-15)
+                   and np.allclose(pose, c.base_in_map, atol=1e-6) for c in candidates)
+        checked += 1
+    assert checked >= 5 and checked >= 0.9 * len(fixes)
+    assert min(np.asarray(f.pose.covariance)[0] for f in fixes) > 0

@@ -6,8 +6,10 @@ Interface (ros-planning/navigation ``amcl/src/amcl_node.cpp``):
   (latched OccupancyGrid) when ``~use_map_topic`` is true, else calls ``static_map`` once;
   odometry (odom→base_link) and the laser pose (base_link→laser) come from tf (``/tf``, ``/tf_static``);
 - publishes ``amcl_pose`` (PoseWithCovarianceStamped, ROS's 6×6 layout), ``particlecloud``
-  (PoseArray) and the tf map→odom, stamped scan time + ``~transform_tolerance`` (as amcl does), when
-  ``~tf_broadcast``; the last transform is re-sent with every scan;
+  (PoseArray, at most ``~gui_publish_rate`` Hz when that is > 0) and the tf map→odom, stamped scan
+  time + ``~transform_tolerance`` (as amcl does), when ``~tf_broadcast``; the last transform is
+  re-sent with every scan; ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, built at run time)
+  with amcl's "Standard deviation" status against ``~std_warn_level_x/y/yaw``, at 1 Hz;
 - services ``global_localization`` and ``request_nomotion_update`` (std_srvs/Empty) and ``set_map``
   (nav_msgs/SetMap);
 - every :class:`~tagloc.filters.amcl.AmclConfig` field is read as ``~<name>`` with the field's
@@ -15,6 +17,8 @@ Interface (ros-planning/navigation ``amcl/src/amcl_node.cpp``):
   :class:`AmclNodeConfig`, with amcl's defaults. The estimate is saved to
   ``~initial_pose_x/y/a`` and ``~initial_cov_xx/yy/aa`` at ``~save_pose_rate`` [Hz], so a restarted
   node resumes there, as amcl does. ``/use_sim_time`` is rospy's.
+- ``--run-from-bag BAG`` (amcl's option) replays a bag's ``/tf`` and scans through the node,
+  republishing them, with ``~bag_scan_period`` seconds of wall time between scans, then exits;
 - tagloc adds ``~saved_odom_in_map`` ``[x, y, yaw, stamp]``, saved with them: the map→odom transform.
   A node restarted within ``~resume_timeout`` seconds (ROS time) of that stamp starts from it
   composed with the current odometry, which is exact for however far the robot moved since the
@@ -26,7 +30,9 @@ made elsewhere on ``ar_pose_marker`` (ar_track_alvar_msgs/AlvarMarkers) and ``fi
 (fiducial_msgs/FiducialTransformArray); camera→base from tf. ``~navigation_request``
 (std_srvs/Trigger) asks for a correction from the next fix (the dissertation's
 ``/navigation_request``); ``~trigger`` and ``~policy`` choose when and how fixes correct. Each
-fix's fate goes on ``~marker_fix`` (the fix pose) and ``~status`` (std_msgs/String, JSON counters).
+fix's fate goes on ``~marker_fix`` (the fix pose and its covariance) and ``~status``
+(std_msgs/String, JSON counters). Markers are detected on the image thread outside the lock the
+scans take (:meth:`tagloc.Localizer.detect`); only applying them (``on_detections``) takes it.
 
 Bad input never stops the node: a scan with the wrong beam count, a stamp in the past, a missing
 tf (waited for up to ``~transform_tolerance``), an unknown marker id, a corrupt image, or a map
@@ -62,6 +68,8 @@ from tagloc.ros import convert
 from tagloc.ros.msgs import message_class
 from tagloc.ros.node import Drops, init_node, read_params
 
+_DIAGNOSTICS = "diagnostic_msgs/DiagnosticArray"
+
 _SAVED = {"initial_pose_x": (0, None), "initial_pose_y": (1, None), "initial_pose_a": (2, None),
           "initial_cov_xx": (0, 0), "initial_cov_yy": (1, 1), "initial_cov_aa": (2, 2)}
 
@@ -70,6 +78,10 @@ _SAVED = {"initial_pose_x": (0, None), "initial_pose_y": (1, None), "initial_pos
 class AmclNodeConfig:
     """The node's parameters: amcl's (names and defaults of ``amcl_node.cpp``), then tagloc's.
 
+    ``gui_publish_rate``: the most particle clouds per second (≤ 0: every update; amcl reads it
+    but publishes on every update); ``std_warn_level_*``: the standard deviations [m, m, rad]
+    above which ``/diagnostics`` warns; ``bag_scan_period``: wall seconds between scans with
+    ``--run-from-bag`` (≤ 0: none). ``resume_timeout`` and below are tagloc's.
     ``config``: a localizer YAML file or preset name (``cedri_tracking``) whose values replace the
     dataclass defaults; ``seed``: the random seed; ``marker_db``: a marker database file or
     built-in name (empty: no markers); ``image_transport``: ``raw`` or ``compressed``;
@@ -84,6 +96,11 @@ class AmclNodeConfig:
     use_map_topic: bool = False
     first_map_only: bool = False
     save_pose_rate: float = 0.5
+    gui_publish_rate: float = -1.0
+    std_warn_level_x: float = 0.2
+    std_warn_level_y: float = 0.2
+    std_warn_level_yaw: float = 0.1
+    bag_scan_period: float = -1.0
     resume_timeout: float = 30.0
     config: str = ""
     seed: int = 0
@@ -145,6 +162,8 @@ class AmclNode:
         self.cloud_pub = rospy.Publisher("particlecloud", PoseArray, queue_size=2, latch=True)
         self.fix_pub = rospy.Publisher("~marker_fix", PoseWithCovarianceStamped, queue_size=5)
         self.status_pub = rospy.Publisher("~status", String, queue_size=5, latch=True)
+        self.diagnostics_pub = rospy.Publisher("/diagnostics", message_class(_DIAGNOSTICS), queue_size=2)
+        self.last_cloud: float | None = None
 
     # -- start-up ------------------------------------------------------------------------
     def start(self) -> None:
@@ -257,10 +276,11 @@ class AmclNode:
 
     # -- callbacks -----------------------------------------------------------------------
     def on_scan(self, msg: LaserScan) -> None:
+        # The tf wait and the messages out happen outside the lock; only the filter runs under it.
+        odom = self.lookup(self.node.odom_frame_id, self.node.base_frame_id, msg.header.stamp)
         with self.lock:
             if self.loc is None and not self.make_localizer(msg):
                 return
-            odom = self.lookup(self.node.odom_frame_id, self.node.base_frame_id, msg.header.stamp)
             if odom is None:
                 return
             t = msg.header.stamp.to_sec()
@@ -271,22 +291,34 @@ class AmclNode:
             except InputError as exc:
                 self.drops.drop("scan", f"bad scan: {exc}")
                 return
-            if updated:
-                self.publish_estimate(msg.header.stamp)
-            self.publish_tf(msg.header.stamp)
+            odom_in_map = self.loc.odom_in_map()
+            snapshot = self.snapshot() if updated else None
+        self.publish_tf(msg.header.stamp, odom_in_map)
+        if snapshot is not None:
+            self.publish_estimate(msg.header.stamp, snapshot)
 
-    def publish_estimate(self, stamp) -> None:
-        est = self.loc.estimate()
+    def snapshot(self) -> tuple:
+        """The estimate and a copy of the particles (N, 3), taken under the lock for publishing outside it."""
+        return self.loc.estimate(), self.loc.particles.copy()
+
+    def publish_estimate(self, stamp, snapshot: tuple) -> None:
+        """amcl_pose, and particlecloud unless ``~gui_publish_rate`` says one went out too recently."""
+        est, particles = snapshot
         frame = self.node.global_frame_id
         self.pose_pub.publish(convert.pose_cov_to_msg(est.pose, est.cov, frame, stamp))
-        self.cloud_pub.publish(convert.pose_array_msg(self.loc.particles, frame, stamp))
+        now = rospy.get_time()
+        rate = self.node.gui_publish_rate
+        if rate > 0 and self.last_cloud is not None and 0.0 <= now - self.last_cloud < 1.0 / rate:
+            return
+        self.last_cloud = now
+        self.cloud_pub.publish(convert.pose_array_msg(particles, frame, stamp))
 
-    def publish_tf(self, stamp) -> None:
-        if not self.node.tf_broadcast or self.loc is None:
+    def publish_tf(self, stamp, odom_in_map) -> None:
+        if not self.node.tf_broadcast:
             return
         expiry = stamp + rospy.Duration(self.node.transform_tolerance)
         self.tf_pub.sendTransform(convert.transform_msg_2d(self.node.global_frame_id, self.node.odom_frame_id,
-                                                           expiry, self.loc.odom_in_map()))
+                                                           expiry, odom_in_map))
 
     def on_initialpose(self, msg: PoseWithCovarianceStamped) -> None:
         with self.lock:
@@ -310,8 +342,9 @@ class AmclNode:
             except InputError:
                 self.loc.set_pose(pose, cov)
             rospy.loginfo("Setting pose: %.3f %.3f %.3f", *pose)
-            self.publish_estimate(rospy.Time.from_sec(self.loc.stamp) if math.isfinite(self.loc.stamp)
-                                  else rospy.Time.now())
+            stamp = rospy.Time.from_sec(self.loc.stamp) if math.isfinite(self.loc.stamp) else rospy.Time.now()
+            snapshot = self.snapshot()
+        self.publish_estimate(stamp, snapshot)
 
     def srv_global_localization(self, _req):
         with self.lock:
@@ -340,39 +373,45 @@ class AmclNode:
         return TriggerResponse(success=True, message="the next marker fix corrects")
 
     # -- markers -------------------------------------------------------------------------
-    def fix_done(self, outcome, stamp) -> None:
+    def fix_done(self, outcome, snapshot, stamp) -> None:
+        """Publish a frame's fix (pose and covariance) on ``~marker_fix``, and the estimate if it was applied."""
         if outcome is None:
             return
         if outcome.base_in_map is not None:
-            est = self.loc.estimate()
-            self.fix_pub.publish(convert.pose_cov_to_msg(outcome.base_in_map, est.cov * 0.0,
+            self.fix_pub.publish(convert.pose_cov_to_msg(outcome.base_in_map, outcome.cov,
                                                          self.node.global_frame_id, stamp))
-        if outcome.fate == "applied":  # the tf follows with the next scan, as amcl sends it only there
-            self.publish_estimate(stamp)
+        if snapshot is not None:  # the tf follows with the next scan, as amcl sends it only there
+            self.publish_estimate(stamp, snapshot)
 
     def on_image(self, msg) -> None:
-        try:
-            image = convert.image_from_msg(msg)
-        except InputError as exc:
+        loc = self.loc
+        if loc is None:
+            return
+        try:  # conversion and detection (OpenCV) outside the lock, in parallel with scans
+            detections = loc.detect(convert.image_from_msg(msg))
+        except TaglocError as exc:
             self.drops.drop("image", f"bad image: {exc}")
             return
+        self.apply_fix(msg.header.stamp, lambda: loc.on_detections(msg.header.stamp.to_sec(), detections),
+                       "image", "bad image")
+
+    def apply_fix(self, stamp, call, kind: str, what: str) -> None:
+        """Run ``call`` (a Localizer fix event) under the lock; publish its outcome outside it."""
         with self.lock:
-            if self.loc is None:
-                return
             try:
-                self.fix_done(self.loc.on_image(msg.header.stamp.to_sec(), image), msg.header.stamp)
+                outcome = call()
             except TaglocError as exc:
-                self.drops.drop("image", f"bad image: {exc}")
+                self.drops.drop(kind, f"{what}: {exc}")
+                return
+            snapshot = self.snapshot() if outcome is not None and outcome.fate == "applied" else None
+        self.fix_done(outcome, snapshot, stamp)
 
     def external_fix(self, stamp, poses, source: str) -> None:
         with self.lock:
             self.external[source] += 1
-            if self.loc is None:
-                return
-            try:
-                self.fix_done(self.loc.on_fix(stamp.to_sec(), poses), stamp)
-            except TaglocError as exc:
-                self.drops.drop("detections", f"bad detections: {exc}")
+            loc = self.loc
+        if loc is not None:
+            self.apply_fix(stamp, lambda: loc.on_fix(stamp.to_sec(), poses), "detections", "bad detections")
 
     def on_alvar(self, msg) -> None:
         poses = [(m.id, convert.matrix_from_pose_msg(m.pose.pose.position, m.pose.pose.orientation))
@@ -401,6 +440,7 @@ class AmclNode:
         with self.lock:
             state = {"time": rospy.get_time(), "drops": dict(self.drops.counts),
                      "navigation_requests": self.navigation_requests, "detections_in": dict(self.external)}
+            est = None if self.loc is None else self.loc.estimate()
             if self.loc is not None:
                 s = self.loc.status()
                 last = s.last_fix
@@ -410,6 +450,28 @@ class AmclNode:
                              {"stamp": last.stamp, "fate": last.fate, "reason": last.reason,
                               "marker_ids": list(last.marker_ids)})
         self.status_pub.publish(String(json.dumps(state)))
+        if est is not None:
+            self.diagnostics_pub.publish(self.diagnostics(est.cov))
+
+    def diagnostics(self, cov):
+        """amcl's diagnostic_updater status "Standard deviation": WARN "Too large" above ``~std_warn_level_*``."""
+        array = message_class(_DIAGNOSTICS)()
+        array.header.stamp = rospy.Time.now()
+        status = message_class("diagnostic_msgs/DiagnosticStatus")()
+        status.name = f"{rospy.get_name().lstrip('/')}: Standard deviation"
+        status.hardware_id = "None"
+        n = self.node
+        stds = {"std_x": math.sqrt(max(cov[0, 0], 0.0)), "std_y": math.sqrt(max(cov[1, 1], 0.0)),
+                "std_yaw": math.sqrt(max(cov[2, 2], 0.0))}
+        levels = {"std_warn_level_x": n.std_warn_level_x, "std_warn_level_y": n.std_warn_level_y,
+                  "std_warn_level_yaw": n.std_warn_level_yaw}
+        too_large = any(std > level for std, level in zip(stds.values(), levels.values(), strict=True))
+        status.level = status.WARN if too_large else status.OK
+        status.message = "Too large" if too_large else "OK"
+        kv = message_class("diagnostic_msgs/KeyValue")
+        status.values = [kv(key, f"{value:g}") for key, value in {**stds, **levels}.items()]
+        array.status = [status]
+        return array
 
 
 def main(argv: list[str]) -> int:

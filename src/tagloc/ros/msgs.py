@@ -1,11 +1,12 @@
 """Message classes that Debian lacks, built at run time with genpy from their ``.msg`` definitions.
 
 Debian 12 packages neither ``fiducial_msgs`` (Ubiquity's aruco_detect) nor
-``ar_track_alvar_msgs``. rosbag builds classes for unknown types from the definition text a bag
+``ar_track_alvar_msgs``, and ``scripts/setup.sh`` does not install ``diagnostic_msgs`` (amcl's
+``/diagnostics``). rosbag builds classes for unknown types from the definition text a bag
 carries (``genpy.dynamic.generate_dynamic``); we do the same from the definitions below (fields as
-in UbiquityRobotics/fiducials ``fiducial_msgs/msg`` and ros-perception/ar_track_alvar
-``ar_track_alvar_msgs/msg``). genpy derives the MD5 sums from the field lists, so the classes
-interoperate with nodes built from the real packages.
+in UbiquityRobotics/fiducials ``fiducial_msgs/msg``, ros-perception/ar_track_alvar
+``ar_track_alvar_msgs/msg`` and ros/common_msgs ``diagnostic_msgs/msg``). genpy derives the MD5
+sums from the field lists, so the classes interoperate with nodes built from the real packages.
 """
 
 from __future__ import annotations
@@ -27,6 +28,10 @@ _DEFINITIONS = {
     "ar_track_alvar_msgs/AlvarMarker": "Header header\nuint32 id\nuint32 confidence\n"
     "geometry_msgs/PoseStamped pose\n",
     "ar_track_alvar_msgs/AlvarMarkers": "Header header\nAlvarMarker[] markers\n",
+    "diagnostic_msgs/KeyValue": "string key\nstring value\n",
+    "diagnostic_msgs/DiagnosticStatus": "byte OK=0\nbyte WARN=1\nbyte ERROR=2\nbyte STALE=3\nbyte level\n"
+    "string name\nstring message\nstring hardware_id\nKeyValue[] values\n",
+    "diagnostic_msgs/DiagnosticArray": "Header header\nDiagnosticStatus[] status\n",
 }
 
 # The installed message types each definition refers to; genpy needs their text too.
