@@ -336,3 +336,34 @@ def test_faults_restart_amcl_mid_route_and_sensor_silences(nodes, rospy_node, ce
     assert status["drops"].get("no_camera_info", 0) > 0  # the restarted node waited for the camera
     assert status["fixes"].get("applied", 0) >= 1  # and used the markers once it was back
     assert len(after) >= 20 and after.mean() < 0.1 and after.max() < 0.3
+
+
+def test_run_from_bag_replays_tf_and_scans_with_bag_scan_period(nodes, rospy_node, cedri_map, tmp_path):
+    """amcl's --run-from-bag: the bag's tf and scans drive the filter, republished, ~bag_scan_period apart."""
+    rospy = rospy_node
+    import rosbag
+
+    from tagloc.experiments.recordings import write_run_bag
+    from tagloc.sim.log import load_run, simulate
+    from tagloc.sim.simulation import SimConfig
+
+    simulate(tmp_path / "run", route="0:3", sim_config=SimConfig(max_duration=6.0))
+    bag = tmp_path / "run.bag"
+    counts = write_run_bag(load_run(tmp_path / "run"), bag)
+    with rosbag.Bag(str(bag)) as b:  # the run's ground truth, read back
+        last = [m for _, m, _ in b.read_messages(topics=["/base_pose_ground_truth"])][-1].pose.pose.position
+    assert counts["/scan"] > 200
+    rec = Recorder(rospy, {"/scan": None})
+    nodes.start("map_server", str(cedri_map))
+    period = 0.02
+    amcl = nodes.start(*amcl_args(route_start("0:3", 3), "--run-from-bag", str(bag), f"_bag_scan_period:={period}",
+                                  "_save_pose_rate:=-1.0"))
+    assert amcl.wait(120) == 0, nodes.log(amcl)
+    log = nodes.log(amcl)
+    took = float(log.split("Bag complete, took ")[1].split(" seconds")[0])
+    final = [float(v) for v in log.split("Final location ")[1].split(" with")[0].split(", ")]
+    rec.close()
+    assert took >= counts["/scan"] * period  # the node slept bag_scan_period after each scan
+    assert len(rec.get("/scan")) == counts["/scan"]  # and republished every one
+    assert math.hypot(final[0] - last.x, final[1] - last.y) < 0.1
+    assert abs(rospy.get_param("/amcl/initial_pose_x") - final[0]) <= 5e-4  # saved at the end (log: 3 decimals)

@@ -51,7 +51,7 @@ def register(sub) -> None:
     )
     nodes = p.add_subparsers(dest="node", metavar="NODE")
     for name, text in NODES.items():
-        q = nodes.add_parser(name, help=text, add_help=False)
+        q = nodes.add_parser(name, help=text, add_help=False, prefix_chars="\x00")  # every argument is the node's
         q.add_argument("args", nargs=argparse.REMAINDER)
         q.set_defaults(func=run, node=name)
     _register_demo(nodes)

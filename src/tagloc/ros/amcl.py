@@ -41,11 +41,13 @@ with another resolution than the first is warned about (throttled) and counted i
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import math
 import threading
-from collections import Counter
+import time
+from collections import Counter, deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -164,15 +166,18 @@ class AmclNode:
         self.status_pub = rospy.Publisher("~status", String, queue_size=5, latch=True)
         self.diagnostics_pub = rospy.Publisher("/diagnostics", message_class(_DIAGNOSTICS), queue_size=2)
         self.last_cloud: float | None = None
+        self.start_global = False
 
     # -- start-up ------------------------------------------------------------------------
-    def start(self) -> None:
+    def start(self, scans: bool = True) -> None:
+        """Get the map and subscribe and advertise everything; the scans come from a bag when not ``scans``."""
         if self.node.use_map_topic:
             self.map_sub = rospy.Subscriber("map", OccupancyGrid, self.on_map, queue_size=1)
         else:
             rospy.wait_for_service("static_map")
             self.on_map(rospy.ServiceProxy("static_map", GetMap)().map)
-        rospy.Subscriber("scan", LaserScan, self.on_scan, queue_size=1, buff_size=1 << 22)
+        if scans:
+            rospy.Subscriber("scan", LaserScan, self.on_scan, queue_size=1, buff_size=1 << 22)
         rospy.Subscriber("initialpose", PoseWithCovarianceStamped, self.on_initialpose, queue_size=2)
         rospy.Service("global_localization", Empty, self.srv_global_localization)
         rospy.Service("request_nomotion_update", Empty, self.srv_nomotion)
@@ -251,6 +256,8 @@ class AmclNode:
                          tuple(se2_from_transform(laser_in_base)))
         self.loc = Localizer(self.cfg, self.grid, spec, rng=self.rng, **camera_kw)
         self.resume(msg)
+        if self.start_global:
+            self.loc.global_localization()
         self.laser_frame = msg.header.frame_id
         if self.cfg.corrector.trigger == "start+waypoint":
             self.loc.on_navigation_start()
@@ -423,6 +430,60 @@ class AmclNode:
                  for f in msg.transforms]
         self.external_fix(msg.header.stamp, poses, "fiducial_transforms")
 
+    # -- amcl --run-from-bag --------------------------------------------------------------
+    def run_from_bag(self, path: str) -> None:
+        """Feed a bag's ``/tf``, ``/tf_static`` and scans (the resolved ``scan``) to the node, as amcl does.
+
+        Each message is republished on its topic and the transforms go straight into the tf
+        buffer (its listener is stopped, so nothing arrives twice). A scan waits until the
+        odometry tf covers its stamp (amcl's tf MessageFilter); after each scan read the node
+        sleeps ``~bag_scan_period`` seconds of wall time when that is > 0. Logs the time taken
+        and the final location, as amcl does.
+        """
+        import rosbag
+        from tf2_msgs.msg import TFMessage
+
+        scan_topic = rospy.resolve_name("scan")
+        try:
+            bag = rosbag.Bag(path)
+        except (OSError, rosbag.ROSBagException) as exc:
+            raise InputError(f"{path}: not a readable ROS 1 bag ({exc})") from None
+        self.tf_listener.unregister()
+        pubs = {"/tf": rospy.Publisher("/tf", TFMessage, queue_size=100),
+                "/tf_static": rospy.Publisher("/tf_static", TFMessage, queue_size=100, latch=True),
+                scan_topic: rospy.Publisher(scan_topic, LaserScan, queue_size=100)}
+        time.sleep(1.0)  # let subscribers connect, as amcl does
+        while self.grid is None and not rospy.is_shutdown():
+            rospy.loginfo_throttle(5.0, "Waiting for the map...")
+            time.sleep(0.1)
+        started = time.monotonic()
+        pending: deque = deque()
+        with bag:
+            for topic, msg, _ in bag.read_messages(topics=list(pubs)):
+                if rospy.is_shutdown():
+                    break
+                pubs[topic].publish(msg)
+                if topic == scan_topic:
+                    pending.append(msg)
+                    if self.node.bag_scan_period > 0:
+                        time.sleep(self.node.bag_scan_period)
+                else:
+                    for t in msg.transforms:
+                        if topic == "/tf_static":
+                            self.tf_buffer.set_transform_static(t, "rosbag_authority")
+                        else:
+                            self.tf_buffer.set_transform(t, "rosbag_authority")
+                while pending and self.tf_buffer.can_transform(self.node.odom_frame_id, self.node.base_frame_id,
+                                                               pending[0].header.stamp):
+                    self.on_scan(pending.popleft())
+        if pending:
+            self.drops.drop("tf", f"{len(pending)} scans at the end of the bag have no odometry tf")
+        rospy.loginfo("Bag complete, took %.1f seconds to process, shutting down", time.monotonic() - started)
+        if self.loc is not None:
+            pose = self.loc.estimate().pose
+            rospy.loginfo("Final location %.3f, %.3f, %.3f with stamp=%f", *pose, self.loc.stamp)
+        self.save_pose(None)
+
     # -- timers --------------------------------------------------------------------------
     def save_pose(self, _event) -> None:
         with self.lock:
@@ -475,8 +536,20 @@ class AmclNode:
 
 
 def main(argv: list[str]) -> int:
-    init_node("amcl", argv)
+    parser = argparse.ArgumentParser(prog="tagloc ros amcl", description="amcl's options; the rest is ROS's")
+    parser.add_argument("--run-from-bag", metavar="BAG", help="replay the bag's /tf, /tf_static and scans, then exit")
+    parser.add_argument("--global-localization", action="store_true",
+                        help="with --run-from-bag: spread the particles over the map first")
+    args = parser.parse_args(init_node("amcl", argv))
     node = read_params(AmclNodeConfig)
-    AmclNode(node, localizer_config(node)).start()
-    rospy.spin()
+    amcl = AmclNode(node, localizer_config(node))
+    if args.run_from_bag is None:
+        amcl.start()
+        rospy.spin()
+        return 0
+    if amcl.markers is not None:
+        raise ConfigError("--run-from-bag replays tf and scans only, as amcl's does: drop ~marker_db")
+    amcl.start_global = args.global_localization
+    amcl.start(scans=False)
+    amcl.run_from_bag(args.run_from_bag)
     return 0
