@@ -149,3 +149,26 @@ def test_run_time_message_classes_have_the_published_md5_sums():
     assert {name: message_class(name)._md5sum for name in published} == published
     status = message_class("diagnostic_msgs/DiagnosticStatus")
     assert (status.OK, status.WARN, status.ERROR, status.STALE) == (0, 1, 2, 3)
+
+
+def test_packed_pose_array_serializes_as_genpy_does():
+    """The particle cloud's packed bytes are genpy's PoseArray bytes; its poses read back the same."""
+    import io
+
+    import rospy
+    from geometry_msgs.msg import PoseArray
+
+    poses = np.random.default_rng(8380).normal(size=(500, 3)) * [5.0, 5.0, 3.0]
+    packed = cv.pose_array_msg(poses, "map", rospy.Time(12, 345))
+    plain = PoseArray(poses=[cv.pose_to_msg(p) for p in poses])
+    plain.header.frame_id, plain.header.stamp = "map", rospy.Time(12, 345)
+    packed.header.seq = plain.header.seq = 9
+    a, b = io.BytesIO(), io.BytesIO()
+    packed.serialize(a)
+    plain.serialize(b)
+    assert a.getvalue() == b.getvalue()
+    back = PoseArray().deserialize(a.getvalue())
+    read = np.array([[p.position.x, p.position.y, cv.yaw_from_quaternion(p.orientation)] for p in back.poses])
+    wrapped = np.arctan2(np.sin(poses[:, 2]), np.cos(poses[:, 2]))
+    np.testing.assert_allclose(read, np.column_stack([poses[:, :2], wrapped]), atol=1e-12)
+    assert packed.poses == plain.poses  # read locally, the Pose objects are built

@@ -16,6 +16,7 @@ the float32 round-trips to (0.05, not 0.05000000074505806).
 from __future__ import annotations
 
 import math
+import struct
 
 import cv2
 import numpy as np
@@ -137,12 +138,55 @@ def pose_cov_from_msg(msg: PoseWithCovarianceStamped) -> tuple[np.ndarray, np.nd
     return pose_from_msg(msg.pose.pose), covariance_from_ros(msg.pose.covariance)
 
 
+class PackedPoseArray(PoseArray):
+    """A PoseArray serialized straight from an (N, 7) float64 array, as :func:`pose_array_msg` builds it.
+
+    Speed over plainness: 3000 genpy Pose objects take 20–40 ms to build on this machine, on the
+    scan thread after every update (``tagloc bench ros`` measures the latency this costs); the
+    array packs in well under a millisecond. Its bytes are genpy's, and ``poses`` builds the
+    Pose objects only when read.
+    """
+
+    __slots__ = ("_packed",)
+
+    def __init__(self, *args, **kwds):
+        self._packed = None
+        super().__init__(*args, **kwds)
+
+    @property
+    def poses(self):
+        if self._packed is not None:
+            rows = self._packed.tolist()
+            PoseArray.poses.__set__(self, [Pose(Point(*r[:3]), Quaternion(*r[3:])) for r in rows])
+            self._packed = None
+        return PoseArray.poses.__get__(self)
+
+    @poses.setter
+    def poses(self, value):
+        self._packed = None
+        PoseArray.poses.__set__(self, value)
+
+    def serialize(self, buff):
+        if self._packed is None:
+            return super().serialize(buff)
+        h = self.header
+        frame = h.frame_id.encode()
+        buff.write(struct.pack(f"<3II{len(frame)}s", h.seq, h.stamp.secs, h.stamp.nsecs, len(frame), frame))
+        buff.write(struct.pack("<I", len(self._packed)))
+        buff.write(self._packed.astype("<f8", copy=False).tobytes())
+        return None
+
+
 def pose_array_msg(poses, frame_id: str, stamp) -> PoseArray:
-    """PoseArray of ``poses`` (N, 3)."""
-    msg = PoseArray()
+    """PoseArray of ``poses`` (N, 3), packed for publishing (:class:`PackedPoseArray`)."""
+    p = np.asarray(poses, float).reshape(-1, 3)
+    half = 0.5 * p[:, 2]
+    zeros = np.zeros(len(p))
+    msg = PackedPoseArray()
     msg.header.frame_id = frame_id
     msg.header.stamp = stamp
-    msg.poses = [pose_to_msg(p) for p in np.asarray(poses, float).reshape(-1, 3)]
+    msg._packed = np.ascontiguousarray(np.column_stack([p[:, 0], p[:, 1], zeros, zeros, zeros, np.sin(half),
+                                                        np.cos(half)]))
     return msg
 
 
