@@ -88,6 +88,7 @@ def test_amcl_takes_detections_made_elsewhere(nodes, rospy_node, tmp_path):
     rospy = rospy_node
     from geometry_msgs.msg import PoseWithCovarianceStamped
     from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import Image
     from std_msgs.msg import Bool, String
 
     from tagloc.localizer import LocalizerConfig, preset_path
@@ -138,8 +139,14 @@ def test_amcl_takes_detections_made_elsewhere(nodes, rospy_node, tmp_path):
                     "_fiducial_len:=0.2", "fiducial_transforms:=/aruco/fiducial_transforms")
         nodes.start("sim", "_route:=0:3", "_drive:=cmd_vel", "_seed:=1")
         route = nodes.start("route", "_route:=0:3", "navigation_request:=/amcl/navigation_request")
+        # A corrupt image (its data 10 bytes short) on amcl's image topic: warned, counted, and the node goes on.
+        bad = rospy.Publisher("/no_images", Image, queue_size=1)
+        corrupt = Image(height=480, width=640, encoding="mono8", step=640, data=bytes(640 * 480 - 10))
+        wait_for(lambda: bad.get_num_connections() > 0, 30, "amcl to subscribe /no_images", route, nodes)
+        bad.publish(corrupt)
         wait_for(lambda: any(m.data for m in rec.get("/robot_cedri/goal_reached")), 120, "the end of the route",
                  route, nodes)
+        bad.unregister()
     finally:
         relay_sub.unregister()
         rec.close()
@@ -148,6 +155,7 @@ def test_amcl_takes_detections_made_elsewhere(nodes, rospy_node, tmp_path):
     err = errors_against_truth(rec.get("/amcl_pose"), rec.get("/base_pose_ground_truth"))
     print(f"external detections: {len(err)} poses, mean {err.mean():.3f} m, max {err.max():.3f} m; status {status}")
     assert status["detections_in"]["fiducial_transforms"] > 5 and status["detections_in"]["ar_pose_marker"] > 5
+    assert status["drops"].get("image") == 1
     assert status["frames"] > 10 and status["fixes"].get("applied", 0) >= 1
     assert err.mean() < 0.1
     # ~marker_fix carries the fix's covariance: that of the marker solver the corrector took it from,

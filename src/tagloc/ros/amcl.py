@@ -391,11 +391,13 @@ class AmclNode:
             self.publish_estimate(stamp, snapshot)
 
     def on_image(self, msg) -> None:
-        loc = self.loc
-        if loc is None:
-            return
-        try:  # conversion and detection (OpenCV) outside the lock, in parallel with scans
-            detections = loc.detect(convert.image_from_msg(msg))
+        # Conversion and detection (OpenCV) run outside the lock, in parallel with scans.
+        try:
+            image = convert.image_from_msg(msg)
+            loc = self.loc
+            if loc is None:
+                return
+            detections = loc.detect(image)
         except TaglocError as exc:
             self.drops.drop("image", f"bad image: {exc}")
             return
