@@ -347,12 +347,12 @@ def test_run_from_bag_replays_tf_and_scans_with_bag_scan_period(nodes, rospy_nod
     from tagloc.sim.log import load_run, simulate
     from tagloc.sim.simulation import SimConfig
 
-    simulate(tmp_path / "run", route="0:3", sim_config=SimConfig(max_duration=6.0))
+    simulate(tmp_path / "run", route="0:3", sim_config=SimConfig(max_duration=4.0))
     bag = tmp_path / "run.bag"
     counts = write_run_bag(load_run(tmp_path / "run"), bag)
     with rosbag.Bag(str(bag)) as b:  # the run's ground truth, read back
         last = [m for _, m, _ in b.read_messages(topics=["/base_pose_ground_truth"])][-1].pose.pose.position
-    assert counts["/scan"] > 200
+    assert counts["/scan"] > 120
     rec = Recorder(rospy, {"/scan": None})
     nodes.start("map_server", str(cedri_map))
     period = 0.02

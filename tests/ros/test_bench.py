@@ -18,7 +18,8 @@ def test_amcl_under_load_30_s(ros_env, tmp_path):
     # No queue growth: the latency at the end is that of the start.
     assert r["latency_p50_last_fifth_ms"] < 1.5 * r["latency_p50_first_fifth_ms"] + 5.0
     assert r["rss_mib"]["growth_percent"] < 5.0
-    assert r["scans_dropped"] <= 0.1 * r["scans_seen"]
-    # The bar is p99 < 50 ms. On this shared 2-core machine the scan path alone measured p99 25-49 ms
-    # and with 30 fps images 59-67 ms (60-84 ms over 10 minutes): asserted at 150 ms, a guard against regressions.
-    assert r["latency_ms"]["p99"] < 150.0
+    assert r["scans_dropped"] <= 0.05 * r["scans_seen"]
+    # The bar is p99 < 50 ms. On this 2-core machine shared with other jobs (load average 20-28), with
+    # detection outside the node's lock and packed particle clouds, 120 s runs measured p99 27-36 ms (the code
+    # before: 62-101 ms). Asserted at 100 ms: a guard against regressions that the load cannot trip.
+    assert r["latency_ms"]["p99"] < 100.0

@@ -107,6 +107,7 @@ def run_load_bench(duration: float, fps: float = 30.0, warmup: float = 5.0) -> d
         time.sleep(warmup)
         t0 = time.monotonic()
         cpu0, rss0 = _proc_cpu_rss(amcl.pid)
+        load0 = os.getloadavg()
         with lock:
             latencies.clear()
             seen0, first = status[-1]
@@ -115,6 +116,7 @@ def run_load_bench(duration: float, fps: float = 30.0, warmup: float = 5.0) -> d
                 raise TaglocError(f"amcl exited during the load test; see {work}/amcl.log")
             time.sleep(0.5)
         cpu1, rss1 = _proc_cpu_rss(amcl.pid)
+        load1 = os.getloadavg()
         elapsed = time.monotonic() - t0
         with lock:
             lat = np.array(latencies)
@@ -151,5 +153,6 @@ def run_load_bench(duration: float, fps: float = 30.0, warmup: float = 5.0) -> d
         "latency_p50_first_fifth_ms": float(np.median(ms[:fifth])),
         "latency_p50_last_fifth_ms": float(np.median(ms[-fifth:])),
         "rss_mib": {"start": rss0, "end": rss1, "growth_percent": 100.0 * (rss1 - rss0) / rss0},
+        "load_average": {"start": list(load0), "end": list(load1)},  # 1, 5, 15 min, of the whole machine
         "logs": str(work),
     }
