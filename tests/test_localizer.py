@@ -425,11 +425,12 @@ def test_detect_then_on_detections_is_on_image(corridor, markers):
     np.testing.assert_array_equal(whole.particles, halves.particles)
     assert np.hypot(*(a.base_in_map[:2] - truth[:2])) < 0.02
     assert halves.on_detections(0.05, []) is None and halves.status().frames == 2
-    with pytest.raises(InputError):
-        halves.on_detections(0.1, [(3, np.eye(4))])
+    for bad in ([(3, np.eye(4))], None):
+        with pytest.raises(InputError):
+            halves.on_detections(0.1, bad)
     with pytest.raises(InputError):
         halves.detect(np.zeros((4, 4), np.float32))
-    assert halves.status().drops == {"frame_invalid": 1}  # detect counts nothing; on_detections counts its own
+    assert halves.status().drops == {"frame_invalid": 2}  # detect counts nothing; on_detections counts its own
 
 
 def test_fix_outcome_carries_the_covariance_the_corrector_used(corridor, markers):

@@ -547,7 +547,7 @@ class Localizer:
 
     def _on_detections(self, stamp, detections) -> FixOutcome | None:
         self._require_markers()
-        detections = list(detections)
+        detections = list(detections) if isinstance(detections, Iterable) else [detections]
         if not all(isinstance(d, Detection) for d in detections):
             raise InputError("detections must be tagloc.markers.detection.Detection objects (Localizer.detect)")
         if not detections:
