@@ -106,9 +106,18 @@ class Nodes:
                 proc.wait()
         return proc.returncode
 
-    def stop_all(self) -> None:
-        for proc, _ in reversed(self.procs):
-            self.stop(proc)
+    def stop_all(self, timeout: float = 10.0) -> None:
+        """SIGINT to every node at once, then SIGKILL to those still running after ``timeout``."""
+        running = [proc for proc, _ in self.procs if proc.poll() is None]
+        for proc in running:
+            proc.send_signal(2)
+        deadline = time.monotonic() + timeout
+        for proc in running:
+            try:
+                proc.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
 
 
 @pytest.fixture
