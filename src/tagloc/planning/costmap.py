@@ -243,11 +243,13 @@ class Costmap:
         return inflation_cost(cells, self.resolution, cfg.inscribed_radius, cfg.inflation_radius,
                               cfg.cost_scaling_factor)
 
-    def update_scan(self, stamp: float, laser_in_map, angles, ranges, range_min: float, range_max: float) -> None:
+    def update_scan(self, stamp: float, laser_in_map, angles, ranges, range_min: float, range_max: float):
         """Mark and clear with a LaserScan taken from ``laser_in_map`` (3,) [m, rad].
 
         ``angles`` (B,) [rad, laser frame], ``ranges`` (B,) [m]; non-finite or out-of-limits ranges
         are beams with no return: they clear to ``raytrace_range`` and mark nothing.
+
+        Returns the beams' end points (B, 2) [m, map frame] and which of them are marking returns (B,).
         """
         cfg = self.config
         pose = np.asarray(laser_in_map, float)
@@ -258,6 +260,19 @@ class Costmap:
         ends = pose[:2] + np.stack([np.cos(a), np.sin(a)], axis=-1) * reach[:, None]
         marking = valid & (r <= cfg.obstacle_range)
         self._apply(stamp, pose[:2], ends, marking)
+        return ends, marking
+
+    def static_clearance(self, xy) -> np.ndarray:
+        """Distance (...,) [m] from the cells of map points ``xy`` (..., 2) to the nearest static lethal cell
+        (0 outside the map)."""
+        xy = np.asarray(xy, float)
+        ox, oy, _ = self.grid.origin
+        cols = np.floor((xy[..., 0] - ox) / self.resolution).astype(np.int64)
+        rows = np.floor((xy[..., 1] - oy) / self.resolution).astype(np.int64)
+        h, w = self.static_distance.shape
+        ok = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+        d = self.static_distance[np.where(ok, rows, 0), np.where(ok, cols, 0)]
+        return np.where(ok, d * self.resolution, 0.0)
 
     def _apply(self, stamp, origin, ends, marking) -> None:
         ox, oy, _ = self.grid.origin

@@ -74,6 +74,10 @@ class DWAPlannerConfig:
         Motion that lifts the oscillation ban [m], [rad].
     controller_frequency : float
         Control rate [Hz] (move_base's).
+    people_margin : float
+        A trajectory that comes nearer than this [m] to where a tracked person will be is invalid (ours).
+    people_comfort, people_scale : float
+        Clearance [m] wanted from the people's predicted positions, and the cost per metre short of it (ours).
     """
 
     max_vel_x: float = 1.0
@@ -97,6 +101,9 @@ class DWAPlannerConfig:
     oscillation_reset_dist: float = 0.05
     oscillation_reset_angle: float = 0.2
     controller_frequency: float = 20.0
+    people_margin: float = 0.1
+    people_comfort: float = 0.4
+    people_scale: float = 100.0
 
     def __post_init__(self):
         check_range("max_vel_x", self.max_vel_x, 1e-3)
@@ -110,7 +117,8 @@ class DWAPlannerConfig:
         check_range("vx_samples", self.vx_samples, 1, 100)
         check_range("vth_samples", self.vth_samples, 1, 200)
         for name in ("path_distance_bias", "goal_distance_bias", "occdist_scale", "forward_point_distance",
-                     "oscillation_reset_dist", "oscillation_reset_angle"):
+                     "oscillation_reset_dist", "oscillation_reset_angle", "people_margin", "people_comfort",
+                     "people_scale"):
             check_range(name, getattr(self, name), 0.0)
 
 
@@ -226,7 +234,7 @@ class DWAPlanner:
                 self._osc_pose = np.array(pose, float)
             self._last_turn = w
 
-    def compute(self, pose, twist, costmap: LocalCostmap, plan, goal) -> tuple[float, float, str]:
+    def compute(self, pose, twist, costmap: LocalCostmap, plan, goal, people=None) -> tuple[float, float, str]:
         """The command for this control period.
 
         Parameters
@@ -240,6 +248,9 @@ class DWAPlanner:
             The global plan from near the robot onwards [m, map frame].
         goal : array_like, shape (3,)
             The goal pose [m, rad].
+        people : ndarray, shape (N, 5), optional
+            Tracked people now: x, y [m, map frame], vx, vy [m/s], radius [m]
+            (:class:`tagloc.planning.tracking.PeopleTracker`).
 
         Returns
         -------
@@ -283,6 +294,18 @@ class DWAPlanner:
             valid &= ~np.any(costmap.lookup(corners)[0] >= LETHAL_OBSTACLE, axis=(1, 2))
         if not valid.any():
             return 0.0, 0.0, "blocked"
+        people_clear = self._people_clearance(traj, times, people)
+        people_cost = 0.0
+        if people_clear is not None:
+            safe = valid & (people_clear >= cfg.people_margin)
+            if not safe.any():
+                # Every trajectory comes too near someone: take the one that stays farthest from everyone.
+                best = int(np.argmax(np.where(valid, people_clear, -np.inf)))
+                bv, bw = float(v[best]), float(w[best])
+                self._update_oscillation(pose, bv, bw)
+                return bv, bw, "evading"
+            valid = safe
+            people_cost = cfg.people_scale * np.maximum(0.0, cfg.people_comfort - people_clear[valid])
         end = traj[valid, -1]
         occ = np.max(np.where(cost[valid] >= LETHAL_OBSTACLE, 253, cost[valid]), axis=1).astype(float)
         plan = np.asarray(plan, float).reshape(-1, 2)
@@ -294,13 +317,25 @@ class DWAPlanner:
         score = (cfg.path_distance_bias * point_to_polyline(end[:, :2], plan)
                  + cfg.goal_distance_bias * np.hypot(*(end[:, :2] - local_goal).T)
                  + cfg.goal_distance_bias * np.hypot(*(fwd - front_goal).T)
-                 + cfg.occdist_scale * occ)
+                 + cfg.occdist_scale * occ + people_cost)
         if to_goal > cfg.forward_point_distance:
             score = score + cfg.path_distance_bias * point_to_polyline(fwd, plan)
         best = int(np.argmin(score))
         bv, bw = float(v[valid][best]), float(w[valid][best])
         self._update_oscillation(pose, bv, bw)
         return bv, bw, "moving"
+
+    def _people_clearance(self, traj, times, people) -> np.ndarray | None:
+        """Least gap (S,) [m] between the footprint's inscribed circle along each trajectory (S, T, 3)
+        and the tracked ``people`` (N, 5) carried forward at their velocities to ``times`` (T,); None
+        without people."""
+        if people is None or not len(people):
+            return None
+        p = np.asarray(people, float)
+        centres = p[:, None, :2] + p[:, None, 2:4] * np.asarray(times)[None, :, None]
+        d = np.hypot(traj[:, :, None, 0] - centres[None, :, :, 0].transpose(0, 2, 1),
+                     traj[:, :, None, 1] - centres[None, :, :, 1].transpose(0, 2, 1))
+        return np.min(d - p[None, None, :, 4] - self.inscribed_radius, axis=(1, 2))
 
     def _stop_rotate(self, pose, v0: float, w0: float, goal) -> tuple[float, float, str]:
         cfg = self.config

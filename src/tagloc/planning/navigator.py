@@ -41,6 +41,7 @@ from tagloc.maps.grid import OccupancyGrid
 from tagloc.planning.costmap import INSCRIBED_INFLATED_OBSTACLE, Costmap, CostmapConfig
 from tagloc.planning.dwa import DWAPlanner, DWAPlannerConfig
 from tagloc.planning.grid_planner import GlobalPlannerConfig, GridPlanner
+from tagloc.planning.tracking import PeopleTracker, TrackerConfig, detect
 
 log = logging.getLogger(__name__)
 
@@ -92,17 +93,18 @@ class MoveBaseConfig:
 
 @dataclass(frozen=True)
 class NavConfig:
-    """The whole stack: move_base, the costmaps, the global and the local planner."""
+    """The whole stack: move_base, the costmaps, the global and the local planner, the people tracker."""
 
     move_base: MoveBaseConfig = field(default_factory=MoveBaseConfig)
     costmap: CostmapConfig = field(default_factory=CostmapConfig)
     planner: GlobalPlannerConfig = field(default_factory=GlobalPlannerConfig)
     dwa: DWAPlannerConfig = field(default_factory=DWAPlannerConfig)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
 
 
 def nav_config_from_mapping(values, source: str = "nav config", base: NavConfig | None = None) -> NavConfig:
-    """A :class:`NavConfig` from a mapping with the sections ``move_base``, ``costmap``, ``planner`` and
-    ``dwa`` (each optional, keys as the dataclass fields; ``footprint`` a list of [x, y]) over ``base``
+    """A :class:`NavConfig` from a mapping with the sections ``move_base``, ``costmap``, ``planner``,
+    ``dwa`` and ``tracker`` (each optional, keys as the dataclass fields; ``footprint`` a list of [x, y]) over ``base``
     (default: the defaults). Unknown sections or keys are ConfigErrors."""
     base = base or NavConfig()
     if not isinstance(values, Mapping):
@@ -110,7 +112,7 @@ def nav_config_from_mapping(values, source: str = "nav config", base: NavConfig 
     unknown = sorted(set(values) - {f.name for f in dataclasses.fields(NavConfig)})
     if unknown:
         raise ConfigError(f"{source}: unknown section(s) {', '.join(map(str, unknown))} "
-                          "(known: move_base, costmap, planner, dwa)")
+                          "(known: move_base, costmap, planner, dwa, tracker)")
     parts = {}
     for name, section in values.items():
         current = getattr(base, name)
@@ -132,6 +134,7 @@ class NavStats:
     recoveries: list = field(default_factory=list)
     local_step_s: list = field(default_factory=list)
     costmap_update_s: list = field(default_factory=list)
+    tracking_s: list = field(default_factory=list)
     plan_s: list = field(default_factory=list)
 
     def recovery_counts(self) -> dict:
@@ -156,6 +159,7 @@ class Navigator:
         cm = config.costmap
         self.planner = GridPlanner(grid.resolution, grid.origin, cm.inscribed_radius, config.planner)
         self.local_planner = DWAPlanner(config.dwa, cm.inscribed_radius, cm.padded_footprint)
+        self.tracker = PeopleTracker(config.tracker)
         self.laser_in_base = np.asarray(laser_in_base, float)
         self.goal = None
         self.via = np.zeros((0, 2))
@@ -195,14 +199,19 @@ class Navigator:
     # --- sensing ------------------------------------------------------------------------------------
 
     def on_scan(self, stamp: float, base_in_map, angles, ranges, range_min: float, range_max: float) -> None:
-        """Mark and clear the obstacle layer with a LaserScan taken at ``base_in_map`` (3,)."""
+        """Mark and clear the obstacle layer with a LaserScan taken at ``base_in_map`` (3,), and track
+        the people in it."""
         t0 = time.thread_time()
         b = np.asarray(base_in_map, float)
         lx, ly, lyaw = self.laser_in_base
         c, s = math.cos(b[2]), math.sin(b[2])
         laser = (b[0] + c * lx - s * ly, b[1] + s * lx + c * ly, b[2] + lyaw)
-        self.costmap.update_scan(stamp, laser, angles, ranges, range_min, range_max)
+        ends, returns = self.costmap.update_scan(stamp, laser, angles, ranges, range_min, range_max)
         self.stats.costmap_update_s.append(time.thread_time() - t0)
+        t1 = time.thread_time()
+        returns &= self.costmap.static_clearance(ends) > self.config.tracker.static_clearance
+        self.tracker.update(stamp, detect(laser[:2], ends, returns, self.config.tracker))
+        self.stats.tracking_s.append(time.thread_time() - t1)
 
     # --- control ------------------------------------------------------------------------------------
 
@@ -300,7 +309,8 @@ class Navigator:
             if self._make_plan(stamp, pose):
                 plan = self._local_plan(self._prune(pose[:2]), local)
         self.state = "controlling"
-        v, w, status = self.local_planner.compute(pose, twist, local, plan, self.goal)
+        v, w, status = self.local_planner.compute(pose, twist, local, plan, self.goal,
+                                                  people=self.tracker.predict(stamp))
         self.stats.local_step_s.append(time.thread_time() - t0)
         if status == "arrived":
             self.state = "arrived"
