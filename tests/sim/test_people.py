@@ -46,3 +46,27 @@ def test_people_need_a_waypoint_graph():
     assert len(People(PeopleConfig(), room, np.random.default_rng(0)).circles()) == 0
     with pytest.raises(ConfigError, match="no waypoint graph for people"):
         People(PeopleConfig(count=2), room, np.random.default_rng(0))
+
+
+def test_standing_people_stand_in_the_corridors_and_move_nobody_else():
+    world = load_world("cedri")
+    start = np.array([5.0, 0.0])
+    walkers = People(PeopleConfig(count=6), world, np.random.default_rng(9), avoid_xy=start)
+    both = People(PeopleConfig(count=6, standing=20), world, np.random.default_rng(9), avoid_xy=start)
+    for p in (walkers, both):
+        p.advance(7.0)
+    np.testing.assert_array_equal(both.circles()[:6], walkers.circles())
+    still = both.circles()[6:]
+    assert still.shape == (20, 3)
+    both.advance(3.0)
+    np.testing.assert_array_equal(both.circles()[6:], still)
+    # Inside, off the walls by their radius, away from the start, and spread across the corridors'
+    # width (some on the centre line a robot drives, some off it).
+    assert (world.clearance(still[:, :2]) - 0.25).min() > 0.0
+    assert np.hypot(*(still[:, :2] - start).T).min() >= 3.0
+    graph = world.waypoints
+    seg_a, seg_b = graph.poses[graph.edges[:, 0], :2], graph.poses[graph.edges[:, 1], :2]
+    d = seg_b - seg_a
+    t = np.clip(np.einsum("kij,ij->ki", still[:, None, :2] - seg_a, d) / np.einsum("ij,ij->i", d, d), 0, 1)
+    off = np.min(np.linalg.norm(still[:, None, :2] - seg_a - t[..., None] * d, axis=-1), axis=1)
+    assert off.min() < 0.15 and off.max() > 0.3

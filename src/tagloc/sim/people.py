@@ -4,8 +4,10 @@ Each person walks an edge at their own speed, offset to one side by a fixed late
 (shrunk where the corridor is narrow, so nobody walks through a door jamb; eased to the centre
 line over the last metre before a node, so paths are continuous), and at each node
 picks the next edge at random (from a stream of its own), turning back only at dead ends. They
-walk lazily: :meth:`People.advance` adds time, :meth:`People.circles` catches up. The LiDAR sees them as
-circles; the map does not have them. Deterministic for the ``rng`` given.
+walk lazily: :meth:`People.advance` adds time, :meth:`People.circles` catches up. ``standing`` more
+people stand still on the corridors (on a random edge, anywhere across its free width: some in the
+robot's way), drawn after the walkers so that adding them does not move anyone else. The LiDAR sees
+them all as circles; the map does not have them. Deterministic for the ``rng`` given.
 """
 
 from __future__ import annotations
@@ -23,7 +25,8 @@ _RAMP = 1.0
 
 @dataclass(frozen=True)
 class PeopleConfig:
-    """How many people, how fast [m/s] (mean and std), how wide [m], and how far off-centre [m]."""
+    """How many people walk, how fast [m/s] (mean and std), how wide [m], how far off-centre [m], how
+    far from the robot's start they start [m], and how many more stand still."""
 
     count: int = 0
     speed: float = 1.0
@@ -31,9 +34,11 @@ class PeopleConfig:
     radius: float = 0.25
     lateral_offset: float = 0.5
     min_start_distance: float = 3.0
+    standing: int = 0
 
     def __post_init__(self):
         check_range("count", self.count, 0, 1000)
+        check_range("standing", self.standing, 0, 1000)
         check_range("speed", self.speed, 0.0, 5.0)
         check_range("speed_sigma", self.speed_sigma, 0.0)
         check_range("radius", self.radius, 0.05, 1.0)
@@ -51,20 +56,21 @@ class People:
         Needs a waypoint graph when ``config.count > 0``.
     rng : numpy.random.Generator
         Drives every random choice (start edges, speeds, sides, turns).
-    avoid_xy : array_like, shape (2,)
-        Nobody starts within ``min_start_distance`` of this point (the robot's start) [m].
+    avoid_xy : array_like, shape (2,) or (K, 2)
+        Nobody starts within ``min_start_distance`` of these points (the robot's start; its goal) [m].
     """
 
     def __init__(self, config: PeopleConfig, world: World, rng: np.random.Generator, avoid_xy=(0.0, 0.0)):
         self.config = config
         n = config.count
         graph = world.waypoints
-        if n and (graph is None or len(graph.edges) == 0):
+        if (n or config.standing) and (graph is None or len(graph.edges) == 0):
             raise ConfigError(f"world {world.name!r} has no waypoint graph for people to walk on")
-        self._poses = graph.poses[:, :2] if n else np.zeros((0, 2))
-        self._adj = [[j for j, _ in row] for row in graph.neighbours()] if n else []
+        anyone = bool(n or config.standing)
+        self._poses = graph.poses[:, :2] if anyone else np.zeros((0, 2))
+        self._adj = [[j for j, _ in row] for row in graph.neighbours()] if anyone else []
         self._room = np.zeros((len(self._poses), len(self._poses)))
-        if n:
+        if anyone:
             for a, b in graph.edges.tolist():
                 t = np.linspace(0.0, 1.0, 25)[:, None]
                 pts = self._poses[a] + t * (self._poses[b] - self._poses[a])
@@ -77,18 +83,28 @@ class People:
         self.s = np.zeros(n)
         self.speed = np.maximum(0.1, config.speed + config.speed_sigma * rng.standard_normal(n)) if n else np.zeros(0)
         self.side = rng.choice([-1.0, 1.0], size=n) if n else np.zeros(0)
-        edges = graph.edges if n else np.zeros((0, 2), np.int64)
-        avoid = np.asarray(avoid_xy, float)
+        edges = graph.edges if anyone else np.zeros((0, 2), np.int64)
+        avoid = np.asarray(avoid_xy, float).reshape(-1, 2)
         for k in range(n):
             for _ in range(100):
                 e = edges[rng.integers(len(edges))]
                 a, b = (e[0], e[1]) if rng.random() < 0.5 else (e[1], e[0])
                 s = rng.random() * self._length(a, b)
                 self.a[k], self.b[k], self.s[k] = a, b, s
-                if np.hypot(*(self._xy(k) - avoid)) >= config.min_start_distance:
+                if np.hypot(*(self._xy(k) - avoid).T).min() >= config.min_start_distance:
                     break
         # One stream per person for the turns, so that their order in time does not matter.
         self._turn_rngs = [np.random.default_rng(int(s)) for s in rng.integers(0, 2**63 - 1, size=n)]
+        self.standing = np.zeros((config.standing, 2))
+        for k in range(config.standing):
+            for _ in range(100):
+                a, b = edges[rng.integers(len(edges))]
+                d = self._poses[b] - self._poses[a]
+                normal = np.array([d[1], -d[0]]) / max(float(np.hypot(*d)), 1e-9)
+                across = (2.0 * rng.random() - 1.0) * self._room[a, b]
+                self.standing[k] = self._poses[a] + rng.random() * d + across * normal
+                if np.hypot(*(self.standing[k] - avoid).T).min() >= config.min_start_distance:
+                    break
 
     def _length(self, a: int, b: int) -> float:
         return float(np.hypot(*(self._poses[b] - self._poses[a])))
@@ -127,11 +143,11 @@ class People:
                 self.a[k], self.b[k], self.s[k] = b, options[turn], over
 
     def circles(self) -> np.ndarray:
-        """Current people (C, 3): x, y [m] in the map frame and radius [m]."""
+        """Current people (C, 3): x, y [m] in the map frame and radius [m]; the walkers, then those standing."""
         if self._pending > 0.0 and len(self.s):
             self._walk()
         if self._circles is None:
             n = len(self.s)
-            xy = self._positions(np.arange(n)) if n else np.zeros((0, 2))
-            self._circles = np.concatenate([xy, np.full((n, 1), self.config.radius)], axis=1)
+            xy = np.concatenate([self._positions(np.arange(n)) if n else np.zeros((0, 2)), self.standing])
+            self._circles = np.concatenate([xy, np.full((len(xy), 1), self.config.radius)], axis=1)
         return self._circles

@@ -192,6 +192,11 @@ class Simulation:
         ``drive="nav"``: defaults to :func:`nav_config_for` the robot.
     nav_map : OccupancyGrid or None
         ``drive="nav"``: the map the robot navigates on (default: the world rasterised at 5 cm).
+    start : array_like, shape (3,), optional
+        The robot's start pose [map frame] (default: the route's first node, facing the second).
+    goal : array_like, shape (3,), optional
+        ``drive="nav"``: drive to this free pose [map frame] instead of through the route (whose nodes
+        then only name the :class:`WaypointReached` events).
     """
 
     def __init__(
@@ -207,6 +212,8 @@ class Simulation:
         follower: PurePursuitConfig | None = None,
         nav: NavConfig | None = None,
         nav_map: OccupancyGrid | None = None,
+        start=None,
+        goal=None,
     ):
         robot = robot or RobotConfig()
         people = people or PeopleConfig()
@@ -220,7 +227,10 @@ class Simulation:
         self.config = config
         streams = [np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(4)]
         self._rng_odom, self._rng_lidar, self._rng_camera, rng_people = streams
-        self.robot = DiffDriveRobot(robot, start_pose(world, self.route))
+        if goal is not None and config.drive != "nav":
+            raise ConfigError("a goal pose needs drive='nav' (pure pursuit follows the route)")
+        self.robot = DiffDriveRobot(robot, start_pose(world, self.route) if start is None else
+                                    np.asarray(start, float))
         if follower is None:
             follower = PurePursuitConfig(max_vel_x=robot.max_vel_x, max_vel_theta=robot.max_vel_theta)
         graph = world.waypoints
@@ -233,7 +243,11 @@ class Simulation:
                 raise ConfigError("drive=nav needs the LiDAR: its costmaps are built from the scans")
             self.navigator = Navigator(nav_map if nav_map is not None else rasterize(world, 0.05),
                                        nav or nav_config_for(robot), laser_in_base=lidar.laser_in_base)
-            self._set_nav_goal(self.route, first=1)
+            if goal is None:
+                self._set_nav_goal(self.route, first=1)
+            else:
+                self._via_first = 0
+                self.navigator.set_goal(np.asarray(goal, float))
             control_rate = self.navigator.config.dwa.controller_frequency
         else:
             control_rate = follower.controller_frequency
@@ -242,7 +256,8 @@ class Simulation:
             from tagloc.sim.camera import CeilingCamera
 
             self.camera = CeilingCamera(camera, markers=world.marker_database(), ceiling_height=world.ceiling_height)
-        self.people = People(people, world, rng_people, avoid_xy=self.robot.base_in_world[:2])
+        avoid = [self.robot.base_in_world[:2]] + ([np.asarray(goal, float)[:2]] if goal is not None else [])
+        self.people = People(people, world, rng_people, avoid_xy=np.array(avoid))
         self.tick = 0
         self.dt = 1.0 / config.physics_rate_hz
         self._clocks = {
