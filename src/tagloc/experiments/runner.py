@@ -59,6 +59,10 @@ class RunSpec:
     ``map_path`` None means the ground-truth map rasterised from the world. ``markers_path`` is
     a marker database file the Localizer uses instead of the world's true markers (a survey).
     ``amcl`` replaces the AMCL parameters of the scenario's preset (a tuned config).
+    ``start`` and ``goal`` (x, y, yaw) make a point-to-point run with ``drive="nav"`` (``tagloc nav
+    bench``): the robot starts at ``start`` and the stack drives it to ``goal``, any free pose; the
+    route then only names the waypoint events. ``people`` (walking) and ``standing`` replace the
+    scenario's people.
     """
 
     scenario: Scenario
@@ -70,12 +74,20 @@ class RunSpec:
     waypoints: int | None = None
     markers_path: str | None = None
     amcl: AmclConfig | None = None
+    start: tuple | None = None
+    goal: tuple | None = None
+    people: int | None = None
+    standing: int = 0
 
     def __post_init__(self):
         if self.drive not in ("graph", "nav"):
             raise ConfigError(f"drive={self.drive!r} must be 'graph' or 'nav'")
         if self.steer_from not in ("estimate", "truth"):
             raise ConfigError(f"steer_from={self.steer_from!r} must be 'estimate' or 'truth'")
+        if (self.start is None) != (self.goal is None):
+            raise ConfigError("a point-to-point run needs both start and goal")
+        if self.goal is not None and self.drive != "nav":
+            raise ConfigError("a point-to-point run (start, goal) needs drive='nav'")
 
     @property
     def key(self) -> str:
@@ -223,19 +235,32 @@ class _Run:
         self.spec = spec
         scn = spec.scenario
         self.world = world = cedri_world()
-        nodes = world.waypoints.route(str(spec.route))
-        self.nodes = nodes = nodes if spec.waypoints is None else nodes[: max(2, spec.waypoints)]
+        if spec.goal is None:
+            nodes = world.waypoints.route(str(spec.route))
+            nodes = nodes if spec.waypoints is None else nodes[: max(2, spec.waypoints)]
+        else:
+            nodes = [world.waypoints.nearest(np.asarray(spec.goal, float)[:2])]
+        self.nodes = nodes
         grid = load_experiment_map(spec.map_path)
         check_map_covers(grid, world, nodes)
         self.robot_cfg = robot_preset(scn.robot)
         lidar_cfg = lidar_preset(scn.lidar)
-        self.route_length = world.waypoints.path_length(nodes)
-        max_duration = TIME_LIMIT_FACTOR * self.route_length / (0.5 * self.robot_cfg.max_vel_x) + 30.0
+        if spec.goal is None:
+            self.route_length = world.waypoints.path_length(nodes)
+            start = start_pose(world, nodes)
+            self.goal_xy = world.waypoints.poses[world.waypoints.index(nodes[-1]), :2]
+        else:
+            start, self.goal_xy = np.asarray(spec.start, float), np.asarray(spec.goal, float)[:2]
+            # The straight line; the detour a corridor makes is allowed for by twice that in the time limit.
+            self.route_length = float(np.hypot(*(self.goal_xy - start[:2])))
+        max_duration = (TIME_LIMIT_FACTOR * self.route_length * (1 if spec.goal is None else 2)
+                        / (0.5 * self.robot_cfg.max_vel_x) + 30.0)
         steer = "estimate" if spec.steer_from == "estimate" else "ground_truth"
+        people = PeopleConfig(count=scn.people if spec.people is None else spec.people, standing=spec.standing)
         self.sim = Simulation(world, nodes, robot=self.robot_cfg, lidar=lidar_cfg, camera=None,
-                              people=PeopleConfig(count=scn.people), seed=_seed_for(spec),
+                              people=people, seed=_seed_for(spec),
                               config=SimConfig(max_duration=max_duration, steer_from=steer, drive=spec.drive),
-                              nav_map=grid)
+                              nav_map=grid, start=None if spec.goal is None else start, goal=spec.goal)
         rng_filter, rng_camera = (np.random.default_rng(s) for s in _filter_seed(spec).spawn(2))
         cam_cfg = _camera_config(scn)
         self.camera = CeilingCamera(cam_cfg, markers=world.marker_database(), ceiling_height=world.ceiling_height)
@@ -245,7 +270,6 @@ class _Run:
                                    markers=_localizer_database(world, scn, spec.markers_path),
                                    camera=self.camera.camera,
                                    camera_in_base=cam_cfg.camera_in_base, rng=rng_filter)
-        start = start_pose(world, nodes)
         if scn.init == "tracking":
             loc.set_pose(start, np.diag([0.05**2, 0.05**2, math.radians(3.0) ** 2]))
         else:
@@ -308,8 +332,9 @@ class _Run:
         self.fixed_since_sample = True
         now = loc.base_in_map()
         sim.set_estimate(now)
-        if float(np.hypot(*(now[:2] - out.estimate_before[:2]))) > REPLAN_JUMP:
-            # The estimate moved far (a kidnap recovered): re-plan from it, as /robot_cedri would.
+        if self.spec.goal is None and float(np.hypot(*(now[:2] - out.estimate_before[:2]))) > REPLAN_JUMP:
+            # The estimate moved far (a kidnap recovered): re-plan from it, as /robot_cedri would (the
+            # navigation stack of a point-to-point run re-plans from its pose by itself).
             sim.set_route(self.world.waypoints.plan(now[:2], self.nodes[-1]))
 
     def results(self) -> tuple[dict, dict]:
@@ -327,8 +352,7 @@ class _Run:
                   "steer_from": spec.steer_from,
                   "map": "gt" if spec.map_path is None else spec.map_path,
                   **run_metrics(t, est_arr, gt_arr, start_idx, np.asarray(s["distance"]))}
-        world = self.world
-        goal = world.waypoints.poses[world.waypoints.index(self.nodes[-1]), :2]
+        goal = self.goal_xy
         summary = loc.marker_localizer.rejection_summary()
         rejections = {k: int(v) for k, v in summary.items() if k != "accepted"}
         rejections.update({k: int(loc.corrector.held[k]) for k in ("flagged", "inconsistent")})
@@ -343,7 +367,7 @@ class _Run:
             "route_length_m": float(self.route_length),
             "collision": bool(sim.collision_ticks > 0),
             "min_clearance_m": float(sim.min_clearance),
-            "min_people_clearance_m": float(sim.min_people_clearance) if scn.people else None,
+            "min_people_clearance_m": float(sim.min_people_clearance) if len(sim.people.circles()) else None,
             "person_contacts": int(sim.person_contacts),
             "person_contacts_moving": int(sim.person_contacts_moving),
             "laser_updates": int(status.laser_updates),
@@ -375,7 +399,8 @@ def _nav_metrics(nav) -> dict:
             "recoveries": len(st.recoveries), "recovery_counts": st.recovery_counts(),
             "local_step_ms_median": float(np.median(st.local_step_s) * 1e3) if st.local_step_s else None,
             "costmap_update_ms_median": float(np.median(st.costmap_update_s) * 1e3) if st.costmap_update_s else None,
-            "nav_cpu_s": float(sum(st.local_step_s) + sum(st.costmap_update_s))}
+            "tracking_ms_median": float(np.median(st.tracking_s) * 1e3) if st.tracking_s else None,
+            "nav_cpu_s": float(sum(st.local_step_s) + sum(st.costmap_update_s) + sum(st.tracking_s))}
 
 
 def _kidnap_metrics(t, err, kidnap_t, first_fix_t) -> dict:

@@ -1,0 +1,87 @@
+"""``tagloc nav``: the navigation stack. ``tagloc nav bench`` runs its benchmark (docs/navigation.md)."""
+
+from __future__ import annotations
+
+import sys
+
+from tagloc.errors import InputError
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("nav", help="the navigation stack (tagloc nav bench)")
+    sub = p.add_subparsers(dest="nav_command", metavar="NAV")
+    b = sub.add_parser(
+        "bench", help="random start/goal pairs over cedri with 0, 5 and 10 people, driven by the stack",
+        description="Drive random start/goal pairs over the free space of cedri with --drive nav on the "
+        "Localizer's estimate with markers (S2+), among 0, 5 and 10 people; print the summary per people count "
+        "against the issue's bars, and write the JSON and a figure of all paths.")
+    b.add_argument("--pairs", type=int, default=100, help="start/goal pairs (each run with every people count)")
+    b.add_argument("--seed", type=int, default=0, help="seed of the pairs and of the runs")
+    b.add_argument("--people", default="0,5,10", help="people counts, comma-separated")
+    b.add_argument("--standing-share", type=float, default=0.2,
+                   help="share of each people count standing still in the corridors (the rest walk)")
+    b.add_argument("--workers", type=int, default=1, help="local Dask workers (1: run in this process)")
+    b.add_argument("--json", required=True, help="write the results JSON here")
+    b.add_argument("--figure", help="the figure of all paths (default: the JSON's name with .png)")
+    b.add_argument("--force", action="store_true", help="overwrite an existing --json file")
+    b.set_defaults(func=_bench)
+
+    def usage(args) -> int:
+        p.print_help()
+        return 2
+
+    p.set_defaults(func=usage)
+
+
+def _people(text: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise InputError(f"--people expects comma-separated integers, got {text!r}") from None
+    if not values or min(values) < 0:
+        raise InputError(f"--people expects counts >= 0, got {text!r}")
+    return values
+
+
+def format_summary(summary: list[dict]) -> str:
+    cols = ["people", "runs", "success_rate", "static_collision_rate", "person_contact_rate",
+            "person_contact_moving_rate", "path_ratio_median", "time_to_goal_median_s", "recoveries",
+            "local_step_ms_median", "costmap_update_ms_median", "cpu_share"]
+    rows = [" | ".join(cols)]
+    for s in summary:
+        rows.append(" | ".join("-" if s[c] is None else (f"{s[c]:.3f}" if isinstance(s[c], float) else str(s[c]))
+                               for c in cols))
+    return "\n".join(rows)
+
+
+def _bench(args) -> int:
+    import json
+    from pathlib import Path
+
+    from tagloc.atomic import write_text_atomic
+    from tagloc.bench.nav import draw_paths, run_nav_bench
+    from tagloc.experiments.runner import cedri_world
+
+    out = Path(args.json)
+    if out.exists() and not args.force:
+        raise InputError(f"{out} exists; pass --force to overwrite it")
+    if not 0.0 <= args.standing_share <= 1.0:
+        raise InputError(f"--standing-share must be in [0, 1], got {args.standing_share}")
+    people = _people(args.people)
+
+    def progress(r):
+        print(f"pair {r['pair']:3d} people {r['people']:2d}: {'arrived' if r['success'] else r['nav_state']:8s} "
+              f"{r['time_to_goal_s']:6.1f} s, path/shortest {r['path_ratio']:.2f}, contacts "
+              f"{r['person_contacts']} ({r['person_contacts_moving']} moving), bump {r['static_collision']}",
+              file=sys.stderr)
+
+    doc, paths = run_nav_bench(args.pairs, args.seed, people, args.standing_share, args.workers, progress)
+    print(format_summary(doc["summary"]))
+    print("bars met: " + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in doc["bars_met"].items()))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(out, json.dumps(doc, indent=1))
+    figure = Path(args.figure) if args.figure else out.with_suffix(".png")
+    figure.parent.mkdir(parents=True, exist_ok=True)
+    draw_paths(cedri_world(), doc["runs"], paths, figure)
+    print(f"wrote {out} and {figure}")
+    return 0
