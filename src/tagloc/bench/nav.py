@@ -10,8 +10,9 @@ Pairs: points drawn uniformly over the building, kept when their clearance to ev
 obstacle is at least ``FREE_CLEARANCE``, at least ``MIN_PAIR_DISTANCE`` apart, and connected for the
 robot; yaw uniform. The **shortest path** of a pair is A* on the static costmap with
 ``cost_factor = 0`` (octile length through cells the robot's centre may take), shortened by
-pulling the string (a point is skipped while the straight segment past it keeps the inscribed
-radius from the walls): a close upper bound of the true shortest path.
+pulling the string (from each kept point, the following points are skipped while the straight
+segment to them keeps the inscribed radius from the map's lethal cells): a close upper bound of the true
+shortest path.
 
 Per run: ``success`` (the stack arrived, ground truth within ``GOAL_TOLERANCE`` of the goal),
 ``static_collision`` (a bump into a wall, door or cabinet), ``person_contact`` (the footprint touched
@@ -23,7 +24,6 @@ Localizer and navigator in one thread).
 """
 
 from __future__ import annotations
-
 
 import math
 import time
@@ -43,18 +43,20 @@ BARS = {"success_rate": {0: 0.98, 10: 0.95}, "static_collision_rate": 0.0, "pers
         "path_ratio_median": 1.15, "local_step_ms_median": 5.0, "costmap_update_ms_median": 2.0}
 
 
-def _string_pull(world, path: np.ndarray, radius: float) -> np.ndarray:
-    """Shorten the polyline ``path`` (K, 2): from each kept point jump to the farthest point the straight
-    segment to which keeps ``radius`` from every wall (sampled every 2 cm)."""
+def _string_pull(clearance, path: np.ndarray, radius: float) -> np.ndarray:
+    """Shorten the polyline ``path`` (K, 2): from each kept point go on to the next point while the
+    straight segment to it keeps ``radius`` from every wall (``clearance`` (N, 2) → (N,) [m], sampled
+    every 2 cm)."""
+
+    def clear(a, b) -> bool:
+        n = max(2, int(math.ceil(np.hypot(*(b - a)) / 0.02)) + 1)
+        return float(clearance(a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)).min()) >= radius
+
     out, i = [path[0]], 0
     while i < len(path) - 1:
-        j = len(path) - 1
-        while j > i + 1:
-            n = max(2, int(math.ceil(np.hypot(*(path[j] - path[i])) / 0.02)) + 1)
-            seg = path[i] + np.linspace(0.0, 1.0, n)[:, None] * (path[j] - path[i])
-            if float(world.clearance(seg).min()) >= radius:
-                break
-            j -= 1
+        j = i + 1
+        while j + 1 < len(path) and clear(path[i], path[j + 1]):
+            j += 1
         out.append(path[j])
         i = j
     return np.asarray(out)
@@ -66,7 +68,8 @@ def sample_pairs(world, grid, count: int, rng: np.random.Generator, inscribed_ra
     from tagloc.planning.grid_planner import GlobalPlannerConfig, GridPlanner
 
     cm = Costmap(grid, CostmapConfig(robot_radius=inscribed_radius - CostmapConfig().footprint_padding))
-    planner = GridPlanner(grid.resolution, grid.origin, cm.config.inscribed_radius, GlobalPlannerConfig(cost_factor=0.0))
+    planner = GridPlanner(grid.resolution, grid.origin, cm.config.inscribed_radius,
+                          GlobalPlannerConfig(cost_factor=0.0))
     x0, x1, y0, y1 = world.bounds
     pairs = []
     for _ in range(200 * count):
@@ -81,7 +84,7 @@ def sample_pairs(world, grid, count: int, rng: np.random.Generator, inscribed_ra
         path = planner.plan(cm.static_costs, xy[0], xy[1])
         if path is None:
             continue
-        pulled = _string_pull(world, np.vstack([xy[0], path, xy[1]]), inscribed_radius)
+        pulled = _string_pull(cm.static_clearance, np.vstack([xy[0], path, xy[1]]), inscribed_radius)
         pairs.append({"start": [*xy[0], yaw[0]], "goal": [*xy[1], yaw[1]],
                       "shortest_m": float(np.sum(np.hypot(*np.diff(pulled, axis=0).T)))})
     if len(pairs) < count:
@@ -210,7 +213,7 @@ def run_nav_bench(pairs: int = 100, seed: int = 0, people=PEOPLE, standing_share
 
         with dask_client(workers=workers, progress=False) as client:
             keys = [f"nav-{i['pair']}-{i['people']}" for i in items]
-            for item, res in run_tasks(client, run_pair, items, keys):
+            for _, res in run_tasks(client, run_pair, items, keys):
                 results.append(res)
                 if progress:
                     progress(res[0])
@@ -227,6 +230,3 @@ def run_nav_bench(pairs: int = 100, seed: int = 0, people=PEOPLE, standing_share
            "bars": {k: ({str(n): b for n, b in v.items()} if isinstance(v, dict) else v) for k, v in BARS.items()},
            "summary": summary, "bars_met": check_bars(summary), "runs": runs}
     return doc, [p for _, p in results]
-
-
-
