@@ -19,8 +19,8 @@ last point inside the local costmap) and ``d_front`` to that goal pushed ``forwa
 further along the line from the robot to it (so the nose is drawn past it). dwa_local_planner
 measures these by a wavefront over the costmap, which equals ours where no obstacle is in between.
 
-A trajectory is invalid where the robot's centre comes within the inscribed radius of a lethal
-cell (costmap cost 253 or more), or on an unknown cell. Deviation: a robot already that close
+A trajectory is invalid where the robot's centre comes within the inscribed radius (plus half a
+cell's diagonal, the error of a cell-centre distance) of a lethal cell, or on an unknown cell. Deviation: a robot already that close
 (a person walked up to it) may take trajectories that never get closer than it is, so it can
 back off instead of freezing. No valid trajectory means a zero command: the robot stops.
 
@@ -285,7 +285,8 @@ class DWAPlanner:
         traj = rollout(pose, v, w, times, twist=(v0, w0), acc=(cfg.acc_lim_x, cfg.acc_lim_theta))
         cost, dist = costmap.lookup(traj[..., :2])
         _, start_dist = costmap.lookup(pose[:2])
-        floor = min(self.inscribed_radius, float(start_dist) - 1e-6)
+        # Cell-centre distances overstate a point's by up to half a cell's diagonal: keep that too.
+        floor = min(self.inscribed_radius + costmap.resolution / math.sqrt(2.0), float(start_dist) - 1e-6)
         valid = ~np.any((cost == NO_INFORMATION) | (dist < floor), axis=1)
         if self.footprint is not None and valid.any():
             c, s = np.cos(traj[..., 2:3]), np.sin(traj[..., 2:3])
