@@ -20,7 +20,8 @@ further along the line from the robot to it (so the nose is drawn past it). dwa_
 measures these by a wavefront over the costmap, which equals ours where no obstacle is in between.
 
 A trajectory is invalid where the robot's centre comes within the inscribed radius (plus half a
-cell's diagonal, the error of a cell-centre distance) of a lethal cell, or on an unknown cell. Deviation: a robot already that close
+cell's diagonal, the error of a cell-centre distance) of a lethal cell, or on an unknown cell.
+Deviation: a robot already that close
 (a person walked up to it) may take trajectories that never get closer than it is, so it can
 back off instead of freezing. No valid trajectory means a zero command: the robot stops.
 
