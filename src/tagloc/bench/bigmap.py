@@ -1,6 +1,6 @@
-"""A building-sized map: load, likelihood field, free-cell index and global localization on 10813 × 6743 cells.
+"""``tagloc bench bigmap``: load, likelihood field, free-cell index and global localization on 10813 × 6743 cells.
 
-    python benchmarks/bigmap.py --json OUT.json [--particles 50000] [--seed 0]
+    tagloc bench bigmap --json OUT.json [--particles 50000] [--seed 0]
 
 The grid is the size users reported for Nav2 (PR #4941: 13.4 s to build amcl's likelihood field)
 and beluga (issue #468: 22 s): 10813 × 6743 cells at 5 cm, 73 M cells, 540 m × 337 m. Walls,
@@ -13,13 +13,19 @@ steps (loading the map onwards) and not of drawing it:
   (``laser_likelihood_max_dist`` cap) and its surface variant;
 - ``likelihood_field_s`` / ``likelihood_field_surface_s``: the whole likelihood-field build (the
   distance field and the per-cell table the scan weighting reads), what Nav2 and beluga timed;
-- ``free_index_s``: building the filter (:class:`tagloc.filters.amcl.Amcl`) minus its
-  likelihood field: the free-cell index for global localization and the particle storage;
+- ``free_index_s``: the free-cell index for global localization
+  (:func:`tagloc.filters.resampling.free_cell_index`), and ``filter_init_s`` the whole filter's
+  constructor (:class:`tagloc.filters.amcl.Amcl`: its likelihood field, that index, the particle storage);
 - ``first_update_ms``: the first scan after ``global_localization`` with ``max_particles``
   particles (anchor and weigh), ``global_update_ms`` the median of the next updates (motion,
   weighing, KLD resampling) while the robot drives 10 m along a corridor, and
   ``updates_ms_particles`` the first eight as (ms, particles before the update);
 - ``rss_peak_mb``: peak resident memory of the measuring process, and ``step_rss_peak_mb`` per step.
+
+The summary also says how many updates kept all ``max_particles`` (``updates_at_max``) and the
+median update time while they did (``global_update_at_max_ms``), the cost of global localization
+before the particles gather; ``first_update_cpu_ms`` and ``global_update_at_max_cpu_ms`` are the
+same in CPU time.
 
 Times are wall clock on this machine, and ``cpu_s`` the CPU time of each step: the steps are
 single-threaded, so on an idle core the wall time is the CPU time; on a loaded machine only the
@@ -29,7 +35,6 @@ first, outside the timings. The Nav2 and beluga figures are theirs, on their mac
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
@@ -109,6 +114,7 @@ class _Steps:
 def measure(map_yaml: Path, particles: int, seed: int) -> dict:
     """Time every step on the map (see the module docstring); returns the summary."""
     from tagloc.filters.amcl import Amcl, AmclConfig
+    from tagloc.filters.resampling import free_cell_index
     from tagloc.maps import OccupancyGrid, distance_field, load_map
     from tagloc.maps.raycast import raycast
     from tagloc.models.lidar import LaserSetup
@@ -138,6 +144,7 @@ def measure(map_yaml: Path, particles: int, seed: int) -> dict:
     for key, step in field_steps(grid).items():
         steps(key, step)
     rng = np.random.default_rng(seed)
+    steps("free_index_s", lambda: free_cell_index(grid.free))
     amcl = steps("filter_init_s", lambda: Amcl(cfg, grid, lidar.angles, rng=rng, range_min=lidar.range_min,
                                                range_max=lidar.range_max))
     steps("global_localization_s", amcl.global_localization)
@@ -149,16 +156,16 @@ def measure(map_yaml: Path, particles: int, seed: int) -> dict:
         ranges[~np.isfinite(ranges)] = lidar.range_max
         n = len(amcl.particles)
         steps(f"update{k}", lambda r=ranges, x=x: amcl.update(np.array([x, 0.0, 0.0]), r))
-        updates.append((steps.wall.pop(f"update{k}") * 1e3, n))
+        updates.append((steps.wall.pop(f"update{k}") * 1e3, n, steps.cpu.pop(f"update{k}") * 1e3))
     s = {"cells": int(grid.data.size), "height": grid.height, "width": grid.width, "resolution_m": grid.resolution,
          "free_cells": int(grid.free.sum()), "max_particles": particles, **steps.wall}
-    # The free-cell index is the rest of the filter's constructor after its own likelihood field.
-    s["free_index_s"] = s.pop("filter_init_s") - s["likelihood_field_s"]
-    steps.cpu["free_index_s"] = steps.cpu.pop("filter_init_s") - steps.cpu["likelihood_field_s"]
-    steps.rss_mb["free_index_s"] = steps.rss_mb.pop("filter_init_s")
-    s["first_update_ms"], s["first_update_particles"] = updates[0]
+    s["first_update_ms"], s["first_update_particles"], s["first_update_cpu_ms"] = updates[0]
     s["global_update_ms"] = float(np.median([u[0] for u in updates[1:]]))
-    s["updates_ms_particles"] = updates[:8]
+    at_max = [(ms, cpu) for ms, n, cpu in updates if n == particles]
+    s["updates_at_max"] = len(at_max)
+    s["global_update_at_max_ms"] = float(np.median([ms for ms, _ in at_max]))
+    s["global_update_at_max_cpu_ms"] = float(np.median([cpu for _, cpu in at_max]))
+    s["updates_ms_particles"] = [(ms, n) for ms, n, _ in updates[:8]]
     s["particles_after"] = int(len(amcl.particles))
     s["cpu_s"] = {k: v for k, v in steps.cpu.items() if not k.startswith("update")}
     s["step_rss_peak_mb"] = {k: v for k, v in steps.rss_mb.items() if not k.startswith("update")}
@@ -166,27 +173,19 @@ def measure(map_yaml: Path, particles: int, seed: int) -> dict:
     return s
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--json", required=True, help="write the results here")
-    ap.add_argument("--particles", type=int, default=50000, help="max_particles of global localization")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--measure", help=argparse.SUPPRESS)
-    args = ap.parse_args()
-    if args.measure:
-        print(json.dumps(measure(Path(args.measure), args.particles, args.seed)))
-        return
+def run_benchmark(particles: int = 50000, seed: int = 0) -> dict:
+    """Draw the map, measure it in a fresh process (``python -m tagloc.bench.bigmap MAP``), check the bars.
+
+    Returns ``{"summary", "bars", "meets_bars", "peers", "cpu_count"}``.
+    """
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        map_yaml = _make_map(Path(tmp), args.seed)
+        map_yaml = _make_map(Path(tmp), seed)
         draw_s = time.perf_counter() - t0
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(Path(__file__).resolve().parents[1] / "src"),
-                                                           os.environ.get("PYTHONPATH", "")]))
-        proc = subprocess.run([sys.executable, __file__, "--json", args.json, "--particles", str(args.particles),
-                               "--seed", str(args.seed), "--measure", str(map_yaml)],
-                              env=env, capture_output=True, text=True, check=False)
+        proc = subprocess.run([sys.executable, "-m", "tagloc.bench.bigmap", str(map_yaml), str(particles), str(seed)],
+                              capture_output=True, text=True, check=False)
         if proc.returncode:
-            sys.exit(f"bigmap: the measuring process failed:\n{proc.stderr}")
+            raise RuntimeError(f"bigmap: the measuring process failed:\n{proc.stderr}")
         summary = json.loads(proc.stdout.strip().splitlines()[-1])
     summary["draw_s"] = draw_s
     rss = summary["step_rss_peak_mb"]
@@ -198,24 +197,29 @@ def main() -> None:
             "likelihood_field_rss_mb": max(rss["load_s"], rss["likelihood_field_s"],
                                            rss["likelihood_field_surface_s"]) <= BAR_RSS_MB,
             "rss_peak_mb": summary["rss_peak_mb"] <= BAR_RSS_MB}
-    result = {"summary": summary, "bars": {"likelihood_field_s": BAR_LIKELIHOOD_FIELD_S, "rss_peak_mb": BAR_RSS_MB},
-              "meets_bars": bars, "peers": PEERS, "cpu_count": os.cpu_count(),
-              "command": " ".join(["python", "benchmarks/bigmap.py", *sys.argv[1:]])}
+    return {"summary": summary, "bars": {"likelihood_field_s": BAR_LIKELIHOOD_FIELD_S, "rss_peak_mb": BAR_RSS_MB},
+            "meets_bars": bars, "peers": PEERS, "cpu_count": os.cpu_count()}
+
+
+def report_lines(result: dict) -> list[str]:
+    """The printed report: every figure (with its CPU time and peak RSS), the updates, the bars, the peers."""
+    summary = result["summary"]
+    lines = []
     for key, value in summary.items():
         if key in ("cpu_s", "step_rss_peak_mb", "updates_ms_particles"):
             continue
         cpu = summary["cpu_s"].get(key)
         text = f"{value:.3f}" if isinstance(value, float) else str(value)
         rss = summary["step_rss_peak_mb"].get(key)
-        print(f"{key:<28} {text}" + (f"   (cpu {cpu:.3f} s, peak rss {rss:.0f} MB)" if cpu is not None else ""))
-    print("updates (ms, particles):", ", ".join(f"{ms:.1f}/{n}" for ms, n in summary["updates_ms_particles"]))
-    for key, ok in bars.items():
-        print(f"bar {key:<24} {'met' if ok else 'MISSED'}")
-    print(f"peers (theirs, their machines): Nav2 {PEERS['nav2_likelihood_field_s']} s, "
-          f"beluga {PEERS['beluga_likelihood_field_s']} s; ratio ours/Nav2 "
-          f"{summary['likelihood_field_s'] / PEERS['nav2_likelihood_field_s']:.2f}")
-    Path(args.json).write_text(json.dumps(result, indent=1, sort_keys=True))
+        lines.append(f"{key:<28} {text}" + (f"   (cpu {cpu:.3f} s, peak rss {rss:.0f} MB)" if cpu is not None else ""))
+    lines.append("updates (ms, particles): " + ", ".join(f"{ms:.1f}/{n}" for ms, n in summary["updates_ms_particles"]))
+    lines += [f"bar {key:<30} {'met' if ok else 'MISSED'}" for key, ok in result["meets_bars"].items()]
+    peers = result["peers"]
+    lines.append(f"peers (theirs, their machines): Nav2 {peers['nav2_likelihood_field_s']} s, "
+                 f"beluga {peers['beluga_likelihood_field_s']} s; ratio ours/Nav2 "
+                 f"{summary['likelihood_field_s'] / peers['nav2_likelihood_field_s']:.2f}")
+    return lines
 
 
-if __name__ == "__main__":
-    main()
+if __name__ == "__main__":  # the measuring process of run_benchmark: MAP_YAML PARTICLES SEED
+    print(json.dumps(measure(Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]))))
