@@ -1,7 +1,4 @@
-import asyncio
-import json
 import math
-import struct
 
 import numpy as np
 import pytest
@@ -9,6 +6,7 @@ import pytest
 from tagloc.io.runview import RunView, ellipse, scan_points_in_base
 from tagloc.maps import OccupancyGrid
 from tagloc.markers.database import Marker, MarkerDatabase
+from tests.io.foxglove_client import collect, decoder
 
 IMAGE = np.tile(np.arange(64, dtype=np.uint8) * 4, (48, 1))
 CORNERS = np.array([[10.0, 5.0], [30.0, 5.5], [30.5, 25.0], [10.5, 24.5]])
@@ -110,35 +108,9 @@ def test_scan_points_in_base():
     np.testing.assert_allclose(pts, [[-0.5, 0.0], [0.5, -2.0]], atol=1e-12)
 
 
-async def _subscribe(port, topic, want):
-    """A real Foxglove WebSocket client: wait for the channel's advertisement, subscribe, collect ``want`` messages."""
-    import websockets
-
-    async with websockets.connect(f"ws://127.0.0.1:{port}",
-                                  subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"]) as ws:
-        channels = {}
-        while topic not in channels:
-            msg = await asyncio.wait_for(ws.recv(), 10)
-            if isinstance(msg, str) and (msg := json.loads(msg)).get("op") == "advertise":
-                channels.update({c["topic"]: c for c in msg["channels"]})
-        chan = channels[topic]
-        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": chan["id"]}]}))
-        frames = []
-        while len(frames) < want:
-            data = await asyncio.wait_for(ws.recv(), 10)
-            if isinstance(data, bytes) and data[0] == 1:  # MessageData: opcode, subscription id, log time, payload
-                sub, log_time = struct.unpack_from("<IQ", data, 1)
-                frames.append((sub, log_time, data[13:]))
-        return chan, frames
-
-
 def test_live_view_serves_real_messages():
     """Publish while a real WebSocket client is subscribed; decode what arrives with the advertised schema."""
-    import base64
     import threading
-
-    from mcap.records import Schema
-    from mcap_protobuf.decoder import DecoderFactory
 
     view = RunView(port=0)
     try:
@@ -154,22 +126,30 @@ def test_live_view_serves_real_messages():
         thread = threading.Thread(target=publish)
         thread.start()
         try:
-            chan, frames = asyncio.run(_subscribe(view.port, "/estimate", 3))
+            channels, got = collect(view.port, {"/estimate": 3})
         finally:
             stop.set()
             thread.join()
     finally:
         view.close()
+    chan = channels["/estimate"]
     assert chan["encoding"] == "protobuf" and chan["schemaName"] == "foxglove.PoseInFrame"
-    schema = Schema(id=1, name=chan["schemaName"], encoding="protobuf", data=base64.b64decode(chan["schema"]))
-    decode = DecoderFactory().decoder_for("protobuf", schema)
-    assert all(sub == 1 for sub, _, _ in frames)
-    times = [t for _, t, _ in frames]
+    times = [t for t, _ in got["/estimate"]]
     assert times == sorted(times) and all(t % 1_000_000_000 == 0 and t >= 100_000_000_000 for t in times)
-    est = decode(frames[-1][2])
+    est = decoder(chan)(got["/estimate"][-1][1])
     assert est.frame_id == "map" and (est.pose.position.x, est.pose.position.y) == (1.5, -0.5)
     assert est.pose.orientation.z == pytest.approx(math.sin(0.125))
     assert est.timestamp.seconds * 1_000_000_000 + est.timestamp.nanos == times[-1]
+
+
+def test_live_view_resends_the_map_to_a_late_subscriber(tmp_path):
+    """The file gets /map once; a client that subscribes later gets it re-sent, the file no second copy."""
+    with RunView(tmp_path / "run.mcap", port=0) as view:
+        view.map(5.0, _grid())
+        channels, got = collect(view.port, {"/map": 1})
+    assert got["/map"][0][0] == 5_000_000_000
+    assert decoder(channels["/map"])(got["/map"][0][1]).column_count == 6
+    assert len(_read(tmp_path / "run.mcap")["/map"]) == 1
 
 
 def test_trajectory_is_capped_keeping_first_and_last_pose(tmp_path):

@@ -25,6 +25,8 @@ topic                     schema                 content
 from __future__ import annotations
 
 import math
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -35,12 +37,85 @@ from tagloc.geometry import transform_points
 #: Colour (r, g, b) of a fix per fate.
 FATE_COLORS = {"applied": (0.1, 0.8, 0.1), "not_triggered": (0.2, 0.4, 1.0), "gated": (1.0, 0.6, 0.0),
                "held": (0.8, 0.0, 0.8), "skipped": (0.6, 0.6, 0.6), "dropped": (1.0, 0.0, 0.0)}
-TOPICS = ("/map", "/scan", "/particles", "/estimate", "/estimate/covariance", "/trajectory", "/ground_truth",
-          "/markers", "/fixes", "/tf", "/camera/image", "/camera/annotations")
+#: Topic -> foxglove.channels class of its schema.
+CHANNELS = {"/map": "GridChannel", "/scan": "PointCloudChannel", "/particles": "PosesInFrameChannel",
+            "/estimate": "PoseInFrameChannel", "/estimate/covariance": "SceneUpdateChannel",
+            "/trajectory": "PosesInFrameChannel", "/ground_truth": "PoseInFrameChannel",
+            "/markers": "SceneUpdateChannel", "/fixes": "SceneUpdateChannel", "/tf": "FrameTransformsChannel",
+            "/camera/image": "CompressedImageChannel", "/camera/annotations": "ImageAnnotationsChannel"}
+TOPICS = tuple(CHANNELS)
+#: Topics sent once per run: the live view re-sends their last message to each new subscriber.
+LATCHED = ("/map", "/markers")
+#: Wait [s] between a subscription and the re-sent message (the server registers the subscription
+#: only after its callback returns).
+RESEND_DELAY = 0.2
 
 
 def _ns(stamp: float) -> int:
     return int(round(stamp * 1e9))
+
+
+def _channels(context) -> dict:
+    from foxglove import channels as ch
+
+    return {topic: getattr(ch, cls)(topic, context=context) for topic, cls in CHANNELS.items()}
+
+
+class Latch:
+    """A ``foxglove.ServerListener`` that re-sends the last message of latched topics to each new subscriber.
+
+    ``channels`` maps a topic to its channel in the server's context. :meth:`keep` stores a message
+    (``log_time`` [ns]); :meth:`wait_for_subscriber` blocks until some client subscribes to a channel.
+    """
+
+    def __init__(self, channels: dict):
+        from foxglove import ServerListener
+
+        class _Listener(ServerListener):
+            def on_subscribe(inner, client, channel) -> None:  # noqa: N805 (the SDK's callback)
+                self._on_subscribe(channel.topic)
+
+        self.listener = _Listener()
+        self.channels = channels
+        self._kept: dict[str, tuple] = {}
+        self._lock = threading.Lock()
+        self._timers: list[threading.Timer] = []
+        self.subscribed = threading.Event()
+
+    def keep(self, topic: str, message, log_time: int) -> None:
+        with self._lock:
+            self._kept[topic] = (message, log_time)
+
+    def _on_subscribe(self, topic: str) -> None:
+        self.subscribed.set()
+        with self._lock:
+            if topic not in self._kept:
+                return
+            timer = threading.Timer(RESEND_DELAY, self._resend, (topic,))
+            self._timers.append(timer)
+        timer.start()
+
+    def _resend(self, topic: str) -> None:
+        with self._lock:
+            message, log_time = self._kept[topic]
+        self.channels[topic].log(message, log_time=log_time)
+
+    def stop(self) -> None:
+        with self._lock:
+            timers, self._timers = self._timers, []
+        for timer in timers:
+            timer.cancel()
+
+
+def start_server(host: str, port: int, context, latch: Latch):
+    """Foxglove's WebSocket server on ``host:port`` for ``context`` (``InputError`` if it cannot listen)."""
+    import foxglove
+
+    try:
+        return foxglove.start_server(name="tagloc", host=host, port=port, context=context,
+                                     server_listener=latch.listener)
+    except Exception as exc:  # the SDK raises its own RuntimeError for a taken port or a bad address
+        raise InputError(f"cannot serve the live view on {host}:{port}: {exc}") from None
 
 
 class RunView:
@@ -68,25 +143,10 @@ class RunView:
                  max_particles: int = 2000, particle_period: float = 1.0, trajectory_period: float = 1.0,
                  max_trajectory: int = 2000):
         import foxglove
-        from foxglove import channels as ch
 
         if mcap_path is None and port is None:
             raise InputError("RunView needs an MCAP path, a port, or both")
         self._fg = foxglove
-        self.context = foxglove.Context()
-        c = self.context
-        self._map = ch.GridChannel("/map", context=c)
-        self._scan = ch.PointCloudChannel("/scan", context=c)
-        self._particles = ch.PosesInFrameChannel("/particles", context=c)
-        self._estimate = ch.PoseInFrameChannel("/estimate", context=c)
-        self._covariance = ch.SceneUpdateChannel("/estimate/covariance", context=c)
-        self._trajectory = ch.PosesInFrameChannel("/trajectory", context=c)
-        self._truth = ch.PoseInFrameChannel("/ground_truth", context=c)
-        self._markers = ch.SceneUpdateChannel("/markers", context=c)
-        self._fixes = ch.SceneUpdateChannel("/fixes", context=c)
-        self._tf = ch.FrameTransformsChannel("/tf", context=c)
-        self._image = ch.CompressedImageChannel("/camera/image", context=c)
-        self._annotations = ch.ImageAnnotationsChannel("/camera/annotations", context=c)
         self.max_particles = max_particles
         self.particle_period = particle_period
         self._last_particles = -math.inf
@@ -95,14 +155,25 @@ class RunView:
         self._path: list[np.ndarray] = []
         self._last_trajectory = -math.inf
         self._n_fixes = 0
+        # One context per sink, so that what is re-sent to a new live subscriber stays out of the file.
+        self._sinks: list[dict] = []
+        self._contexts = []  # the SDK does not keep them alive
         self.mcap_path = None if mcap_path is None else Path(mcap_path)
         self._writer = None
         if self.mcap_path is not None:
+            context = foxglove.Context()
+            self._contexts.append(context)
+            self._sinks.append(_channels(context))
             self._tmp = self.mcap_path.with_name(self.mcap_path.name + ".tmp")
-            self._writer = foxglove.open_mcap(self._tmp, allow_overwrite=True, context=c)
+            self._writer = foxglove.open_mcap(self._tmp, allow_overwrite=True, context=context)
         self._server = None
         if port is not None:
-            self._server = foxglove.start_server(name="tagloc", host=host, port=port, context=c)
+            context = foxglove.Context()
+            self._contexts.append(context)
+            channels = _channels(context)
+            self._sinks.append(channels)
+            self._latch = Latch(channels)
+            self._server = start_server(host, port, context, self._latch)
 
     @property
     def port(self) -> int | None:
@@ -124,8 +195,16 @@ class RunView:
             self._tmp.replace(self.mcap_path)
             self._writer = None
         if self._server is not None:
+            self._latch.stop()
             self._server.stop()
             self._server = None
+
+    def _log(self, topic: str, message, stamp: float) -> None:
+        ns = _ns(stamp)
+        for channels in self._sinks:
+            channels[topic].log(message, log_time=ns)
+        if topic in LATCHED and self._server is not None:
+            self._latch.keep(topic, message, ns)
 
     # --- message helpers ------------------------------------------------------------------------------
 
@@ -156,12 +235,12 @@ class RunView:
     def map(self, stamp: float, grid) -> None:
         """``/map``: the grid, row-major from its origin cell, one int8 per cell."""
         m = self._fg.messages
-        self._map.log(m.Grid(
+        self._log("/map", m.Grid(
             timestamp=self._time(stamp), frame_id="map", pose=self._pose(grid.origin),
             column_count=int(grid.width), cell_size=m.Vector2(x=grid.resolution, y=grid.resolution),
             row_stride=int(grid.width), cell_stride=1,
             fields=[m.PackedElementField(name="occupancy", offset=0, type=m.PackedElementFieldNumericType.Int8)],
-            data=np.ascontiguousarray(grid.data, np.int8).tobytes()), log_time=_ns(stamp))
+            data=np.ascontiguousarray(grid.data, np.int8).tobytes()), stamp)
 
     def markers(self, stamp: float, database) -> None:
         """``/markers``: one cube (side = marker size, 1 cm thick) and one id label per marker."""
@@ -175,7 +254,7 @@ class RunView:
                                        color=m.Color(r=0.1, g=0.1, b=0.1, a=1.0))],
                 texts=[m.TextPrimitive(pose=pose, billboard=True, font_size=14.0, scale_invariant=True,
                                        color=m.Color(r=1.0, g=1.0, b=1.0, a=1.0), text=str(mk.id))]))
-        self._markers.log(m.SceneUpdate(entities=entities), log_time=_ns(stamp))
+        self._log("/markers", m.SceneUpdate(entities=entities), stamp)
 
     def update(self, stamp: float, base_in_map, cov, particles=None, scan_points=None,
                odom_in_map=None, base_in_odom=None) -> None:
@@ -193,35 +272,45 @@ class RunView:
             The transforms a node broadcasts.
         """
         m = self._fg.messages
-        t, ns = self._time(stamp), _ns(stamp)
-        self._estimate.log(m.PoseInFrame(timestamp=t, frame_id="map", pose=self._pose(base_in_map)), log_time=ns)
-        self._covariance.log(m.SceneUpdate(entities=[m.SceneEntity(
+        t = self._time(stamp)
+        self._log("/estimate", m.PoseInFrame(timestamp=t, frame_id="map", pose=self._pose(base_in_map)), stamp)
+        self._log("/estimate/covariance", m.SceneUpdate(entities=[m.SceneEntity(
             timestamp=t, frame_id="map", id="covariance",
             lines=[m.LinePrimitive(type=m.LinePrimitiveLineType.LineLoop, thickness=2.0, scale_invariant=True,
                                    points=[m.Point3(x=float(x), y=float(y), z=0.0)
                                            for x, y in ellipse(base_in_map, cov)],
-                                   color=m.Color(r=1.0, g=0.2, b=0.2, a=1.0))])]), log_time=ns)
+                                   color=m.Color(r=1.0, g=0.2, b=0.2, a=1.0))])]), stamp)
         if particles is not None and len(particles) and stamp - self._last_particles >= self.particle_period:
             self._last_particles = stamp
             step = max(1, math.ceil(len(particles) / self.max_particles))
-            self._particles.log(m.PosesInFrame(timestamp=t, frame_id="map",
-                                               poses=self._poses(particles[::step])), log_time=ns)
+            self._log("/particles", m.PosesInFrame(timestamp=t, frame_id="map", poses=self._poses(particles[::step])),
+                      stamp)
         if scan_points is not None:
-            pts = transform_points(base_in_map, np.asarray(scan_points, float).reshape(-1, 2))
-            xyz = np.column_stack([pts, np.zeros(len(pts))]).astype(np.float32)
-            f32 = m.PackedElementFieldNumericType.Float32
-            self._scan.log(m.PointCloud(
-                timestamp=t, frame_id="map", pose=self._pose((0.0, 0.0, 0.0)), point_stride=12,
-                fields=[m.PackedElementField(name=n, offset=4 * i, type=f32) for i, n in enumerate("xyz")],
-                data=xyz.tobytes()), log_time=ns)
+            self.scan(stamp, base_in_map, scan_points)
         if odom_in_map is not None and base_in_odom is not None:
-            self._tf.log(m.FrameTransforms(transforms=[
-                self._transform(t, "map", "odom", odom_in_map), self._transform(t, "odom", "base_link", base_in_odom),
-            ]), log_time=ns)
+            self.tf(stamp, odom_in_map, base_in_odom)
         self._path.append(np.asarray(base_in_map, float).copy())
         self._path_stamp = stamp
         if stamp - self._last_trajectory >= self.trajectory_period:
             self._send_trajectory(stamp)
+
+    def scan(self, stamp: float, base_in_map, scan_points) -> None:
+        """``/scan``: the returns ``scan_points`` (K, 2) [m] in base_link, sent in map at ``base_in_map``."""
+        m = self._fg.messages
+        pts = transform_points(base_in_map, np.asarray(scan_points, float).reshape(-1, 2))
+        xyz = np.column_stack([pts, np.zeros(len(pts))]).astype(np.float32)
+        f32 = m.PackedElementFieldNumericType.Float32
+        self._log("/scan", m.PointCloud(
+            timestamp=self._time(stamp), frame_id="map", pose=self._pose((0.0, 0.0, 0.0)), point_stride=12,
+            fields=[m.PackedElementField(name=n, offset=4 * i, type=f32) for i, n in enumerate("xyz")],
+            data=xyz.tobytes()), stamp)
+
+    def tf(self, stamp: float, odom_in_map, base_in_odom) -> None:
+        """``/tf``: map→odom and odom→base_link [m, rad]."""
+        t = self._time(stamp)
+        self._log("/tf", self._fg.messages.FrameTransforms(transforms=[
+            self._transform(t, "map", "odom", odom_in_map), self._transform(t, "odom", "base_link", base_in_odom),
+        ]), stamp)
 
     def _transform(self, t, parent: str, child: str, pose):
         translation, rotation = self._parts(pose)
@@ -233,15 +322,15 @@ class RunView:
         n = len(self._path)
         keep = np.unique(np.linspace(0, n - 1, min(n, self.max_trajectory)).round().astype(int))
         path = np.asarray(self._path)[keep]
-        self._trajectory.log(m.PosesInFrame(timestamp=self._time(stamp), frame_id="map", poses=self._poses(path)),
-                             log_time=_ns(stamp))
+        self._log("/trajectory", m.PosesInFrame(timestamp=self._time(stamp), frame_id="map", poses=self._poses(path)),
+                  stamp)
         self._last_trajectory = stamp
 
     def ground_truth(self, stamp: float, base_in_map) -> None:
         """``/ground_truth``: base_link in map [m, rad]."""
         m = self._fg.messages
-        self._truth.log(m.PoseInFrame(timestamp=self._time(stamp), frame_id="map", pose=self._pose(base_in_map)),
-                        log_time=_ns(stamp))
+        self._log("/ground_truth", m.PoseInFrame(timestamp=self._time(stamp), frame_id="map",
+                                                 pose=self._pose(base_in_map)), stamp)
 
     def fix(self, stamp: float, fate: str, base_in_map=None) -> None:
         """``/fixes``: a sphere at the fix's pose (or at the estimate when it had none), coloured by ``fate``."""
@@ -249,11 +338,11 @@ class RunView:
             return
         m = self._fg.messages
         r, g, b = FATE_COLORS[fate]
-        self._fixes.log(m.SceneUpdate(entities=[m.SceneEntity(
+        self._log("/fixes", m.SceneUpdate(entities=[m.SceneEntity(
             timestamp=self._time(stamp), frame_id="map", id=f"fix_{self._n_fixes}",
             metadata=[m.KeyValuePair(key="fate", value=fate)],
             spheres=[m.SpherePrimitive(pose=self._pose(base_in_map), size=m.Vector3(x=0.15, y=0.15, z=0.15),
-                                       color=m.Color(r=r, g=g, b=b, a=1.0))])]), log_time=_ns(stamp))
+                                       color=m.Color(r=r, g=g, b=b, a=1.0))])]), stamp)
         self._n_fixes += 1
 
     def image(self, stamp: float, image, markers=()) -> None:
@@ -261,21 +350,84 @@ class RunView:
         import cv2
 
         m = self._fg.messages
-        t, ns = self._time(stamp), _ns(stamp)
+        t = self._time(stamp)
         ok, jpeg = cv2.imencode(".jpg", np.asarray(image, np.uint8), [cv2.IMWRITE_JPEG_QUALITY, 80])
         if not ok:
             raise InputError("cannot encode the camera image as JPEG")
-        self._image.log(m.CompressedImage(timestamp=t, frame_id="camera", data=jpeg.tobytes(), format="jpeg"),
-                        log_time=ns)
+        self._log("/camera/image", m.CompressedImage(timestamp=t, frame_id="camera", data=jpeg.tobytes(),
+                                                     format="jpeg"), stamp)
         green = m.Color(r=0.1, g=0.9, b=0.1, a=1.0)
-        self._annotations.log(m.ImageAnnotations(
+        self._log("/camera/annotations", m.ImageAnnotations(
             points=[m.PointsAnnotation(timestamp=t, type=m.PointsAnnotationType.LineLoop, thickness=2.0,
                                        outline_color=green,
                                        points=[m.Point2(x=float(x), y=float(y)) for x, y in np.asarray(c, float)])
                     for _, c in markers],
             texts=[m.TextAnnotation(timestamp=t, position=m.Point2(x=float(c[0][0]), y=float(c[0][1])),
                                     text=str(i), font_size=14.0, text_color=green) for i, c in markers]),
-            log_time=ns)
+            stamp)
+
+
+def serve_recording(path: str | Path, port: int = 8765, host: str = "127.0.0.1", speed: float = 1.0,
+                    loop: bool = False, wait: bool = True, on_ready=None, stop: threading.Event | None = None) -> int:
+    """Serve an MCAP file (a ``run.mcap``) on Foxglove's WebSocket protocol, at ``speed`` × its own pace.
+
+    Every channel of the file is advertised with its schema; messages go out with their log times,
+    spaced as recorded (divided by ``speed``). The last message of each :data:`LATCHED` topic is
+    re-sent to each new subscriber. With ``wait`` the playback starts when the first client
+    subscribes; with ``loop`` it starts again at the end until ``stop`` is set. ``on_ready(port)`` is
+    called once the server listens. Returns the number of messages sent.
+    """
+    import foxglove
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    path = Path(path)
+    if not speed > 0 or not math.isfinite(speed):
+        raise InputError(f"--speed {speed}: must be a positive number")
+    stop = stop or threading.Event()
+    try:
+        with path.open("rb") as fh:
+            summary = make_reader(fh).get_summary()
+    except (OSError, McapError, ValueError) as exc:
+        raise InputError(f"{path}: not a readable MCAP file ({exc})") from None
+    if summary is None or not summary.channels:
+        raise InputError(f"{path}: the MCAP file has no channels")
+    context = foxglove.Context()
+    channels = {}
+    for cid, c in summary.channels.items():
+        schema = summary.schemas.get(c.schema_id)
+        channels[cid] = foxglove.Channel(
+            c.topic, message_encoding=c.message_encoding, context=context,
+            schema=None if schema is None else foxglove.Schema(name=schema.name, encoding=schema.encoding,
+                                                               data=schema.data))
+    latch = Latch({c.topic: channels[cid] for cid, c in summary.channels.items()})
+    server = start_server(host, port, context, latch)
+    sent = 0
+    try:
+        if on_ready is not None:
+            on_ready(server.port)
+        while wait and not latch.subscribed.wait(0.1):
+            if stop.is_set():
+                return sent
+        while not stop.is_set():
+            with path.open("rb") as fh:
+                wall0 = t0 = None
+                for _, channel, message in make_reader(fh).iter_messages(log_time_order=True):
+                    if wall0 is None:
+                        wall0, t0 = time.monotonic(), message.log_time
+                    lag = wall0 + (message.log_time - t0) * 1e-9 / speed - time.monotonic()
+                    if lag > 0 and stop.wait(lag):
+                        return sent
+                    channels[channel.id].log(message.data, log_time=message.log_time)
+                    if channel.topic in LATCHED:
+                        latch.keep(channel.topic, message.data, message.log_time)
+                    sent += 1
+            if not loop:
+                break
+    finally:
+        latch.stop()
+        server.stop()
+    return sent
 
 
 def ellipse(pose, cov, sigmas: float = 2.0, n: int = 36) -> np.ndarray:
