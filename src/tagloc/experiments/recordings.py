@@ -156,18 +156,15 @@ def localize_recording(path, grid, out_dir, config=None, *, markers=None, camera
                     times.append(event.stamp)
                     poses.append(base_in_map)
                     if updated:
-                        est = loc.estimate()
-                        view.update(event.stamp, base_in_map, est.cov, particles=loc.particles,
-                                    scan_points=scan_points_in_base(event.ranges, laser.angles, event.valid,
-                                                                    laser.laser_in_base),
-                                    odom_in_map=loc.odom_in_map(), base_in_odom=event.base_in_odom)
+                        view.localizer_update(event.stamp, loc, event.base_in_odom, scan_points_in_base(
+                            event.ranges, laser.angles, event.valid, laser.laser_in_base))
                 elif isinstance(event, GroundTruth):
                     truth.append((event.stamp, event.base_in_map))
                     view.ground_truth(event.stamp, event.base_in_map)
                 elif isinstance(event, (Image, Fixes)):
                     if isinstance(event, Image) and event.stamp - last_image >= image_period:
                         last_image = event.stamp
-                        view.image(event.stamp, event.image, [(d.id, d.corners) for d in detector.detect(event.image)])
+                        view.image(event.stamp, event.image, detector=detector)
                     outcome = (loc.on_image(event.stamp, event.image) if isinstance(event, Image)
                                else loc.on_fix(event.stamp, event.observations))
                     if outcome is not None:

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from tagloc.errors import InputError
-from tagloc.geometry import transform_points
+from tagloc.geometry import compose, transform_points
 
 #: Colour (r, g, b) of a fix per fate.
 FATE_COLORS = {"applied": (0.1, 0.8, 0.1), "not_triggered": (0.2, 0.4, 1.0), "gated": (1.0, 0.6, 0.0),
@@ -294,6 +294,16 @@ class RunView:
         if stamp - self._last_trajectory >= self.trajectory_period:
             self._send_trajectory(stamp)
 
+    def localizer_update(self, stamp: float, localizer, base_in_odom, scan_points=None) -> None:
+        """:meth:`update` with what a :class:`tagloc.localizer.Localizer` holds after a filter update.
+
+        ``base_in_odom`` (3,) is the odometry of the scan; ``scan_points`` (K, 2) its returns in base_link [m].
+        """
+        odom_in_map = localizer.odom_in_map()
+        self.update(stamp, compose(odom_in_map, base_in_odom), localizer.estimate().cov,
+                    particles=localizer.particles, scan_points=scan_points, odom_in_map=odom_in_map,
+                    base_in_odom=base_in_odom)
+
     def scan(self, stamp: float, base_in_map, scan_points) -> None:
         """``/scan``: the returns ``scan_points`` (K, 2) [m] in base_link, sent in map at ``base_in_map``."""
         m = self._fg.messages
@@ -345,10 +355,13 @@ class RunView:
                                        color=m.Color(r=r, g=g, b=b, a=1.0))])]), stamp)
         self._n_fixes += 1
 
-    def image(self, stamp: float, image, markers=()) -> None:
-        """``/camera/image`` (JPEG) and ``/camera/annotations``: ``markers`` are ``(id, corners (4, 2) [px])``."""
+    def image(self, stamp: float, image, markers=(), detector=None) -> None:
+        """``/camera/image`` (JPEG) and ``/camera/annotations``: ``markers`` are ``(id, corners (4, 2) [px])``,
+        or those a :class:`tagloc.markers.detection.MarkerDetector` ``detector`` finds in ``image``."""
         import cv2
 
+        if detector is not None:
+            markers = [(d.id, d.corners) for d in detector.detect(image)]
         m = self._fg.messages
         t = self._time(stamp)
         ok, jpeg = cv2.imencode(".jpg", np.asarray(image, np.uint8), [cv2.IMWRITE_JPEG_QUALITY, 80])

@@ -96,11 +96,13 @@ class RunSummary:
     camera_rendered: bool
 
 
-def record_run(sim: Simulation, out: str | Path, meta: dict, force: bool = False, progress: bool = False) -> RunSummary:
+def record_run(sim: Simulation, out: str | Path, meta: dict, force: bool = False, progress: bool = False,
+               observer=None) -> RunSummary:
     """Run ``sim`` to the end and write its log to the directory ``out`` (see module doc).
 
     ``meta`` is stored in ``meta.json`` together with the outcome. An existing ``out`` is an
-    error unless ``force``; it is replaced only once the new run is complete.
+    error unless ``force``; it is replaced only once the new run is complete. ``observer(sim, event)``,
+    when given, sees every simulator event as it happens (``tagloc simulate``'s run.mcap and live view).
     """
     out = Path(out)
     if out.exists() and not force:
@@ -109,7 +111,7 @@ def record_run(sim: Simulation, out: str | Path, meta: dict, force: bool = False
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
     try:
         tmp.chmod(0o755)
-        summary = _record(sim, tmp, meta, progress)
+        summary = _record(sim, tmp, meta, progress, observer)
         if out.exists():
             shutil.rmtree(out) if out.is_dir() else out.unlink()
         tmp.rename(out)
@@ -134,7 +136,7 @@ _COLUMNS = {
 }
 
 
-def _record(sim: Simulation, tmp: Path, meta: dict, progress: bool) -> RunSummary:
+def _record(sim: Simulation, tmp: Path, meta: dict, progress: bool, observer=None) -> RunSummary:
     import cv2
     from tqdm import tqdm
 
@@ -151,6 +153,8 @@ def _record(sim: Simulation, tmp: Path, meta: dict, progress: bool) -> RunSummar
             column.append(getattr(ev, key))
 
     for ev in sim.run():
+        if observer is not None:
+            observer(sim, ev)
         if isinstance(ev, GroundTruth):
             add("ground_truth", ev)
             people.append(sim.people.circles())
@@ -237,6 +241,7 @@ def simulate(
     sim_config: SimConfig | None = None,
     force: bool = False,
     progress: bool = False,
+    observer=None,
 ) -> RunSummary:
     """Simulate one run and write its log to ``out`` (the ``tagloc simulate`` command).
 
@@ -263,6 +268,8 @@ def simulate(
         Replace an existing ``out``.
     progress : bool
         Show a progress bar on stderr.
+    observer : callable, optional
+        Called with the Simulation and each of its events as it happens (:func:`record_run`).
     """
     out = Path(out)
     if out.exists() and not force:
@@ -297,7 +304,7 @@ def simulate(
         "markers": world_obj.marker_table(),
         "marker_dictionary": world_obj.marker_dictionary,
     }
-    return record_run(sim, out, meta, force=force, progress=progress)
+    return record_run(sim, out, meta, force=force, progress=progress, observer=observer)
 
 
 @dataclass(frozen=True)
