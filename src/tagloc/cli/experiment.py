@@ -30,6 +30,9 @@ def register(subparsers) -> None:
                    help="Localizer YAML (e.g. the best.yaml of tagloc tune) whose AMCL parameters every run uses "
                    "instead of the scenario's preset; the marker settings stay the scenario's")
     p.add_argument("--waypoints", type=int, default=None, help="drive only the first K waypoints of each route")
+    p.add_argument("--record", action="store_true",
+                   help="write each run as it goes to runs/<run>.mcap (map, scan, particles, estimate, ground truth, "
+                   "markers, fixes, camera; tagloc view serves it to Foxglove)")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--force", action="store_true", help="overwrite a non-empty output directory")
     p.set_defaults(func=_experiment)
@@ -71,7 +74,7 @@ def _run(args, scenarios: str, routes: str, drive: str, steer_from: str, map_arg
     results = run_experiment(scns, rts, args.seeds, args.out, drive=drive, steer_from=steer_from,
                              map_path=map_path,
                              scheduler=args.scheduler, workers=args.workers, force=args.force, waypoints=waypoints,
-                             amcl=amcl)
+                             amcl=amcl, record=getattr(args, "record", False))
     report = write_report(results, args.out)
     print(report.read_text())
     print(f"results: {Path(args.out) / 'results.json'}\nreport:  {report}\nfigures: {Path(args.out) / 'figures'}/")

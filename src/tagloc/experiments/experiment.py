@@ -137,6 +137,7 @@ def run_experiment(
     waypoints: int | None = None,
     amcl: AmclConfig | None = None,
     progress: bool = True,
+    record: bool = False,
 ) -> dict:
     """Run every (scenario, route, seed) and write the outputs under ``out``.
 
@@ -146,7 +147,8 @@ def run_experiment(
     on a local cluster of ``workers`` processes (None: one per core). Workers on other machines must
     see ``out`` (for ``--map slam``) or the map file at the same path. ``amcl``: the AMCL parameters of
     every run (e.g. the ``best.yaml`` of ``tagloc tune``), None for each scenario's preset; the marker
-    settings stay the scenario's.
+    settings stay the scenario's. ``record``: each run also writes ``runs/<key>.mcap`` as it goes (the
+    channels of :mod:`tagloc.io.runview`).
 
     Returns the content of ``results.json``. Ctrl-C stops the remaining runs; the finished ones
     are kept and the results are written with ``interrupted: true``.
@@ -176,6 +178,8 @@ def run_experiment(
         for s in scenarios
         for seed in range(seeds)
     ]
+    if record:
+        specs = [dataclasses.replace(s, record=str((out / "runs" / f"{s.key}.mcap").resolve())) for s in specs]
     records: list[dict] = []
     interrupted = False
     bar = tqdm(total=len(specs), desc="runs", unit="run", disable=not progress, file=sys.stderr)

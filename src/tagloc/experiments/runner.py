@@ -58,7 +58,8 @@ class RunSpec:
     ``waypoints`` keeps only the first K nodes of the route (a short segment for tests).
     ``map_path`` None means the ground-truth map rasterised from the world. ``markers_path`` is
     a marker database file the Localizer uses instead of the world's true markers (a survey).
-    ``amcl`` replaces the AMCL parameters of the scenario's preset (a tuned config).
+    ``amcl`` replaces the AMCL parameters of the scenario's preset (a tuned config). ``record`` is an
+    MCAP file to write the run to as it goes (the channels of :mod:`tagloc.io.runview`).
     """
 
     scenario: Scenario
@@ -70,6 +71,7 @@ class RunSpec:
     waypoints: int | None = None
     markers_path: str | None = None
     amcl: AmclConfig | None = None
+    record: str | None = None
 
     def __post_init__(self):
         if self.drive not in ("graph", "nav"):
@@ -182,10 +184,19 @@ def run_one(spec: RunSpec) -> tuple[dict, dict]:
         (F, 3) of applied marker fixes, and ``teleport`` (2, 2): from and to of a kidnap (empty
         without one).
     """
-    from tagloc.sim.simulation import GroundTruth, Odometry, Scan, WaypointReached
-
     scn = spec.scenario
     run = _Run(spec)
+    try:
+        _drive(run, scn)
+    finally:
+        if run.view is not None:
+            run.view.close()
+    return run.results()
+
+
+def _drive(run, scn) -> None:
+    from tagloc.sim.simulation import GroundTruth, Odometry, Scan, WaypointReached
+
     sim, loc = run.sim, run.loc
     for ev in sim.run():
         if isinstance(ev, GroundTruth):
@@ -201,12 +212,13 @@ def run_one(spec: RunSpec) -> tuple[dict, dict]:
         elif isinstance(ev, Scan):
             if loc.on_scan(ev.stamp, ev.ranges, base_in_odom=ev.base_in_odom):
                 sim.set_estimate(loc.base_in_map(ev.base_in_odom))
+                if run.view is not None:
+                    run.record_update(ev)
         elif isinstance(ev, WaypointReached):
             if scn.uses_markers:
                 loc.on_waypoint()
             else:
                 run.on_frame(ev.stamp, waypoint=True)
-    return run.results()
 
 
 class _Run:
@@ -240,9 +252,11 @@ class _Run:
         cam_cfg = _camera_config(scn)
         self.camera = CeilingCamera(cam_cfg, markers=world.marker_database(), ceiling_height=world.ceiling_height)
         self.rng_camera = rng_camera
-        laser = LaserSpec(lidar_cfg.angles, lidar_cfg.range_min, lidar_cfg.range_max, tuple(lidar_cfg.laser_in_base))
+        self.laser = laser = LaserSpec(lidar_cfg.angles, lidar_cfg.range_min, lidar_cfg.range_max,
+                                       tuple(lidar_cfg.laser_in_base))
+        database = _localizer_database(world, scn, spec.markers_path)
         self.loc = loc = Localizer(localizer_config(scn, cam_cfg.dictionary, spec.amcl), grid, laser,
-                                   markers=_localizer_database(world, scn, spec.markers_path),
+                                   markers=database,
                                    camera=self.camera.camera,
                                    camera_in_base=cam_cfg.camera_in_base, rng=rng_filter)
         start = start_pose(world, nodes)
@@ -262,6 +276,25 @@ class _Run:
         self.kidnapped, self.kidnap_t, self.first_fix_after_kidnap = not scn.kidnap, None, None
         self.misplaced_applied = 0
         self.teleport = np.zeros((0, 2))
+        self.view = None
+        if spec.record is not None:
+            from tagloc.io.runview import RunView
+            from tagloc.markers.detection import MarkerDetector
+
+            self.view = RunView(spec.record)
+            self.view.map(0.0, grid)
+            self.view.markers(0.0, database)
+            self.detector = MarkerDetector(loc.config.detector, self.camera.camera)
+            self.last_image = -math.inf
+
+    def record_update(self, ev) -> None:
+        """A filter update (scan ``ev``) to the recording."""
+        from tagloc.io.runview import scan_points_in_base
+
+        lz = self.laser
+        valid = (ev.ranges >= lz.range_min) & (ev.ranges < lz.range_max)
+        self.view.localizer_update(ev.stamp, self.loc, ev.base_in_odom,
+                                   scan_points_in_base(ev.ranges, lz.angles, valid, lz.laser_in_base))
 
     def on_truth(self, ev) -> None:
         """Ground truth: distance travelled, and the kidnapping."""
@@ -281,6 +314,8 @@ class _Run:
         """The 10 Hz scoring sample: the Localizer's pose now against ground truth."""
         if stamp + 1e-9 >= self.next_sample:
             self.next_sample += 1.0 / SAMPLE_RATE_HZ
+            if self.view is not None:
+                self.view.ground_truth(stamp, self.gt_now)
             for key, value in (("t", stamp), ("est", self.loc.base_in_map()), ("gt", self.gt_now.copy()),
                                ("distance", self.travelled), ("cov", self.loc.estimate().cov),
                                ("fixed", self.fixed_since_sample)):
@@ -294,6 +329,12 @@ class _Run:
         image = self.camera.render(sim.base_in_map, self.rng_camera, turn_rate=robot.w,
                                    accel=(robot.accel, robot.v * robot.w))
         out = loc.on_image(stamp, image)
+        if self.view is not None:
+            if stamp - self.last_image >= 1.0:
+                self.last_image = stamp
+                self.view.image(stamp, image, detector=self.detector)
+            if out is not None:
+                self.view.fix(stamp, out.fate, out.base_in_map)
         if out is None or out.base_in_map is None:
             return
         if out.fate == "applied" or (waypoint and not scn.uses_markers):
