@@ -8,7 +8,8 @@ import pytest
 
 from tagloc.cli import main
 from tagloc.errors import InputError
-from tagloc.experiments.recordings import localize_recording, map_recording, trajectory_errors
+from tagloc.experiments.mapping import map_log
+from tagloc.experiments.recordings import localize_recording, trajectory_errors
 from tagloc.geometry import compose, relative, transform_from_se2
 from tagloc.io.bagwriter import RecordingWriter
 from tagloc.io.tum import read_tum
@@ -155,7 +156,7 @@ def test_recording_without_scans_is_an_error(tmp_path):
 
 def test_map_a_bag(tmp_path, capsys):
     t, truth, scans = _write_bag(tmp_path / "room.bag", _room(), duration=12.0)
-    _, stats = map_recording(tmp_path / "room.bag", tmp_path / "map", SlamConfig())
+    _, stats = map_log(tmp_path / "room.bag", tmp_path / "map", SlamConfig())
     assert stats["scans"] == len(scans) == 121 and stats["reader"]["odom_jumps"] == 0
     times, poses = read_tum(tmp_path / "map" / "trajectory.tum")
     np.testing.assert_allclose(times, sorted(scans), atol=1e-6)
@@ -180,7 +181,7 @@ def test_map_a_bag(tmp_path, capsys):
 
 
 def test_map_a_bag_whose_beam_geometry_varies(tmp_path):
-    """Scans of 181 beams from -90 deg and of 180 from -89.75 deg (fr-clinic's kind) map on one 0.25 deg grid."""
+    """Scans of 181 beams from -90 deg and of 180 from -89.75 deg (fr-clinic's kind) map, each with its own angles."""
     grid = _room()
     with RecordingWriter(tmp_path / "v.bag", "ros1") as w:
         w.tf(99.0, [("base_link", "laser", transform_from_se2(LASER))], topic="/tf_static")
@@ -191,6 +192,6 @@ def test_map_a_bag_whose_beam_geometry_varies(tmp_path):
             laser = compose(pose, LASER)
             r = raycast(grid, laser[0], laser[1], laser[2] + start + math.radians(1.0) * np.arange(n), 8.0)
             w.scan(t, np.where(np.isfinite(r), r, 9.0).astype(np.float32), start, math.radians(1.0), 0.05, 8.0)
-    _, stats = map_recording(tmp_path / "v.bag", tmp_path / "map", SlamConfig())
+    _, stats = map_log(tmp_path / "v.bag", tmp_path / "map", SlamConfig())
     assert stats["scans"] == 12
     assert (load_map(tmp_path / "map" / "map.yaml").data == 100).sum() > 100

@@ -234,18 +234,20 @@ def test_equal_stamps_odometry_first_whatever_the_topic_order(tmp_path):
     np.testing.assert_array_equal(replayed[1].base_in_odom, [0.5, 0.0, 0.0])
 
 
-def test_fr_clinic_scans_on_one_beam_grid():
+def test_fr_clinic_bag_reads_as_its_carmen_log():
+    """The bag and the ROBOTLASER1 log give SLAM the same arrays: float32 ranges, per-scan beam angles."""
     from tagloc.io.recordings import read_laser_log
 
-    log = read_laser_log(shared_path(*CLINIC_BAG))
-    assert len(log) == 6917 and log.stats.odom_jumps == 0
-    angles, ranges, valid = log.common_beams()
-    # 181 beams from -90 deg and 180 from each of -89.75, -89.5, -89.25: a 0.25 deg grid
-    assert len(angles) == 181 + 3 * 180
-    np.testing.assert_allclose(np.diff(angles), math.radians(0.25), atol=2e-5)
-    assert np.array_equal(valid.sum(axis=1), log.valid.sum(axis=1))  # every reading kept, none invented
-    k = 1  # a 180-beam scan: its readings sit at its own angles
-    slots = np.flatnonzero(valid[k])
-    own = log.angles[k, :log.beams[k]][log.valid[k, :log.beams[k]]]
-    np.testing.assert_allclose(angles[slots], own, atol=1e-5)
-    np.testing.assert_array_equal(ranges[k, slots], log.ranges[k, :log.beams[k]][log.valid[k, :log.beams[k]]])
+    bag = read_laser_log(shared_path(*CLINIC_BAG))
+    clf = read_carmen(shared_path("datasets", "fr-clinic", "fr-clinic_robotlaser.clf.bz2"))
+    assert len(bag) == len(clf) == 6917 and bag.stats.odom_jumps == 0
+    np.testing.assert_array_equal(bag.scan_times, clf.scan_times)
+    np.testing.assert_allclose(bag.odom_poses, clf.odom_poses, atol=1e-12)
+    np.testing.assert_allclose(bag.laser_in_base, clf.laser_in_base, atol=1e-7)
+    np.testing.assert_array_equal(bag.valid, clf.valid)  # 81.91 m no-returns out, 81.83 m readings in, padding out
+    np.testing.assert_allclose(bag.angles[bag.valid], clf.angles[clf.valid], atol=1e-7)
+    np.testing.assert_allclose(bag.ranges[bag.valid], clf.ranges[clf.valid], rtol=6e-8)  # float32 of the text
+    # four interleaved beam geometries, as in PROVENANCE.md
+    starts, counts = np.unique(np.round(np.degrees(bag.angles[:, 0]), 2), return_counts=True)
+    assert dict(zip(starts.tolist(), counts.tolist(), strict=True)) == {-90.0: 1748, -89.75: 1709, -89.5: 1725,
+                                                                         -89.25: 1735}

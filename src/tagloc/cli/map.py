@@ -27,22 +27,14 @@ def register(subparsers) -> None:
 
 
 def _map(args: argparse.Namespace) -> int:
-    from tagloc.experiments.mapping import draw_closures, is_sim_run, map_log, slam_config
-    from tagloc.io.recordings import is_recording
+    from tagloc.experiments.mapping import is_sim_run, map_log, slam_config
 
     overrides = {} if args.resolution is None else {"resolution": args.resolution}
     preset = args.preset or ("sim" if is_sim_run(args.log) else "default")
     cfg = slam_config(preset, args.config, overrides)
-    if is_recording(args.log):
-        from tagloc.experiments.recordings import map_recording
-
-        topics = {k: v for k, v in (("scan", args.scan_topic), ("odom", args.odom_topic)) if v}
-        result, stats = map_recording(args.log, args.out, cfg, topics, force=args.force, progress=not args.quiet)
-        if args.debug_png is not None:
-            draw_closures(result, args.log.name, args.debug_png)
-    else:
-        _, stats = map_log(args.log, args.out, cfg, force=args.force, progress=not args.quiet,
-                           debug_png=args.debug_png)
+    topics = {k: v for k, v in (("scan", args.scan_topic), ("odom", args.odom_topic)) if v}
+    _, stats = map_log(args.log, args.out, cfg, force=args.force, progress=not args.quiet, debug_png=args.debug_png,
+                       topics=topics)
     print(f"{stats['scans']} scans, {stats['nodes']} nodes, {stats['submaps']} submaps, "
           f"{stats['loop_closures']} loop closures; rejected candidates: "
           + ", ".join(f"{k} {v}" for k, v in stats["loop_rejected"].items()), file=sys.stderr)

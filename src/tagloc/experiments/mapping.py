@@ -1,4 +1,5 @@
-"""Mapping runs (``tagloc map``): a log in (CARMEN or simulator run), a map, a trajectory and run statistics out.
+"""Mapping runs (``tagloc map``): a log in (CARMEN, simulator run or recording), a map, a trajectory and
+run statistics out.
 
 :func:`map_log` runs :func:`tagloc.slam.run_slam` on a log and writes its outputs. For a simulator
 run (``tagloc simulate --out RUN``) it also detects the markers in the ceiling-camera frames with
@@ -20,10 +21,12 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from tagloc.atomic import write_text_atomic
 from tagloc.config import config_from_mapping
 from tagloc.errors import ConfigError, FormatError, InputError
 from tagloc.geometry import compose, relative, wrap_angle
 from tagloc.io.carmen import read_carmen
+from tagloc.io.recordings import is_recording, read_laser_log
 from tagloc.io.tum import write_tum
 from tagloc.maps import OccupancyGrid, save_map
 from tagloc.slam.align import align_to_markers, transform_grid
@@ -235,12 +238,16 @@ def slam_config(preset: str = "default", config_path: str | Path | None = None,
 
 
 def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None = None, force: bool = False,
-            progress: bool = False, debug_png: str | Path | None = None) -> tuple[SlamResult, dict]:
+            progress: bool = False, debug_png: str | Path | None = None,
+            topics: Mapping[str, str] | None = None) -> tuple[SlamResult, dict]:
     """Run SLAM on a log and write ``map.yaml``/``map.pgm``, ``trajectory.tum`` and ``stats.json``.
 
-    ``log_path`` is a CARMEN log (``.clf``, ``.clf.bz2``, ``.clf.gz``) or a simulator run directory
-    (``tagloc simulate --out``). The trajectory holds base_link in map at every scan, stamped with
-    the scan time (for CARMEN the FLASER ``ipc_timestamp``). ``stats.json`` has ``wall_s``
+    ``log_path`` is a CARMEN log (``.clf``, ``.clf.bz2``, ``.clf.gz``), a simulator run directory
+    (``tagloc simulate --out``) or a recording (ROS 1/2 bag, MCAP: :func:`tagloc.io.recordings.read_laser_log`,
+    ``topics`` overriding its scan and odometry topics; ``stats.json`` then has the reader's counters
+    under ``reader``). A CARMEN log and a recording of it give SLAM the same arrays: each scan with its
+    own beam angles. The trajectory holds base_link in map at every scan, stamped with the scan time
+    (for CARMEN the FLASER ``ipc_timestamp``, for a recording the LaserScan header stamp). ``stats.json`` has ``wall_s``
     (reading + SLAM + writing) and ``realtime_factor`` (log duration / wall time). For a simulator
     run whose camera sighted at least two markers, map and trajectory are aligned to the marker
     frame (:func:`tagloc.slam.align.align_to_markers`) and ``stats.json`` reports the alignment
@@ -264,6 +271,16 @@ def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None
         times, ranges, angles, valid = scans.times, scans.ranges, scans.angles, scans.valid
         odom, laser_in_base, duration = scans.odom_poses, scans.laser_in_base, scans.duration
         header = f"base_link in map from simulator run {log_path.name}; stamps = scan stamps"
+    elif is_recording(log_path):
+        run = None
+        log = read_laser_log(log_path, topics)
+        if len(log) < 2:
+            raise FormatError(f"{log_path}: needs at least 2 scans with odometry, got {len(log)}")
+        times, ranges, valid = log.scan_times, log.ranges, log.valid
+        angles = log.angles[0] if bool((log.angles == log.angles[0]).all()) else log.angles
+        odom, laser_in_base, duration = log.odom_poses, log.laser_in_base, log.duration
+        header = f"base_link in map from {log_path.name}; stamps = LaserScan header stamps"
+        extra["reader"] = log.stats.as_dict()
     else:
         name = log_path.name
         if not (name.endswith(".clf") or name.endswith(".clf.bz2") or name.endswith(".clf.gz")):
@@ -295,7 +312,7 @@ def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None
         **extra,
         "config": dict(cfg.__dict__),
     }
-    (out_dir / "stats.json").write_text(json.dumps(stats, indent=2) + "\n")
+    write_text_atomic(out_dir / "stats.json", json.dumps(stats, indent=2) + "\n")
     if debug_png is not None:
         draw_closures(result, log_path.name, debug_png)
     return result, stats

@@ -1,5 +1,6 @@
-"""Recordings through the core: ``tagloc localize`` (replay through the Localizer), ``tagloc map`` on a
-recording, and ``tagloc simulate --bag`` (a simulator run written as a bag).
+"""Recordings through the core: ``tagloc localize`` (replay through the Localizer), ``tagloc markers detect``
+on a recording, and ``tagloc simulate --bag`` (a simulator run written as a bag). ``tagloc map`` reads
+recordings in :func:`tagloc.experiments.mapping.map_log`.
 
 **Replay.** :func:`localize_recording` is a thin loop: each event of
 :meth:`tagloc.io.recordings.Recording.replay` becomes one Localizer call (odometry → ``on_odom``, a
@@ -14,10 +15,6 @@ scan with its odometry → ``on_scan``, an image → ``on_image``, detections ma
   ``err_max_m``, ``err_p95_m``;
 - ``run.mcap``: the channels of :mod:`tagloc.io.runview`;
 - ``trajectory.png``: the map with the trajectory and the fixes.
-
-**Mapping.** :func:`map_recording` writes what :func:`tagloc.experiments.mapping.map_log` writes for a
-CARMEN log (``map.yaml`` + ``map.pgm``, ``trajectory.tum`` stamped with the scans' header stamps,
-``stats.json``), plus the reader's counters under ``reader``.
 """
 
 from __future__ import annotations
@@ -33,16 +30,14 @@ from pathlib import Path
 
 import numpy as np
 
-from tagloc.errors import FormatError, InputError
+from tagloc.errors import InputError
 from tagloc.geometry import compose, transform_from_se2, transform_from_xyzrpy
 from tagloc.io.bagwriter import RecordingWriter
-from tagloc.io.recordings import CameraInfo, Fixes, GroundTruth, Image, Odom, ReadStats, Recording, Scan, read_laser_log
+from tagloc.io.recordings import CameraInfo, Fixes, GroundTruth, Image, Odom, ReadStats, Recording, Scan
 from tagloc.io.runview import FATE_COLORS, RunView, scan_points_in_base
 from tagloc.io.tum import write_tum
-from tagloc.maps import save_map
 
 REPLAY_OUTPUTS = ("trajectory.tum", "stats.json", "run.mcap", "trajectory.png")
-MAP_OUTPUTS = ("map.yaml", "map.pgm", "trajectory.tum", "stats.json")
 
 
 @dataclass
@@ -327,40 +322,6 @@ def summary(stats: dict) -> str:
     return (f"{stats['scans']} scans, {stats['laser_updates']} laser updates, fixes: {fixes}; "
             f"{stats['duration_s']:.1f} s of data in {stats['wall_s']:.1f} s "
             f"(real-time factor {rtf or float('inf'):.1f}x){err}")
-
-
-def map_recording(path: str | Path, out_dir: str | Path, config, topics=None, force: bool = False,
-                  progress: bool = False):
-    """Run SLAM (``config``: a :class:`tagloc.slam.config.SlamConfig`) on a recording; returns ``(result, stats)``."""
-    from tagloc.slam.mapper import run_slam
-
-    t0 = time.perf_counter()
-    path, out_dir = Path(path), Path(out_dir)
-    existing = [name for name in MAP_OUTPUTS if (out_dir / name).exists()]
-    if existing and not force:
-        raise InputError(f"{out_dir}: would overwrite {', '.join(existing)} (use --force)")
-    log = read_laser_log(path, topics)
-    if len(log) < 2:
-        raise FormatError(f"{path}: needs at least 2 scans with odometry, got {len(log)}")
-    if bool((log.angles == log.angles[0]).all()):
-        angles, ranges, valid = log.angles[0], log.ranges, log.valid
-    else:  # beam geometry varies from scan to scan (fr-clinic): one grid of every beam angle
-        common = log.common_beams()
-        if common is None:
-            raise InputError(f"{path}: the scans' beam angles do not share a grid (more than 4x the beams)")
-        angles, ranges, valid = common
-    result = run_slam(log.scan_times, ranges, angles, valid, log.odom_poses, log.laser_in_base, config,
-                      progress=progress)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    save_map(result.grid, out_dir / "map.yaml")
-    write_tum(out_dir / "trajectory.tum", result.times, result.poses,
-              header=f"base_link in map from {path.name}; stamps = LaserScan header stamps")
-    wall = time.perf_counter() - t0
-    stats = {"log": str(path), "duration_s": log.duration, "wall_s": wall,
-             "realtime_factor": log.duration / wall if wall > 0 else float("inf"), **result.stats,
-             "reader": log.stats.as_dict(), "config": dict(config.__dict__)}
-    (out_dir / "stats.json").write_text(json.dumps(stats, indent=2) + "\n")
-    return result, stats
 
 
 def write_run_bag(run, path: str | Path, fmt: str = "ros1") -> dict[str, int]:

@@ -693,26 +693,6 @@ class LaserLog:
     laser_in_base: np.ndarray
     stats: ReadStats
 
-    def common_beams(self, tolerance: float = 1e-5, max_factor: int = 4):
-        """The scans on one beam grid: ``(angles (B',), ranges (N, B'), valid (N, B'))``, or None.
-
-        The grid is every distinct beam angle of the log (angles within ``tolerance`` [rad] are one),
-        and each scan fills the slots of its own beams, the others invalid: nothing is resampled.
-        Fr-clinic's four interleaved start angles, 0.25° apart at 1° steps, give a 0.25° grid. None
-        when the grid would have more than ``max_factor`` times the beams of the widest scan.
-        """
-        keys = [np.round(self.angles[k, :n] / tolerance).astype(np.int64) for k, n in enumerate(self.beams)]
-        grid = np.unique(np.concatenate(keys))
-        if len(grid) > max_factor * self.ranges.shape[1]:
-            return None
-        ranges = np.zeros((len(self), len(grid)))
-        valid = np.zeros((len(self), len(grid)), bool)
-        for k, key in enumerate(keys):
-            slots = np.searchsorted(grid, key)
-            ranges[k, slots] = self.ranges[k, :len(key)]
-            valid[k, slots] = self.valid[k, :len(key)]
-        return grid * tolerance, ranges, valid
-
     @property
     def duration(self) -> float:
         """Time span of the scans [s]."""
