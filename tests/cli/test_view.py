@@ -87,3 +87,18 @@ def test_view_bad_host(tmp_path, capsys):
         view.map(0.0, _grid())
     assert main(["view", str(path), "--host", host]) == 1
     assert f"cannot serve the live view on {host}:8765" in capsys.readouterr().err
+
+
+def test_live_flags_default_to_foxglove_port():
+    from tagloc.cli import build_parser
+
+    parser = build_parser()
+    base = {"localize": ["localize", "run.bag", "--map", "m.yaml", "--out", "o"],
+            "simulate": ["simulate", "--out", "o"], "view": ["view", "run.mcap"]}
+    for cmd in ("localize", "simulate"):
+        assert parser.parse_args(base[cmd]).live is None
+        assert parser.parse_args([*base[cmd], "--live"]).live == 8765
+        args = parser.parse_args([*base[cmd], "--live", "9000", "--host", "0.0.0.0"])
+        assert (args.live, args.host) == (9000, "0.0.0.0")
+    args = parser.parse_args(base["view"])
+    assert (args.port, args.host, args.speed, args.loop) == (8765, "127.0.0.1", 1.0, False)

@@ -25,7 +25,8 @@ def register(subparsers) -> None:
     p.add_argument("--initial-pose", help="X,Y,YAW (metres, degrees): start tracking there (write "
                    "--initial-pose=-1,2,90 for a negative x); default: global localization")
     p.add_argument("--gt", type=Path, help="ground truth TUM file (default: base_pose_ground_truth in the recording)")
-    p.add_argument("--live", type=int, metavar="PORT", help="serve the run live (Foxglove WebSocket) on PORT")
+    p.add_argument("--live", type=int, nargs="?", const=8765, metavar="PORT",
+                   help="serve the run live to Foxglove (WebSocket) on PORT (default 8765)")
     p.add_argument("--host", default="127.0.0.1", help="interface for --live (default 127.0.0.1: this machine only)")
     for kind in MSGTYPES:
         p.add_argument(f"--{kind.replace('_', '-')}-topic", dest=f"topic_{kind}", metavar="TOPIC",
