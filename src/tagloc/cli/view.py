@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 
@@ -19,6 +20,7 @@ def register(subparsers) -> None:
     p.add_argument("--host", default="127.0.0.1", help="interface (default 127.0.0.1: this machine only)")
     p.add_argument("--speed", type=float, default=1.0, help="playback speed, x the recorded pace (default 1)")
     p.add_argument("--loop", action="store_true", help="start again at the end (until Ctrl-C)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_view)
 
 
@@ -29,7 +31,8 @@ def _view(args: argparse.Namespace) -> int:
         print(f"serving {args.recording} on ws://{args.host}:{port} (Foxglove WebSocket); "
               "playback starts when a client subscribes", file=sys.stderr, flush=True)
 
+    t0 = time.monotonic()
     sent = serve_recording(args.recording, port=args.port, host=args.host, speed=args.speed, loop=args.loop,
-                           on_ready=ready)
-    print(f"sent {sent} messages", file=sys.stderr)
+                           on_ready=ready, progress=not args.quiet)
+    print(f"sent {sent} messages in {time.monotonic() - t0:.1f} s", file=sys.stderr)
     return 0

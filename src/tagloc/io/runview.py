@@ -381,14 +381,16 @@ class RunView:
 
 
 def serve_recording(path: str | Path, port: int = 8765, host: str = "127.0.0.1", speed: float = 1.0,
-                    loop: bool = False, wait: bool = True, on_ready=None, stop: threading.Event | None = None) -> int:
+                    loop: bool = False, wait: bool = True, on_ready=None, stop: threading.Event | None = None,
+                    progress: bool = False) -> int:
     """Serve an MCAP file (a ``run.mcap``) on Foxglove's WebSocket protocol, at ``speed`` × its own pace.
 
     Every channel of the file is advertised with its schema; messages go out with their log times,
     spaced as recorded (divided by ``speed``). The last message of each :data:`LATCHED` topic is
     re-sent to each new subscriber. With ``wait`` the playback starts when the first client
     subscribes; with ``loop`` it starts again at the end until ``stop`` is set. ``on_ready(port)`` is
-    called once the server listens. Returns the number of messages sent.
+    called once the server listens; ``progress`` shows a bar of the messages sent on stderr. Returns
+    the number of messages sent.
     """
     import foxglove
     from mcap.exceptions import McapError
@@ -422,7 +424,12 @@ def serve_recording(path: str | Path, port: int = 8765, host: str = "127.0.0.1",
         while wait and not latch.subscribed.wait(0.1):
             if stop.is_set():
                 return sent
+        from tqdm import tqdm
+
+        total = summary.statistics.message_count if summary.statistics is not None else None
+        bar = tqdm(total=total, unit="msg", desc="view", disable=not progress, mininterval=0.5)
         while not stop.is_set():
+            bar.reset()
             with path.open("rb") as fh:
                 wall0 = t0 = None
                 for _, channel, message in make_reader(fh).iter_messages(log_time_order=True):
@@ -435,8 +442,10 @@ def serve_recording(path: str | Path, port: int = 8765, host: str = "127.0.0.1",
                     if channel.topic in LATCHED:
                         latch.keep(channel.topic, message.data, message.log_time)
                     sent += 1
+                    bar.update(1)
             if not loop:
                 break
+        bar.close()
     finally:
         latch.stop()
         server.stop()
