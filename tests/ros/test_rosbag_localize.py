@@ -48,12 +48,15 @@ def recorded(tmp_path_factory, ros_master, rospy_node):
         wait_for(lambda: _subscribed("/scan", "/tagloc_rosbag"), 30, "rosbag record to subscribe", rec)
         clock = []
         sub = rospy_node.Subscriber("/clock", Clock, lambda m: clock.append(m.clock.to_sec()), queue_size=1)
-        sim = subprocess.Popen([sys.executable, "-m", "tagloc", "ros", "sim", f"_route:={ROUTE}", "_camera:=false",
+        sim = subprocess.Popen([sys.executable, "-m", "tagloc", "ros", "sim", "__name:=rosbag_sim",
+                                f"_route:={ROUTE}", "_camera:=false",
                                 f"_max_duration:={DURATION}", f"_start_delay:={START_DELAY}", "_real_time_factor:=2.0"],
                                env=env, stdout=(tmp / "sim.log").open("wb"), stderr=subprocess.STDOUT)
         wait_for(lambda: clock and clock[-1] >= DURATION + 0.5, 90, "the simulated run to end", sim)
         sub.unregister()
     finally:
+        if rospy_node.has_param("/rosbag_sim"):  # the node's private parameters would reach later sim nodes
+            rospy_node.delete_param("/rosbag_sim")
         for proc in (sim, rec):
             if proc is not None and proc.poll() is None:
                 proc.send_signal(2)  # rosbag closes the bag on SIGINT
