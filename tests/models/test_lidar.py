@@ -7,6 +7,7 @@ import pytest
 
 from tagloc.errors import InputError
 from tagloc.maps import OccupancyGrid, cast_ray
+from tagloc.maps.distance import table_in_place
 from tagloc.maps.raycast import blocking_mask
 from tagloc.models import BeamModel, LaserSetup, LikelihoodFieldModel, LikelihoodFieldProbModel
 from tagloc.models.beam import box_clearance, trace_rays
@@ -113,6 +114,15 @@ def test_surface_field_measures_depth_into_solid_blocks():
     data[1:6, 1:6] = 100
     d = surface_distance_field(OccupancyGrid(data, 1.0), 10.0)
     assert d[3, 3] == 2.0 and d[2, 3] == 1.0 and d[1, 1] == 0.0 and d[0, 0] == pytest.approx(math.sqrt(2))
+
+
+def test_table_in_place_is_the_lookup_in_the_distances_own_memory():
+    d2 = np.random.default_rng(2).integers(0, 1682, (37, 53)).astype(np.int32)
+    lut = np.sqrt(np.arange(1682.0)) * 0.05
+    expect = lut.astype(np.float32)[d2]
+    table = table_in_place(d2, lut)
+    assert table.dtype == np.float32 and np.shares_memory(table, d2)
+    np.testing.assert_array_equal(table, expect)
 
 
 def test_fast_tracer_equals_exact_dda_on_a_cluttered_map():

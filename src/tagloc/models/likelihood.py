@@ -18,7 +18,7 @@ walls (like the benchmark's hallway) poses facing thick walls look as good as th
 
 Speed: ``pz³`` (or ``log pz``) is precomputed for every cell once per map (float32), so a beam
 costs one rigid transform, two floors and one table lookup; beam end points are computed in grid
-coordinates [cells]. See ``tagloc bench amcl`` for the timings, and ``benchmarks/bigmap.py`` for
+coordinates [cells]. See ``tagloc bench amcl`` for the timings, and ``tagloc bench bigmap`` for
 the build on a building-sized map.
 """
 
@@ -29,7 +29,7 @@ import math
 import numba
 import numpy as np
 
-from tagloc.maps.distance import cap_cells, distance_lookup, squared_cell_distances
+from tagloc.maps.distance import cap_cells, distance_lookup, squared_cell_distances, table_in_place
 from tagloc.models.lidar import LaserSetup, end_cell, grid_frame, pose_in_grid
 
 
@@ -97,9 +97,10 @@ def surface_cells(grid) -> np.ndarray:
 
 def surface_distance_field(grid, max_dist: float) -> np.ndarray:
     """Distance [m] from each cell centre to the nearest obstacle surface cell (:func:`surface_cells`),
-    capped at ``max_dist``. Returns float64 (H, W); ``max_dist`` everywhere when there is none."""
+    capped at ``max_dist``. Returns float32 (H, W); ``max_dist`` everywhere when there is none."""
     cap = cap_cells(max_dist, grid.resolution)
-    return distance_lookup(cap, grid.resolution, max_dist)[squared_cell_distances(surface_cells(grid), cap)]
+    return table_in_place(squared_cell_distances(surface_cells(grid), cap), distance_lookup(cap, grid.resolution,
+                                                                                              max_dist))
 
 
 class _FieldBase:
@@ -125,7 +126,8 @@ class _FieldBase:
         self._tables(squared_cell_distances(surface_cells(grid) if surface else grid.occupied, cap))
 
     def _tables(self, d2: np.ndarray) -> None:
-        """Build the per-cell tables from the squared distances ``d2`` (H, W) [cells²]: ``lut[d2]``."""
+        """Build the per-cell tables from the squared distances ``d2`` (H, W) [cells²]: ``lut[d2]``, in
+        ``d2``'s memory (:func:`table_in_place`)."""
         raise NotImplementedError
 
     def _endpoints(self, ranges):
@@ -143,7 +145,7 @@ class LikelihoodFieldModel(_FieldBase):
                          likelihood_max_dist=likelihood_max_dist, surface=surface)
 
     def _tables(self, d2):
-        self.table = (self.pz_lut**3).astype(np.float32)[d2]
+        self.table = table_in_place(d2, self.pz_lut**3)
         self.outside = self.pz_outside**3
 
     def weigh(self, particles, n, weights, ranges, converged=False):
@@ -197,9 +199,9 @@ class LikelihoodFieldProbModel(_FieldBase):
         self.last_skipped = 0
 
     def _tables(self, d2):
-        self.table = np.log(self.pz_lut).astype(np.float32)[d2]
-        self.outside = math.log(self.pz_outside)
         self.near = (self.dist_lut < self.beam_skip_distance)[d2]
+        self.table = table_in_place(d2, np.log(self.pz_lut))
+        self.outside = math.log(self.pz_outside)
 
     def _log_likelihoods(self, particles, n, ranges, skip):
         """Σ log pz (n,) per particle, and the skipped-beam count (0 when no beam was skipped)."""
