@@ -18,7 +18,8 @@ import os
 import sys
 from pathlib import Path
 
-from tagloc.experiments.recordings import cut_recording, localize_recording, map_recording
+from tagloc.experiments.mapping import map_log
+from tagloc.experiments.recordings import cut_recording, localize_recording
 from tagloc.experiments.tune import load_space, tune_log
 from tagloc.io.tum import read_tum
 from tagloc.localizer import LocalizerConfig
@@ -63,7 +64,7 @@ def main() -> None:
         if not part.exists():
             cut_recording(bag, part, lo, hi)
         if not (out / f"map_{name}" / "map.yaml").exists():
-            map_recording(part, out / f"map_{name}", SlamConfig())
+            map_log(part, out / f"map_{name}", SlamConfig())
         windows[name] = part
     study = tune_log(load_space(out / "space.yaml"), windows["A"], out / "map_A" / "map.yaml",
                      out / "map_A" / "trajectory.tum", args.seeds, args.trials, out / "tune", workers=args.workers)

@@ -108,7 +108,8 @@ def test_tune_on_a_real_log_against_its_slam_trajectory(scheduler, tmp_path):
     and each trial replays the log through the Localizer (tagloc localize) and is scored against it."""
     from optuna.trial import TrialState
 
-    from tagloc.experiments.recordings import cut_recording, map_recording
+    from tagloc.experiments.mapping import map_log
+    from tagloc.experiments.recordings import cut_recording
     from tagloc.io.tum import read_tum
     from tagloc.slam.config import SlamConfig
 
@@ -117,7 +118,7 @@ def test_tune_on_a_real_log_against_its_slam_trajectory(scheduler, tmp_path):
     with pytest.raises(InputError, match="need 0 <= start < end"):
         cut_recording(intel, bag, 60.0, 10.0)
     assert cut_recording(intel, bag, 0.0, 60.0) == 306
-    map_recording(bag, tmp_path / "map", SlamConfig())
+    map_log(bag, tmp_path / "map", SlamConfig())
     ref = read_tum(tmp_path / "map" / "trajectory.tum")
     assert len(ref[0]) > 250
     space = parse_space({"laser_sigma_hit": [0.05, 0.3, "log"], "update_min_d": [0.05, 0.3]})
