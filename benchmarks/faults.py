@@ -1,9 +1,10 @@
-"""The Localizer's fault matrix in the simulator (issue 16, part 3): faults F1-F8, each with markers and AMCL alone.
+"""The Localizer's fault matrix in the simulator (issue 16, part 3): faults F1-F9, each with markers and AMCL alone.
 
     .venv/bin/python benchmarks/faults.py --routes 1,2,3 --seeds 0,1,2 --json faults.json
 
-Prints one row per run as it finishes and rewrites the JSON after each; the faults are in
-:mod:`tagloc.bench.faults`.
+Runs every fault with markers first, then the AMCL-only twins. Prints one row per run as it
+finishes and rewrites the JSON (``runs`` and the per-fault ``summary``) after each; the faults are
+in :mod:`tagloc.bench.faults`.
 """
 
 import argparse
@@ -11,7 +12,7 @@ import json
 import sys
 
 from tagloc.atomic import write_text_atomic as write_atomic
-from tagloc.bench.faults import FAULTS, run_fault
+from tagloc.bench.faults import FAULTS, run_fault, summarize
 
 
 def _ints(text):
@@ -29,8 +30,8 @@ def main() -> int:
     runs = []
     print("| run | max err [m] | recovered after [s] | after the next fix [s] | goal | fixes |")
     print("|---|---|---|---|---|---|")
-    for fault in args.faults.split(","):
-        for markers in (True, False):
+    for markers in (True, False):
+        for fault in args.faults.split(","):
             for route in args.routes:
                 for seed in args.seeds:
                     r = run_fault(fault, markers, route, seed, args.particles)
@@ -41,7 +42,7 @@ def main() -> int:
                     print(f"| {name} | {r['max_err_m']:.3f} | {rec} | {fix} | {r['goal_reached']} | "
                           f"{r['fixes_applied']} |", flush=True)
                     if args.json:
-                        write_atomic(args.json, json.dumps({"runs": runs}, indent=1) + "\n")
+                        write_atomic(args.json, json.dumps({"summary": summarize(runs), "runs": runs}, indent=1) + "\n")
     return 0
 
 

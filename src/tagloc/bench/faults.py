@@ -14,9 +14,10 @@ F5    wheel slip: odometry scale error +20 % for 5 s
 F6    clock jump: every stamp from then on is 100 s earlier (a clock reset)
 F7    a marker removed: the one nearest the route's middle is not rendered
 F8    lights off: no marker detections within 4 m of the route's middle
+F9    furniture moved after mapping: the cabinet nearest the route stands 1 m along its long
+      side from where the map has it, for the whole run (:func:`move_cabinet`)
 ====  =====================================================================
 
-The issue's "furniture moved" fault needs a world edit in the simulator and is not here.
 Per run: ``max_err_m`` after the fault starts, ``recovered_after_s`` (from the fault's end
 until the error is below 0.1 m for good; None if never), ``recovered_after_fix_s`` (the same,
 from the first applied fix after the fault's end), and ``goal_reached`` (within 0.5 m).
@@ -42,8 +43,14 @@ GOAL_TOLERANCE = 0.5
 FAULTS = {
     "F1": ("lidar_dropout", 2.0), "F2": ("lidar_dropout", 10.0), "F3": ("camera_dropout", 30.0),
     "F4": ("odom_jump", 0.0), "F5": ("odom_scale", 5.0), "F6": ("clock_jump", 0.0),
-    "F7": ("marker_removed", 0.0), "F8": ("lights_off", 0.0),
+    "F7": ("marker_removed", 0.0), "F8": ("lights_off", 0.0), "F9": ("furniture_moved", 0.0),
 }
+#: The issue's bar with markers: recovered within this many seconds of the next applied fix, and the goal
+#: reached in at least this share of the runs.
+BAR_RECOVER_S = 5.0
+BAR_GOAL_RATE = 0.95
+#: How far [m] F9 moves the cabinet.
+FURNITURE_SHIFT_M = 1.0
 
 
 def recovery(t, err, start: float, fix_t: float | None) -> tuple[float | None, float | None]:
@@ -59,6 +66,69 @@ def recovery(t, err, start: float, fix_t: float | None) -> tuple[float | None, f
     else:
         return None, None
     return back - start, None if fix_t is None else max(0.0, back - fix_t)
+
+
+def summarize(runs: list[dict]) -> dict:
+    """Per fault and twin (``F1``, ``F1-amcl``, ...): runs, worst figures, goal rate and the bar.
+
+    ``max_err_m`` is the largest over the runs and ``recovered_after_s`` / ``recovered_after_fix_s``
+    the longest (None when a run never recovered). ``meets_bar`` (runs with markers only) needs every
+    run recovered within :data:`BAR_RECOVER_S` of the next fix and a goal rate of at least
+    :data:`BAR_GOAL_RATE`.
+    """
+    groups: dict[str, list[dict]] = {}
+    for r in runs:
+        groups.setdefault(r["fault"] + ("" if r["markers"] else "-amcl"), []).append(r)
+
+    def worst(rows, key):
+        values = [r[key] for r in rows]
+        return None if any(v is None for v in values) else max(values)
+
+    out = {}
+    for name, rows in groups.items():
+        goal_rate = sum(r["goal_reached"] for r in rows) / len(rows)
+        row = {"runs": len(rows), "max_err_m": max(r["max_err_m"] for r in rows),
+               "recovered_after_s": worst(rows, "recovered_after_s"), "goal_rate": goal_rate}
+        if rows[0]["markers"]:
+            fix = worst(rows, "recovered_after_fix_s")
+            row["recovered_after_fix_s"] = fix
+            row["meets_bar"] = fix is not None and fix <= BAR_RECOVER_S and goal_rate >= BAR_GOAL_RATE
+        out[name] = row
+    return out
+
+
+def move_cabinet(world, nodes: list[int], shift: float = FURNITURE_SHIFT_M):
+    """``world`` with its cabinet nearest the route through ``nodes`` moved ``shift`` [m] along its long side.
+
+    The direction (+ or −) is the first that keeps every corner inside the outline and clear of the
+    other obstacles. Returns the new world and the cabinet's name; the map made from the old world
+    still has the cabinet where it was.
+    """
+    from tagloc.sim.world import OBSTACLE, point_segment_distance, points_in_polygon, polyline_segments
+
+    graph = world.waypoints
+    path = polyline_segments(graph.poses[[graph.index(i) for i in nodes], :2], False)
+    cabinets = [o for o in world.obstacles if o.kind == "cabinet"]
+    ob = min(cabinets, key=lambda o: point_segment_distance(o.polygon, path).min())
+    edges = np.diff(np.vstack([ob.polygon, ob.polygon[:1]]), axis=0)
+    axis = edges[np.argmax(np.hypot(*edges.T))]
+    axis = axis / np.hypot(*axis)
+    others = [o for o in world.obstacles if o is not ob]
+    for sign in (1.0, -1.0):
+        moved = ob.polygon + sign * shift * axis
+        inner = moved.mean(axis=0) + 0.99 * (moved - moved.mean(axis=0))  # corners on a wall count as inside
+        if points_in_polygon(inner, world.outline).all() and not any(
+                points_in_polygon(inner, o.polygon).any() or points_in_polygon(o.polygon, moved).any()
+                for o in others):
+            break
+    else:
+        raise ValueError(f"cabinet {ob.name} cannot move {shift} m along its long side")
+    old = polyline_segments(ob.polygon, True)
+    segments = world.segments.copy()
+    hit = (world.segment_kind == OBSTACLE) & (segments[:, None, :] == old[None]).all(axis=2).any(axis=1)
+    segments[hit] += np.tile(sign * shift * axis, 2)
+    obstacles = tuple(dataclasses.replace(o, polygon=moved) if o is ob else o for o in world.obstacles)
+    return dataclasses.replace(world, segments=np.ascontiguousarray(segments), obstacles=obstacles), ob.name
 
 
 def run_fault(fault: str, markers: bool, route: int = 1, seed: int = 0, particles: int = 1000) -> dict:
@@ -88,7 +158,8 @@ def run_fault(fault: str, markers: bool, route: int = 1, seed: int = 0, particle
         rendered = MarkerDatabase([m for m in db if m.id != gone], source=f"{db.source} without marker {gone}")
     camera = CeilingCamera(camera_cfg, markers=rendered, ceiling_height=world.ceiling_height)
     duration = 4.0 * graph.path_length(nodes) / 0.5 + 30.0
-    sim = Simulation(world, nodes, lidar=lidar, seed=seed, config=SimConfig(max_duration=duration,
+    sim_world, moved = move_cabinet(world, nodes) if kind == "furniture_moved" else (world, None)
+    sim = Simulation(sim_world, nodes, lidar=lidar, seed=seed, config=SimConfig(max_duration=duration,
                                                                              steer_from="estimate"))
     cfg = localizer_config(SCENARIOS["S2+"], camera_cfg.dictionary)
     cfg = dataclasses.replace(cfg, amcl=dataclasses.replace(cfg.amcl, min_particles=particles,
@@ -152,6 +223,6 @@ def run_fault(fault: str, markers: bool, route: int = 1, seed: int = 0, particle
             "max_err_m": float(err_a[after].max()) if after.any() else None,
             "recovered_after_s": rec, "recovered_after_fix_s": rec_fix,
             "goal_reached": bool(sim.goal_reached and np.hypot(*(sim.base_in_map[:2] - goal)) < GOAL_TOLERANCE),
-            "duration_s": float(sim.time), "status_drops": loc.status().drops,
+            "duration_s": float(sim.time), "cabinet_moved": moved, "status_drops": loc.status().drops,
             "fixes_applied": loc.status().fixes_applied}
 

@@ -11,7 +11,9 @@ seconds of robot time it records:
   simulator included, so an upper bound on the Localizer's);
 - ``p99_ms`` / ``max_ms``: the wall time of the Localizer calls of the window (all kinds);
 - ``err_mean_m`` / ``err_max_m``: the distance from the estimate to ground truth at each scan;
-- the laser updates, applied fixes and drops of the window.
+- the laser updates, applied fixes and drops of the window;
+- ``loadavg``: the machine's 1, 5 and 15 minute load averages at the window's end (the cores
+  may be shared, which shows in the latency).
 
 ``summary`` has ``rss_growth`` (RSS at the end of the last window over that at the end of the
 first, minus 1), ``p99_ms`` and ``err_mean_m`` (one value per window), and the totals.
@@ -51,7 +53,7 @@ def loop_route(nodes: list[int], repeats: int) -> list[int]:
 
 def _window_record(t_end, rss, lat, errors, updates, fixes, drops) -> dict:
     v = np.asarray(lat, float)
-    return {"t_end_s": float(t_end), "rss_mb": rss, "events": int(v.size),
+    return {"t_end_s": float(t_end), "rss_mb": rss, "loadavg": list(os.getloadavg()), "events": int(v.size),
             "p50_ms": float(np.percentile(v, 50)) if v.size else None,
             "p99_ms": float(np.percentile(v, 99)) if v.size else None,
             "max_ms": float(v.max()) if v.size else None,
