@@ -2,14 +2,16 @@
 
     .venv/bin/python benchmarks/faults.py --routes 1,2,3 --seeds 0,1,2 --json faults.json
 
-Runs every fault with markers first, then the AMCL-only twins. Prints one row per run as it
-finishes and rewrites the JSON (``runs`` and the per-fault ``summary``) after each; the faults are
-in :mod:`tagloc.bench.faults`.
+Runs every fault with markers first (route by route, in the order given), then the AMCL-only
+twins. Prints one row per run as it finishes and rewrites the JSON (``runs`` and the per-fault
+``summary``) after each; ``--resume`` keeps the runs already in the JSON and does only the rest.
+The faults are in :mod:`tagloc.bench.faults`.
 """
 
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from tagloc.atomic import write_text_atomic as write_atomic
 from tagloc.bench.faults import FAULTS, run_fault, summarize
@@ -26,14 +28,18 @@ def main() -> int:
     p.add_argument("--seeds", type=_ints, default=[0, 1, 2])
     p.add_argument("--particles", type=int, default=1000)
     p.add_argument("--json", help="write the runs here")
+    p.add_argument("--resume", action="store_true", help="keep the runs in --json and skip them")
     args = p.parse_args()
-    runs = []
+    runs = json.loads(Path(args.json).read_text())["runs"] if args.resume else []
+    done = {(r["fault"], r["markers"], r["route"], r["seed"]) for r in runs}
     print("| run | max err [m] | recovered after [s] | after the next fix [s] | goal | fixes |")
     print("|---|---|---|---|---|---|")
     for markers in (True, False):
-        for fault in args.faults.split(","):
-            for route in args.routes:
+        for route in args.routes:
+            for fault in args.faults.split(","):
                 for seed in args.seeds:
+                    if (fault, markers, route, seed) in done:
+                        continue
                     r = run_fault(fault, markers, route, seed, args.particles)
                     runs.append(r)
                     name = f"{fault}{'' if markers else '-amcl'} r{route} s{seed}"

@@ -255,9 +255,11 @@ def load_fiducial_map(path: str | Path, size: float = 0.20, dictionary: str = DE
 
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise FormatError(f"{path}: cannot read: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise FormatError(f"{path}: not a text file (byte {exc.start} is not UTF-8)") from None
     markers, variances, counts = [], {}, {}
     for lineno, line in enumerate(text.splitlines(), 1):
         tok = line.split()
@@ -271,6 +273,8 @@ def load_fiducial_map(path: str | Path, size: float = 0.20, dictionary: str = DE
             x, y, z, rx, ry, rz, var = (float(t) for t in tok[1:8])
         except ValueError:
             raise FormatError(f"{where}: a field is not a number: {line.strip()!r}") from None
+        if not (np.all(np.isfinite([x, y, z, rx, ry, rz, var])) and var >= 0 and count >= 0):
+            raise FormatError(f"{where}: the numbers must be finite, the variance and count >= 0: {line.strip()!r}")
         face = matrix_from_rpy(*np.radians([rx, ry, rz])) @ _FACE_DOWN
         roll, pitch, yaw = rpy_from_matrix(face)
         try:
