@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import secrets
+import shutil
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
@@ -22,7 +23,9 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
     On an exception the temporary file is removed and ``path`` is untouched. The temporary name is
     ``.<name>.<random>.tmp<suffix>``: it keeps the suffix, for writers that choose the format by it
-    (OpenCV ``FileStorage``). A killed process can leave that hidden file behind, never a partial ``path``.
+    (OpenCV ``FileStorage``, matplotlib). A killed process can leave that hidden file behind, never a
+    partial ``path``. The temporary path may also become a folder (a ROS 2 bag); it then replaces
+    ``path`` only if ``path`` is absent or an empty folder.
     """
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp{path.suffix}")
@@ -30,7 +33,10 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         yield tmp
         os.replace(tmp, path)
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        if tmp.is_dir():
+            shutil.rmtree(tmp, ignore_errors=True)
+        else:
+            tmp.unlink(missing_ok=True)
         raise
 
 
@@ -45,4 +51,11 @@ def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically; returns ``path``."""
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
+    return Path(path)
+
+
+def save_figure_atomic(fig, path: str | Path, **savefig) -> Path:
+    """``fig.savefig(path, **savefig)`` atomically (a matplotlib figure; the format follows the suffix)."""
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, **savefig)
     return Path(path)

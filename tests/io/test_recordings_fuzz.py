@@ -3,7 +3,7 @@
 Each case writes a small recording with :class:`tagloc.io.bagwriter.RecordingWriter`, reads it back
 (round trip), then damages the file's bytes and reads it again: the reader may only return events
 or raise a one-line tagloc error. Writing and reading a recording costs about 10–30 ms, so the suite
-runs ``TAGLOC_FUZZ_BAG_EXAMPLES`` cases (default 100) and ``benchmarks/fuzz_full.sh`` runs 1000. No
+runs ``TAGLOC_FUZZ_BAG_EXAMPLES`` cases (default 100) and ``benchmarks/fuzz_recordings.sh`` 1000. No
 hypothesis deadline (a loaded machine stretches one case past 5 s); the 10 s limit per read stays.
 """
 

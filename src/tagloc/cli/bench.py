@@ -12,6 +12,7 @@ import argparse
 import importlib
 import sys
 
+from tagloc.atomic import write_text_atomic
 from tagloc.errors import InputError
 
 
@@ -129,7 +130,7 @@ def amcl_bench(args) -> dict:
     print(TABLE_NOTES)
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(result, indent=1))
+        write_text_atomic(out, json.dumps(result, indent=1))
         print(f"wrote {out}")
     return result
 

@@ -6,6 +6,7 @@ import json
 import sys
 from pathlib import Path
 
+from tagloc.atomic import write_text_atomic
 from tagloc.errors import InputError
 
 
@@ -41,6 +42,6 @@ def _bench(args) -> int:
         )
 
     result = run_benchmark(config, np.random.default_rng(args.seed), progress)
-    out.write_text(json.dumps(result, indent=1))
+    write_text_atomic(out, json.dumps(result, indent=1))
     print(f"wrote {out}")
     return 0

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from tagloc.atomic import write_text_atomic
 from tagloc.errors import ConfigError, InputError
 
 
@@ -36,6 +37,6 @@ def _bench(args) -> int:
           f" ms); RSS {rss['start']:.0f} -> {rss['end']:.0f} MiB ({rss['growth_percent']:+.1f} %)")
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(result, indent=1))
+        write_text_atomic(out, json.dumps(result, indent=1))
         print(f"wrote {out}")
     return 0

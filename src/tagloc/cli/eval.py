@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from tagloc.atomic import write_text_atomic
+
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser("eval", help="evaluate trajectories and maps")
@@ -35,5 +37,5 @@ def _relations(args: argparse.Namespace) -> int:
         more = " …" if res.relations_unmatched > 10 else ""
         print(f"unmatched relation lines: {lines}{more}")
     if args.json is not None:
-        args.json.write_text(json.dumps(res.as_dict(), indent=2) + "\n")
+        write_text_atomic(args.json, json.dumps(res.as_dict(), indent=2) + "\n")
     return 0

@@ -114,6 +114,8 @@ def write_marker_sheets(db, out: Path, paper: str, dpi: int, force: bool) -> lis
     from matplotlib import pyplot as plt
     from matplotlib.backends.backend_pdf import PdfPages
 
+    from tagloc.atomic import save_figure_atomic
+
     pdf = out.suffix.lower() == ".pdf"
     targets = [out] if pdf else [out.with_name(f"{out.stem}_{m.id:03d}{out.suffix}") for m in db]
     existing = [p for p in targets if p.exists()]
@@ -154,7 +156,7 @@ def write_marker_sheets(db, out: Path, paper: str, dpi: int, force: bool) -> lis
             if pdf:
                 pages.savefig(fig)
             else:
-                fig.savefig(target, dpi=dpi)
+                save_figure_atomic(fig, target, dpi=dpi)
             plt.close(fig)
     finally:
         if pages is not None:

@@ -20,6 +20,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from tagloc.atomic import write_text_atomic
 from tagloc.config import config_from_mapping
 from tagloc.errors import ConfigError, FormatError, InputError
 from tagloc.geometry import compose, relative, wrap_angle
@@ -295,7 +296,7 @@ def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None
         **extra,
         "config": dict(cfg.__dict__),
     }
-    (out_dir / "stats.json").write_text(json.dumps(stats, indent=2) + "\n")
+    write_text_atomic(out_dir / "stats.json", json.dumps(stats, indent=2) + "\n")
     if debug_png is not None:
         draw_closures(result, log_path.name, debug_png)
     return result, stats

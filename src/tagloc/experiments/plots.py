@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from tagloc.atomic import save_figure_atomic
+
 
 def draw_floor_plan(ax, world) -> None:
     """Draw ``world``'s rooms, walls, doors, obstacles and ceiling markers (with ids) on ``ax``."""
@@ -151,7 +153,7 @@ def draw_world(world, out: Path, routes: list[str] = (), dpi: int = 150) -> None
     ax.legend(loc="lower left", fontsize=7.5, framealpha=0.95)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=dpi)
+    save_figure_atomic(fig, out, dpi=dpi)
     plt.close(fig)
 
 
@@ -203,7 +205,7 @@ def draw_run(world, traces: dict, title: str, out: Path, arrow_every_s: float = 
     ax.legend(loc="lower left", fontsize=8)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=dpi)
+    save_figure_atomic(fig, out, dpi=dpi)
     plt.close(fig)
 
 
@@ -225,7 +227,7 @@ def draw_error_curves(curves: list[tuple[str, object, object]], title: str, out:
     ax.legend(fontsize=8, ncol=3)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=dpi)
+    save_figure_atomic(fig, out, dpi=dpi)
     plt.close(fig)
 
 
@@ -245,7 +247,7 @@ def draw_drive_comparison(world, paths: dict[str, list], title: str, out: Path, 
     ax.legend(loc="lower left", fontsize=8)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=dpi)
+    save_figure_atomic(fig, out, dpi=dpi)
     plt.close(fig)
 
 
@@ -276,7 +278,7 @@ def draw_survey(world, surveys: dict, out: Path, scale: float = 100.0, dpi: int 
     ax.legend(loc="lower left", fontsize=8)
     ax.set_title(f"Marker survey: error and 3-sigma ellipse, magnified {scale:g}x")
     fig.tight_layout()
-    fig.savefig(out, dpi=dpi)
+    save_figure_atomic(fig, out, dpi=dpi)
     plt.close(fig)
 
 
@@ -326,5 +328,5 @@ def draw_slam_debug(grid, poses, closures: dict, title: str, out: Path, dpi: int
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
+    save_figure_atomic(fig, out)
     plt.close(fig)

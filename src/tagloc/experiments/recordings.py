@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tagloc.atomic import atomic_path, write_text_atomic
 from tagloc.errors import FormatError, InputError
 from tagloc.geometry import compose, transform_from_se2, transform_from_xyzrpy
 from tagloc.io.bagwriter import RecordingWriter
@@ -362,7 +363,7 @@ def map_recording(path: str | Path, out_dir: str | Path, config, topics=None, fo
     stats = {"log": str(path), "duration_s": log.duration, "wall_s": wall,
              "realtime_factor": log.duration / wall if wall > 0 else float("inf"), **result.stats,
              "reader": log.stats.as_dict(), "config": dict(config.__dict__)}
-    (out_dir / "stats.json").write_text(json.dumps(stats, indent=2) + "\n")
+    write_text_atomic(out_dir / "stats.json", json.dumps(stats, indent=2) + "\n")
     return result, stats
 
 
@@ -391,7 +392,7 @@ def write_run_bag(run, path: str | Path, fmt: str = "ros1") -> dict[str, int]:
     items.sort()
     if not items:
         raise InputError(f"{run.path}: the run has no messages")
-    with RecordingWriter(path, fmt) as w:
+    with atomic_path(path) as tmp, RecordingWriter(tmp, fmt) as w:
         static = []
         if scans is not None:
             static.append(("base_link", "laser", transform_from_se2(scans["laser_in_base"])))

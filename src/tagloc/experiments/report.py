@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tagloc.atomic import write_text_atomic
 from tagloc.experiments.metrics import DISSERTATION, gain
 
 #: Dissertation table → (AMCL-only scenario, markers scenario, our policy).
@@ -182,5 +183,5 @@ def write_report(results: dict, out: str | Path) -> Path:
     lines += _marker_metric(summary)
     lines += ["### Figures", ""] + [f"- `{f.relative_to(out)}`" for f in figures] + [""]
     path = out / "report.md"
-    path.write_text("\n".join(lines))
+    write_text_atomic(path, "\n".join(lines))
     return path

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tagloc.atomic import save_figure_atomic
 from tagloc.errors import ConfigError
 from tagloc.experiments.experiment import run_task
 from tagloc.experiments.scenarios import Scenario
@@ -324,8 +325,8 @@ def _figures(study, folder: Path) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         ax = plot_optimization_history(study)
-        ax.figure.savefig(folder / "history.png", dpi=120, bbox_inches="tight")
+        save_figure_atomic(ax.figure, folder / "history.png", dpi=120, bbox_inches="tight")
         plt.close(ax.figure)
         ax = plot_param_importances(study, evaluator=optuna.importance.PedAnovaImportanceEvaluator())
-        ax.figure.savefig(folder / "importances.png", dpi=120, bbox_inches="tight")
+        save_figure_atomic(ax.figure, folder / "importances.png", dpi=120, bbox_inches="tight")
         plt.close(ax.figure)
