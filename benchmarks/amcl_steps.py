@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 
+from tagloc.atomic import write_text_atomic
 from tagloc.bench.amcl import TRACKING_SIGMA, bench_config, load_log, log_grid, make_filter
 
 STEPS = ("predict", "weigh", "resample", "estimate")
@@ -55,8 +56,8 @@ def main() -> None:
         print(f"{step:<9} cpu {r['cpu_med_ms']:7.3f} ms   wall {r['wall_med_ms']:7.3f} ms")
     print(f"{'sum':<9} cpu {sum(r['cpu_med_ms'] for r in res.values()):7.3f} ms")
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(dict(model=args.model, particles=args.particles, beams=args.beams, steps=res), fh, indent=1)
+        write_text_atomic(args.json, json.dumps(dict(model=args.model, particles=args.particles, beams=args.beams,
+                                                    steps=res), indent=1))
 
 
 if __name__ == "__main__":

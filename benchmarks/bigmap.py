@@ -40,6 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
+from tagloc.atomic import write_text_atomic
+
 HEIGHT, WIDTH, RESOLUTION = 6743, 10813, 0.05
 #: Wall thickness [cells], corridor width [cells], door width [cells].
 WALL, CORRIDOR, DOOR = 4, 40, 18
@@ -214,7 +216,7 @@ def main() -> None:
     print(f"peers (theirs, their machines): Nav2 {PEERS['nav2_likelihood_field_s']} s, "
           f"beluga {PEERS['beluga_likelihood_field_s']} s; ratio ours/Nav2 "
           f"{summary['likelihood_field_s'] / PEERS['nav2_likelihood_field_s']:.2f}")
-    Path(args.json).write_text(json.dumps(result, indent=1, sort_keys=True))
+    write_text_atomic(args.json, json.dumps(result, indent=1, sort_keys=True))
 
 
 if __name__ == "__main__":

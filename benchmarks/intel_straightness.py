@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tagloc.atomic import write_text_atomic
 from tagloc.io import read_tum
 from tagloc.maps import load_map
 
@@ -59,7 +60,7 @@ def main() -> int:
         print(f"{name:22s} {r['points']:5d} points: line RMS {100 * r['line_rms_m']:5.1f} cm, "
               f"sagitta {100 * r['sagitta_m']:6.1f} cm over {r['length_m']:.0f} m")
     if args.json is not None:
-        args.json.write_text(json.dumps(out, indent=2) + "\n")
+        write_text_atomic(args.json, json.dumps(out, indent=2) + "\n")
     return 0
 
 

@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 
+from tagloc.atomic import write_text_atomic
 from tagloc.geometry import wrap_angle
 from tagloc.markers.database import load_marker_db
 from tagloc.markers.detection import DetectorConfig, MarkerDetector
@@ -77,8 +78,7 @@ def main() -> None:
                 f"p95 {row['pos_p95_mm']:7.2f}  max {row['pos_max_mm']:7.2f} mm  yaw max {row['yaw_max_deg']:.3f} deg"
             )
     if args.out:
-        with open(args.out, "w") as f:
-            json.dump(results, f, indent=1)
+        write_text_atomic(args.out, json.dumps(results, indent=1))
 
 
 if __name__ == "__main__":

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from tagloc.atomic import write_text_atomic
+
 IMAGE_BYTES = 640 * 480
 
 
@@ -86,7 +88,7 @@ def main() -> int:
           f"{result['read_s']:.1f} s ({summary['read_mb_per_s']:.0f} MB/s), peak RSS {result['peak_rss_mb']:.0f} MB")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(summary, indent=2) + "\n")
+        write_text_atomic(args.out, json.dumps(summary, indent=2) + "\n")
     return 0
 
 

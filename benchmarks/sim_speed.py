@@ -22,6 +22,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import cv2  # noqa: E402
 
+from tagloc.atomic import write_text_atomic
 from tagloc.sim.camera import CeilingCameraConfig  # noqa: E402
 from tagloc.sim.lidar import lidar_preset  # noqa: E402
 from tagloc.sim.people import PeopleConfig  # noqa: E402
@@ -86,7 +87,7 @@ def main() -> None:
         "results": results,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
+    write_text_atomic(args.out, json.dumps(report, indent=2, sort_keys=True) + "\n")
     print(f"wrote {args.out}")
 
 

@@ -18,6 +18,7 @@ import sys
 import time
 from pathlib import Path
 
+from tagloc.atomic import save_figure_atomic, write_text_atomic
 from tagloc.eval import relation_errors
 from tagloc.experiments.mapping import map_log, slam_config
 from tagloc.io import read_relations
@@ -59,7 +60,7 @@ def draw(run_dir: Path, png: Path) -> None:
     ax.set_title("Intel Research Lab: tagloc graph SLAM (5 cm cells)")
     fig.tight_layout()
     png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(png)
+    save_figure_atomic(fig, png)
     plt.close(fig)
 
 
@@ -98,7 +99,7 @@ def main() -> int:
         if name == "intel" and args.png is not None:
             draw(run_dir, args.png)
     summary["load_average_at_end"] = os.getloadavg()
-    (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_text_atomic(args.out / "summary.json", json.dumps(summary, indent=2) + "\n")
     return 0
 
 

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tagloc.atomic import write_text_atomic
 from tagloc.experiments.plots import draw_survey
 from tagloc.experiments.runner import RunSpec, run_one
 from tagloc.experiments.scenarios import SCENARIOS
@@ -106,7 +107,7 @@ def main() -> None:
     databases = {"true": None, **{s["name"]: s["database"] for s in surveys if s["name"] in args.localize}}
     if args.routes:
         results["localization"] = localization(databases, args.routes, args.seed)
-    (args.out / "results.json").write_text(json.dumps(results, indent=1, default=float) + "\n")
+    write_text_atomic(args.out / "results.json", json.dumps(results, indent=1, default=float) + "\n")
 
 
 if __name__ == "__main__":
