@@ -14,7 +14,7 @@ marker transforms, bad covariances and maps swapped mid-run. After every event:
 
 Case counts: ``TAGLOC_FUZZ_EXAMPLES`` streams of 10 to 80 events (60 in the suite;
 ``benchmarks/localizer_events.py`` runs 2000 and prints the tables of
-docs/reliability_localizer.md). Derandomized: the suite runs the same streams every time.
+docs/reliability.md). Derandomized: the suite runs the same streams every time.
 """
 
 from __future__ import annotations
