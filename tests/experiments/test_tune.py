@@ -1,18 +1,21 @@
-"""tagloc tune on a tiny budget: the study is stored, resumes, and writes a best config that loads."""
+"""tagloc tune on a tiny budget: the study is stored, resumes, and writes a best config that loads; on the
+simulator and on a prefix of a real log (Intel) against tagloc map's trajectory."""
 
 import csv
 import dataclasses
 import logging
+import shutil
 
 import numpy as np
 import pytest
 
-from tagloc.errors import ConfigError
+from tagloc.errors import ConfigError, InputError
 from tagloc.experiments.experiment import run_task
 from tagloc.experiments.runner import RunSpec
 from tagloc.experiments.scenarios import SCENARIOS
-from tagloc.experiments.tune import base_amcl, parse_space, score, tune
+from tagloc.experiments.tune import base_amcl, log_score, parse_space, replay_task, score, tune, tune_log
 from tagloc.localizer import LocalizerConfig
+from tests.conftest import shared_path
 
 SPACE = {"odom_alpha1": [0.01, 0.5], "laser_sigma_hit": [0.05, 0.3, "log"], "max_particles": [500, 3000]}
 
@@ -98,3 +101,65 @@ def test_bad_search_spaces():
     space = parse_space({"laser_model_type": ["beam", "likelihood_field"], "max_particles": [100, 2000]})
     assert [(p.kind, p.choices, p.low, p.high) for p in space] == [
         ("choice", ("beam", "likelihood_field"), None, None), ("int", (), 100.0, 2000.0)]
+
+
+def test_tune_on_a_real_log_against_its_slam_trajectory(scheduler, tmp_path):
+    """The Intel lab's first 60 s (3 m driven): tagloc map gives the map and the reference trajectory,
+    and each trial replays the log through the Localizer (tagloc localize) and is scored against it."""
+    from optuna.trial import TrialState
+
+    from tagloc.experiments.recordings import cut_recording, map_recording
+    from tagloc.io.tum import read_tum
+    from tagloc.slam.config import SlamConfig
+
+    bag = tmp_path / "intel60.bag"
+    intel = shared_path("datasets", "intel-lab", "intel.sort.bag")
+    with pytest.raises(InputError, match="need 0 <= start < end"):
+        cut_recording(intel, bag, 60.0, 10.0)
+    assert cut_recording(intel, bag, 0.0, 60.0) == 306
+    map_recording(bag, tmp_path / "map", SlamConfig())
+    ref = read_tum(tmp_path / "map" / "trajectory.tum")
+    assert len(ref[0]) > 250
+    space = parse_space({"laser_sigma_hit": [0.05, 0.3, "log"], "update_min_d": [0.05, 0.3]})
+    out = tmp_path / "tune"
+    args = (space, bag, tmp_path / "map" / "map.yaml", tmp_path / "map" / "trajectory.tum", 1)
+    first = tune_log(*args, 2, out, scheduler=scheduler, progress=False)
+    trials = _study(out).get_trials()
+    assert [t.state for t in trials] == [TrialState.COMPLETE] * 2
+    values = [t.value for t in trials]
+    assert values[0] != values[1] and first["best"]["value_tuning_seeds"] == min(values)
+    # On its own SLAM map the replay follows the SLAM trajectory to centimetres.
+    assert 0.005 < min(values) < 0.2
+    cfg = LocalizerConfig.from_yaml(out / "best.yaml")
+    assert cfg == dataclasses.replace(LocalizerConfig(), amcl=dataclasses.replace(
+        LocalizerConfig().amcl, **first["best"]["params"]))
+    # The best trial's score comes back from a replay here, outside Dask.
+    again = replay_task((str(bag), str(tmp_path / "map" / "map.yaml"), cfg, tuple(ref[1][0]), 0))
+    assert len(again[0]) == len(ref[0])
+    assert log_score("mean", [again], *ref) == first["best"]["value_tuning_seeds"]
+    ev = first["evaluation"]
+    assert ev["tuned_unseen"]["err_scored"] == len(ref[0]) and 0 < ev["preset_unseen"]["value"] < 0.2
+    # Resumed to 3 trials; another log, map or reference is another study.
+    tune_log(*args, 3, out, scheduler=scheduler, progress=False)
+    assert [t.value for t in _study(out).get_trials()][:2] == values and len(_study(out).get_trials()) == 3
+    shutil.copy(tmp_path / "map" / "trajectory.tum", tmp_path / "other.tum")
+    with pytest.raises(ConfigError, match="another setup"):
+        tune_log(*args[:3], tmp_path / "other.tum", 1, 3, out, scheduler=scheduler, progress=False)
+    with pytest.raises(ConfigError, match="on a recorded log, use mean or p95"):
+        tune_log(*args, 3, tmp_path / "goal", objective="goal", scheduler=scheduler, progress=False)
+
+
+def test_cli_keeps_the_simulator_and_the_log_apart(tmp_path, capsys):
+    from tagloc.cli import main
+
+    (tmp_path / "space.yaml").write_text("odom_alpha1: [0.01, 0.5]\n")
+    base = ["tune", "--space", str(tmp_path / "space.yaml"), "--trials", "1", "--out", str(tmp_path / "out")]
+    cases = [([], "give --scenario (simulated routes) or --log (a recording)"),
+             (["--log", "x.bag", "--scenario", "S1", "--routes", "1"], "--scenario, --routes are for the simulator"),
+             (["--log", "x.bag", "--map", "m.yaml"], "--log needs --map (the map_server YAML"),
+             (["--scenario", "S1", "--reference", "r.tum"], "--reference and --config go with --log")]
+    for extra, message in cases:
+        assert main(base + extra) == 1
+        err = capsys.readouterr().err
+        assert message in err, err
+    assert not (tmp_path / "out").exists()

@@ -1,5 +1,6 @@
 """``tagloc ros markers``: aruco_detect's interface, poses checked against the simulator's truth."""
 
+import itertools
 import json
 import math
 
@@ -87,8 +88,14 @@ def test_amcl_takes_detections_made_elsewhere(nodes, rospy_node, tmp_path):
     rospy = rospy_node
     from geometry_msgs.msg import PoseWithCovarianceStamped
     from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import Image
     from std_msgs.msg import Bool, String
 
+    from tagloc.localizer import LocalizerConfig, preset_path
+    from tagloc.markers.camera import load_camera
+    from tagloc.markers.database import load_marker_db
+    from tagloc.markers.localize import MarkerLocalizer
+    from tagloc.ros import convert
     from tagloc.ros.msgs import message_class
     from tagloc.sim.world import export_map
     from tests.ros.test_amcl import Recorder, amcl_args, errors_against_truth, route_start
@@ -100,9 +107,13 @@ def test_amcl_takes_detections_made_elsewhere(nodes, rospy_node, tmp_path):
     fid_pub = rospy.Publisher("/fiducial_transforms", Transforms, queue_size=5)
     alvar_pub = rospy.Publisher("/ar_pose_marker", AlvarMarkers, queue_size=5)
     count = [0]
+    relayed = {}  # stamp [s] -> [(marker id, marker_in_camera 4x4)]
 
     def relay(msg):  # alternate frames between the two detection formats
         count[0] += 1
+        relayed[msg.header.stamp.to_sec()] = [
+            (f.fiducial_id, convert.matrix_from_pose_msg(f.transform.translation, f.transform.rotation))
+            for f in msg.transforms]
         if count[0] % 2:
             fid_pub.publish(msg)
             return
@@ -118,7 +129,8 @@ def test_amcl_takes_detections_made_elsewhere(nodes, rospy_node, tmp_path):
 
     relay_sub = rospy.Subscriber("/aruco/fiducial_transforms", Transforms, relay, queue_size=5)
     rec = Recorder(rospy, {"/amcl_pose": PoseWithCovarianceStamped, "/base_pose_ground_truth": Odometry,
-                           "/robot_cedri/goal_reached": Bool, "/amcl/status": String})
+                           "/robot_cedri/goal_reached": Bool, "/amcl/status": String,
+                           "/amcl/marker_fix": PoseWithCovarianceStamped})
     try:
         nodes.start("map_server", str(export_map("cedri", tmp_path / "map")))
         nodes.start(*amcl_args(route_start("0:3", 3), "_marker_db:=cedri", "_trigger:=request",
@@ -127,8 +139,14 @@ def test_amcl_takes_detections_made_elsewhere(nodes, rospy_node, tmp_path):
                     "_fiducial_len:=0.2", "fiducial_transforms:=/aruco/fiducial_transforms")
         nodes.start("sim", "_route:=0:3", "_drive:=cmd_vel", "_seed:=1")
         route = nodes.start("route", "_route:=0:3", "navigation_request:=/amcl/navigation_request")
+        # A corrupt image (its data 10 bytes short) on amcl's image topic: warned, counted, and the node goes on.
+        bad = rospy.Publisher("/no_images", Image, queue_size=1)
+        corrupt = Image(height=480, width=640, encoding="mono8", step=640, data=bytes(640 * 480 - 10))
+        wait_for(lambda: bad.get_num_connections() > 0, 30, "amcl to subscribe /no_images", route, nodes)
+        bad.publish(corrupt)
         wait_for(lambda: any(m.data for m in rec.get("/robot_cedri/goal_reached")), 120, "the end of the route",
                  route, nodes)
+        bad.unregister()
     finally:
         relay_sub.unregister()
         rec.close()
@@ -137,5 +155,29 @@ def test_amcl_takes_detections_made_elsewhere(nodes, rospy_node, tmp_path):
     err = errors_against_truth(rec.get("/amcl_pose"), rec.get("/base_pose_ground_truth"))
     print(f"external detections: {len(err)} poses, mean {err.mean():.3f} m, max {err.max():.3f} m; status {status}")
     assert status["detections_in"]["fiducial_transforms"] > 5 and status["detections_in"]["ar_pose_marker"] > 5
+    assert status["drops"].get("image") == 1
     assert status["frames"] > 10 and status["fixes"].get("applied", 0) >= 1
     assert err.mean() < 0.1
+    # ~marker_fix carries the fix's covariance: that of the marker solver the corrector took it from,
+    # recomputed here from the relayed detections (same config, camera model and camera_in_base).
+    sim_camera = CeilingCameraConfig()
+    reference = MarkerLocalizer(LocalizerConfig.from_yaml(preset_path("cedri_tracking")).markers,
+                                load_camera(sim_camera.camera), sim_camera.camera_in_base, load_marker_db("cedri"))
+    fixes = rec.get("/amcl/marker_fix")
+    checked = 0
+    for fix in fixes:
+        seen = relayed.get(fix.header.stamp.to_sec())
+        if seen is None:
+            continue
+        accepted = [o for o in (reference.observe_pose(i, m) for i, m in seen) if o.accepted]
+        cov = np.asarray(fix.pose.covariance).reshape(6, 6)
+        assert not np.delete(np.delete(cov, [0, 1, 5], 0), [0, 1, 5], 1).any()  # ROS's layout: z, roll, pitch 0
+        pose = convert.pose_from_msg(fix.pose.pose)
+        # The markers the consistency screen kept: one of the subsets of those that passed the gates.
+        candidates = [reference.combine(list(kept)) for r in range(1, len(accepted) + 1)
+                      for kept in itertools.combinations(accepted, r)]
+        assert any(np.allclose(cov[np.ix_([0, 1, 5], [0, 1, 5])], c.cov, rtol=1e-9, atol=1e-15)
+                   and np.allclose(pose, c.base_in_map, atol=1e-6) for c in candidates)
+        checked += 1
+    assert checked >= 5 and checked >= 0.9 * len(fixes)
+    assert min(np.asarray(f.pose.covariance)[0] for f in fixes) > 0
