@@ -30,6 +30,7 @@ import time
 
 import numpy as np
 
+from tagloc.atomic import save_figure_atomic
 from tagloc.errors import InputError
 
 #: Start and goal points keep at least this clearance to the walls [m].
@@ -182,7 +183,7 @@ def draw_paths(world, runs: list[dict], paths: list[np.ndarray], out) -> None:
     ax.set_title("tagloc nav bench: ground-truth paths (+ goals, x runs that did not arrive)")
     ax.legend(loc="lower left", fontsize=8)
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    save_figure_atomic(fig, out, dpi=110)
     plt.close(fig)
 
 
