@@ -115,7 +115,10 @@ def test_writer_failing_part_way_keeps_the_old_file(tmp_path, name):
     largest = max(len(b) for b in new.values())
     # Cut the write at 0 bytes, 1 byte, and at 30 points up to one byte short of the largest file.
     for limit in sorted({0, 1, *np.linspace(2, largest - 1, 30).astype(int)}):
-        with pytest.raises((OSError, TaglocError)):
+        # OSError (EFBIG) or a tagloc error; matplotlib's PDF backend may raise AttributeError from its
+        # own cleanup after EFBIG. What counts is the old file below.
+        errors = (OSError, TaglocError, AttributeError) if target.endswith(".pdf") else (OSError, TaglocError)
+        with pytest.raises(errors):
             with file_size_limit(int(limit)):
                 write_new(old_dir / target)
         assert snapshot(old_dir) == old, f"cut at {limit} bytes changed the old files"
