@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tagloc.atomic import atomic_path, write_text_atomic
 from tagloc.errors import InputError
 from tagloc.geometry import compose, transform_from_se2, transform_from_xyzrpy
 from tagloc.io.bagwriter import RecordingWriter
@@ -199,9 +200,7 @@ def localize_recording(path, grid, out_dir, config=None, *, markers=None, camera
         (np.array([t for t, _ in truth]), np.array([p for _, p in truth])) if truth else None)
     if gt is not None:
         stats.update(trajectory_errors(times_a, poses_a, *gt))
-    from tagloc.atomic import write_text_atomic as write_atomic
-
-    write_atomic(out_dir / "stats.json", json.dumps(stats, indent=2) + "\n")
+    write_text_atomic(out_dir / "stats.json", json.dumps(stats, indent=2) + "\n")
     draw_replay(grid, poses_a, fixes, out_dir / "trajectory.png", truth=None if gt is None else gt[1])
     return ReplayResult(times=times_a, poses=poses_a, fixes=fixes, stats=stats)
 
@@ -349,7 +348,7 @@ def write_run_bag(run, path: str | Path, fmt: str = "ros1") -> dict[str, int]:
     items.sort()
     if not items:
         raise InputError(f"{run.path}: the run has no messages")
-    with RecordingWriter(path, fmt) as w:
+    with atomic_path(path) as tmp, RecordingWriter(tmp, fmt) as w:
         static = []
         if scans is not None:
             static.append(("base_link", "laser", transform_from_se2(scans["laser_in_base"])))
