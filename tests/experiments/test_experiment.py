@@ -99,8 +99,10 @@ def test_ctrl_c_keeps_the_finished_runs(tmp_path):
     import sys
     import time
 
+    from tests.cli.test_interrupt import CHILD
+
     out = tmp_path / "interrupted"
-    cmd = [sys.executable, "-m", "tagloc", "experiment", "--scenarios", "S1,S2+", "--routes", "1,2,3", "--seeds", "4",
+    cmd = [sys.executable, "-c", CHILD, "experiment", "--scenarios", "S1,S2+", "--routes", "1,2,3", "--seeds", "4",
            "--map", "gt", "--waypoints", "3", "--workers", "1", "--out", str(out)]
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2] / "src"))
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
