@@ -9,6 +9,7 @@ import json
 import math
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -65,6 +66,11 @@ def recorded(tmp_path_factory, ros_master, rospy_node):
                 except subprocess.TimeoutExpired:
                     proc.kill()
                     proc.wait()
+    # The rosbag script passes SIGINT on to its `record` child and exits without waiting for it;
+    # `record` then closes the bag and renames sim.bag.active to sim.bag.
+    deadline = time.monotonic() + 30
+    while not bag.is_file() and time.monotonic() < deadline:
+        time.sleep(0.05)
     assert bag.is_file(), (tmp / "rosbag.log").read_text()
     world = load_world("cedri")
     return tmp, bag, export_map(world, tmp / "map"), start_pose(world, world.waypoints.route(ROUTE))
