@@ -303,12 +303,10 @@ class _Run:
         self.view = None
         if spec.record is not None:
             from tagloc.io.runview import RunView
-            from tagloc.markers.detection import MarkerDetector
 
             self.view = RunView(spec.record)
             self.view.map(0.0, grid)
             self.view.markers(0.0, database)
-            self.detector = MarkerDetector(loc.config.detector, self.camera.camera)
             self.last_image = -math.inf
 
     def record_update(self, ev) -> None:
@@ -352,11 +350,12 @@ class _Run:
         robot = sim.robot
         image = self.camera.render(sim.base_in_map, self.rng_camera, turn_rate=robot.w,
                                    accel=(robot.accel, robot.v * robot.w))
-        out = loc.on_image(stamp, image)
+        detections = loc.detect(image)  # on_image in two halves, so that the recording shows these
+        out = loc.on_detections(stamp, detections)
         if self.view is not None:
             if stamp - self.last_image >= 1.0:
                 self.last_image = stamp
-                self.view.image(stamp, image, detector=self.detector)
+                self.view.image(stamp, image, markers=[(d.id, d.corners) for d in detections])
             if out is not None:
                 self.view.fix(stamp, out.fate, out.base_in_map)
         if out is None or out.base_in_map is None:
