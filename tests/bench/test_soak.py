@@ -4,12 +4,21 @@ import json
 
 import pytest
 
-from tagloc.bench.soak import loop_route, run_soak
+from tagloc.bench.soak import flatness, loop_route, run_soak
 from tagloc.errors import InputError
 
 
 def test_loop_route_goes_out_and_back():
     assert loop_route([1, 2, 3], 2) == [1, 2, 3, 2, 1, 2, 3, 2, 1, 2, 3]
+
+
+def test_flatness_of_a_linear_series():
+    # 10 ms rising by 1 ms per 600 s window: slope 6 ms/h over a mean of 11.5 ms
+    f = flatness([10.0, 11.0, 12.0, 13.0], 600.0)
+    assert f["last_over_first"] == pytest.approx(1.3)
+    assert f["slope_per_h"] == pytest.approx(6.0 / 11.5)
+    assert f["max_over_min"] == pytest.approx(1.3)
+    assert flatness([5.0], 600.0)["slope_per_h"] == 0.0
 
 
 def test_a_short_soak_meets_the_bars(tmp_path):
@@ -21,6 +30,10 @@ def test_a_short_soak_meets_the_bars(tmp_path):
     assert s["windows"] == len(s["p99_ms"]) == len(s["err_mean_m"]) == 3
     assert s["robot_time_s"] == pytest.approx(18.0)
     assert 0 < min(s["p99_ms"]) and max(s["p99_ms"]) < 1000.0
+    assert len(s["cpu_p99_ms"]) == len(s["load_1min"]) == 3 and 0 < min(s["cpu_p99_ms"])
+    for w in r["windows"]:
+        assert 0 < w["cpu_p50_ms"] <= w["cpu_p99_ms"] <= w["cpu_max_ms"] and w["cpu_p99_ms"] < 1000.0
+    assert s["cpu_p99_flatness"]["last_over_first"] == pytest.approx(s["cpu_p99_ms"][-1] / s["cpu_p99_ms"][0])
     assert max(s["err_mean_m"]) < 0.1 and s["err_max_m"] < 0.3
     assert abs(s["rss_growth"]) < 0.05 and s["meets_rss_bar"]
     assert s["drops"] == {} and s["fixes"].get("applied", 0) > 10

@@ -9,14 +9,20 @@ seconds of robot time it records:
 
 - ``rss_mb``: the process's resident memory at the window's end (``/proc/self/statm``; the
   simulator included, so an upper bound on the Localizer's);
-- ``p99_ms`` / ``max_ms``: the wall time of the Localizer calls of the window (all kinds);
+- ``p50_ms`` / ``p99_ms`` / ``max_ms``: the wall time of the Localizer calls of the window (all
+  kinds), which on a shared machine includes waiting for a core;
+- ``cpu_p50_ms`` / ``cpu_p99_ms`` / ``cpu_max_ms``: the CPU time of the same calls
+  (``time.process_time_ns`` around each call: all threads of the process, so OpenCV's workers
+  count too), which does not include waiting for a core;
 - ``err_mean_m`` / ``err_max_m``: the distance from the estimate to ground truth at each scan;
 - the laser updates, applied fixes and drops of the window;
 - ``loadavg``: the machine's 1, 5 and 15 minute load averages at the window's end (the cores
   may be shared, which shows in the latency).
 
 ``summary`` has ``rss_growth`` (RSS at the end of the last window over that at the end of the
-first, minus 1), ``p99_ms`` and ``err_mean_m`` (one value per window), and the totals.
+first, minus 1), ``p99_ms``, ``cpu_p99_ms``, ``load_1min`` and ``err_mean_m`` (one value per
+window), the flatness of both p99 series (:func:`flatness`: ``p99_flatness`` and
+``cpu_p99_flatness``), and the totals.
 """
 
 from __future__ import annotations
@@ -51,12 +57,40 @@ def loop_route(nodes: list[int], repeats: int) -> list[int]:
     return route
 
 
-def _window_record(t_end, rss, lat, errors, updates, fixes, drops) -> dict:
+def flatness(p99_ms: list[float], window_s: float) -> dict:
+    """How flat a per-window p99 series is.
+
+    Parameters
+    ----------
+    p99_ms : list of float, length W >= 1
+        One p99 [ms] per window, in order.
+    window_s : float
+        The window length [s] of robot time.
+
+    Returns
+    -------
+    dict
+        ``last_over_first``: the last window's p99 over the first's; ``slope_per_h``: the
+        least-squares slope of p99 against the window's end time, as a fraction of the mean p99
+        per hour of robot time (0 for one window); ``max_over_min``: the largest p99 over the
+        smallest.
+    """
+    v = np.asarray(p99_ms, float)
+    t_h = window_s * np.arange(1, v.size + 1) / 3600.0
+    slope = float(np.polyfit(t_h, v, 1)[0]) / float(v.mean()) if v.size > 1 else 0.0
+    return {"last_over_first": float(v[-1] / v[0]), "slope_per_h": slope, "max_over_min": float(v.max() / v.min())}
+
+
+def _percentiles(prefix: str, v: np.ndarray) -> dict:
+    return {f"{prefix}p50_ms": float(np.percentile(v, 50)) if v.size else None,
+            f"{prefix}p99_ms": float(np.percentile(v, 99)) if v.size else None,
+            f"{prefix}max_ms": float(v.max()) if v.size else None}
+
+
+def _window_record(t_end, rss, lat, cpu, errors, updates, fixes, drops) -> dict:
     v = np.asarray(lat, float)
     return {"t_end_s": float(t_end), "rss_mb": rss, "loadavg": list(os.getloadavg()), "events": int(v.size),
-            "p50_ms": float(np.percentile(v, 50)) if v.size else None,
-            "p99_ms": float(np.percentile(v, 99)) if v.size else None,
-            "max_ms": float(v.max()) if v.size else None,
+            **_percentiles("", v), **_percentiles("cpu_", np.asarray(cpu, float)),
             "err_mean_m": float(np.mean(errors)) if errors else None,
             "err_max_m": float(np.max(errors)) if errors else None,
             "laser_updates": int(updates), "fixes": dict(fixes), "drops": dict(drops)}
@@ -98,31 +132,33 @@ def run_soak(hours: float = 2.0, route: int = 1, particles: int = 1000, people: 
               "lidar_hz": lidar.rate_hz, "odom_hz": 50.0, "scenario": "S2+", "steer_from": "ground_truth"}
     windows = []
     lat: list[float] = []
+    cpu: list[float] = []
     errors: list[float] = []
     base = loc.status()
     next_window = window_s
     wall0 = time.perf_counter()
 
     def result() -> dict:
-        return {"config": config, "summary": _summary(windows, loc, sim, time.perf_counter() - wall0),
+        return {"config": config, "summary": _summary(windows, loc, sim, time.perf_counter() - wall0, window_s),
                 "windows": windows}
 
     def close(t_end):
-        nonlocal lat, errors, base
+        nonlocal lat, cpu, errors, base
         s = loc.status()
         fixes = Counter(s.fixes)
         fixes.subtract(base.fixes)
         drops = Counter(s.drops)
         drops.subtract(base.drops)
-        windows.append(_window_record(t_end, current_rss_mb(), lat, errors, s.laser_updates - base.laser_updates,
+        windows.append(_window_record(t_end, current_rss_mb(), lat, cpu, errors, s.laser_updates - base.laser_updates,
                                       +fixes, +drops))
-        lat, errors, base = [], [], s
+        lat, cpu, errors, base = [], [], [], s
         if json_path is not None:
             write_atomic(json_path, json.dumps(result(), indent=1) + "\n")
         if progress:
             w = windows[-1]
             print(f"bench soak: {t_end:6.0f} s robot time, {time.perf_counter() - wall0:6.0f} s wall, "
-                  f"RSS {w['rss_mb']:.0f} MB, p99 {w['p99_ms']:.2f} ms, error {w['err_mean_m']:.3f} m",
+                  f"RSS {w['rss_mb']:.0f} MB, p99 {w['p99_ms']:.2f} ms (CPU {w['cpu_p99_ms']:.2f} ms), "
+                  f"load {w['loadavg'][0]:.1f}, error {w['err_mean_m']:.3f} m",
                   file=sys.stderr)
 
     for ev in sim.run():
@@ -132,17 +168,18 @@ def run_soak(hours: float = 2.0, route: int = 1, particles: int = 1000, people: 
             if next_window > duration + 1e-9:
                 break
         if isinstance(ev, Odometry):
-            t0 = time.perf_counter()
-            loc.on_odom(ev.stamp, ev.base_in_odom)
+            call, args = loc.on_odom, (ev.stamp, ev.base_in_odom)
         elif isinstance(ev, Scan):
-            t0 = time.perf_counter()
-            loc.on_scan(ev.stamp, ev.ranges)
+            call, args = loc.on_scan, (ev.stamp, ev.ranges)
         elif isinstance(ev, CameraFrame):
-            t0 = time.perf_counter()
-            loc.on_image(ev.stamp, ev.image)
+            call, args = loc.on_image, (ev.stamp, ev.image)
         else:
             continue
-        lat.append(1e3 * (time.perf_counter() - t0))
+        c0, t0 = time.process_time_ns(), time.perf_counter_ns()
+        call(*args)
+        t1, c1 = time.perf_counter_ns(), time.process_time_ns()
+        lat.append(1e-6 * (t1 - t0))
+        cpu.append(1e-6 * (c1 - c0))
         if isinstance(ev, Scan):
             errors.append(float(np.hypot(*(loc.base_in_map()[:2] - ev.base_in_map[:2]))))
     if next_window <= duration + 1e-9 and (float(sim.time) - (next_window - window_s) >= 0.5 * window_s
@@ -151,7 +188,7 @@ def run_soak(hours: float = 2.0, route: int = 1, particles: int = 1000, people: 
     return result()
 
 
-def _summary(windows, loc, sim, wall) -> dict:
+def _summary(windows, loc, sim, wall, window_s) -> dict:
     """The soak's summary (module docstring) from its windows so far."""
     first, last = windows[0]["rss_mb"], windows[-1]["rss_mb"]
     status = loc.status()
@@ -160,7 +197,11 @@ def _summary(windows, loc, sim, wall) -> dict:
     return {
         "robot_time_s": robot_time, "wall_s": wall, "windows": len(windows),
         "rss_first_mb": first, "rss_last_mb": last, "rss_growth": last / first - 1.0,
-        "p99_ms": [w["p99_ms"] for w in windows], "err_mean_m": [w["err_mean_m"] for w in windows],
+        "p99_ms": [w["p99_ms"] for w in windows], "cpu_p99_ms": [w["cpu_p99_ms"] for w in windows],
+        "load_1min": [w["loadavg"][0] for w in windows],
+        "p99_flatness": flatness([w["p99_ms"] for w in windows], window_s),
+        "cpu_p99_flatness": flatness([w["cpu_p99_ms"] for w in windows], window_s),
+        "err_mean_m": [w["err_mean_m"] for w in windows],
         "err_max_m": max(w["err_max_m"] for w in windows if w["err_max_m"] is not None),
         "events": events, "events_per_robot_s": events / robot_time, "events_per_wall_s": events / wall,
         "laser_updates": status.laser_updates, "fixes": status.fixes, "drops": status.drops,
