@@ -4,12 +4,8 @@ import json
 
 import pytest
 
-from tagloc.bench.soak import flatness, loop_route, run_soak
+from tagloc.bench.soak import flatness, run_soak
 from tagloc.errors import InputError
-
-
-def test_loop_route_goes_out_and_back():
-    assert loop_route([1, 2, 3], 2) == [1, 2, 3, 2, 1, 2, 3, 2, 1, 2, 3]
 
 
 def test_flatness_of_a_linear_series():

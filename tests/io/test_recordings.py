@@ -1,5 +1,9 @@
+import gc
 import math
+import os
+import re
 import shutil
+import warnings
 
 import numpy as np
 import pytest
@@ -251,3 +255,53 @@ def test_fr_clinic_bag_reads_as_its_carmen_log():
     starts, counts = np.unique(np.round(np.degrees(bag.angles[:, 0]), 2), return_counts=True)
     assert dict(zip(starts.tolist(), counts.tolist(), strict=True)) == {-90.0: 1748, -89.75: 1709, -89.5: 1725,
                                                                          -89.25: 1735}
+
+
+def _open_fds(path) -> int:
+    """How many of this process's file descriptors point at ``path``."""
+    target = str(path.resolve())
+    n = 0
+    for fd in os.listdir("/proc/self/fd"):
+        try:
+            n += os.readlink(f"/proc/self/fd/{fd}") == target
+        except OSError:  # closed meanwhile (the listing's own descriptor)
+            pass
+    return n
+
+
+def test_a_recording_that_fails_to_open_closes_its_file(tmp_path):
+    """Opened, then refused (a topic override that is not there): no file is left open."""
+    _write_everything(tmp_path / "run", "ros2-mcap")
+    (path,) = (tmp_path / "run").glob("*.mcap")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with pytest.raises(InputError, match="no topic '/laser'") as err:
+            Recording(path, topics={"scan": "/laser"})
+        assert _open_fds(path) == 0  # while the traceback (and the half-made Recording) is still alive
+        del err
+        gc.collect()
+    assert not [w for w in caught if issubclass(w.category, ResourceWarning)]
+    with Recording(path) as rec:
+        assert _open_fds(path) >= 1 and rec.static  # the check above can see an open file
+    assert _open_fds(path) == 0
+
+
+def test_a_damaged_mcap_that_fails_to_open_closes_its_file(tmp_path):
+    """The fuzz case of docs/reliability.md: a flipped byte in a type name fails the static transforms at open."""
+    _write_everything(tmp_path / "run", "ros2-mcap")
+    (path,) = (tmp_path / "run").glob("*.mcap")
+    raw = path.read_bytes()
+    refused = 0
+    for k in [m.start() for m in re.finditer(rb"TransformStamped", raw)]:
+        path.write_bytes(raw[:k + 1] + b"2" + raw[k + 2:])  # T2ansformStamped
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                Recording(path).close()
+            except FormatError as err:
+                assert "at message 1 of the selected topics (last topic /tf_static)" in str(err)
+                refused += 1
+            assert _open_fds(path) == 0
+            gc.collect()
+        assert not [w for w in caught if issubclass(w.category, ResourceWarning)]
+    assert refused >= 1

@@ -97,3 +97,28 @@ def test_bench_markers_json(tmp_path):
     assert {r["threads"] for r in result["summary"]} >= {1}
     planar = [a for a in result["accuracy"] if a["solver"] == "planar" and a["markers"] == 1]
     assert planar and planar[0]["pos_max_mm"] < 5.0
+
+
+def test_pdf_sheets_are_written_atomically(tmp_path):
+    """A marker that does not fit the paper, on the third page, leaves the old PDF whole and no temporary file."""
+    import dataclasses
+    import re
+
+    from tagloc.cli.markers import write_marker_sheets
+    from tagloc.errors import ConfigError
+    from tagloc.markers.database import MarkerDatabase
+
+    db = load_marker_db("cedri")
+    out = tmp_path / "sheets.pdf"
+    write_marker_sheets(db, out, "a3", 100, force=False)
+    old = out.read_bytes()
+    assert old[:5] == b"%PDF-" and len(re.findall(rb"/Type\s*/Page\b", old)) == len(db) == 20
+    markers = list(db)
+    markers[2] = dataclasses.replace(markers[2], size=0.3)  # 375 mm with its quiet zone: not on a3
+    with pytest.raises(ConfigError, match=f"marker {markers[2].id}: 375 mm"):
+        write_marker_sheets(MarkerDatabase(markers, source="test"), out, "a3", 100, force=True)
+    assert out.read_bytes() == old
+    assert [p.name for p in tmp_path.iterdir()] == ["sheets.pdf"]
+    with pytest.raises(ConfigError):
+        write_marker_sheets(MarkerDatabase(markers, source="test"), tmp_path / "new.pdf", "a3", 100, force=False)
+    assert not (tmp_path / "new.pdf").exists()

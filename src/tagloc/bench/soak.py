@@ -36,6 +36,7 @@ from collections import Counter
 import numpy as np
 
 from tagloc.errors import InputError
+from tagloc.experiments.faults import loop_route
 
 #: The issue's bar on memory growth after the first window.
 RSS_GROWTH_BAR = 0.05
@@ -46,15 +47,6 @@ def current_rss_mb() -> float:
     with open("/proc/self/statm") as f:
         pages = int(f.read().split()[1])
     return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
-
-
-def loop_route(nodes: list[int], repeats: int) -> list[int]:
-    """``nodes`` out and back ``repeats`` times: [a, b, c, b, a, b, c, b, a, ...]."""
-    back = nodes[-2::-1]
-    route = list(nodes)
-    for _ in range(repeats):
-        route += back + nodes[1:]
-    return route
 
 
 def flatness(p99_ms: list[float], window_s: float) -> dict:

@@ -107,54 +107,64 @@ def marker_image(marker, pixels_per_cell: int = 20):
 
 
 def write_marker_sheets(db, out: Path, paper: str, dpi: int, force: bool) -> list[Path]:
-    """One page (PDF) or file (PNG) per marker at true size with its id and a 100 mm scale bar."""
+    """One page (PDF) or file (PNG) per marker at true size with its id and a 100 mm scale bar.
+
+    Every file is written atomically: the PDF is built in a temporary file beside ``out`` and
+    renamed over it once its last page is in, so a failure (a marker that does not fit the paper)
+    or an interruption leaves the old file, or none, never a shorter one.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
     from matplotlib.backends.backend_pdf import PdfPages
 
-    from tagloc.atomic import save_figure_atomic
+    from tagloc.atomic import atomic_path, save_figure_atomic
 
     pdf = out.suffix.lower() == ".pdf"
     targets = [out] if pdf else [out.with_name(f"{out.stem}_{m.id:03d}{out.suffix}") for m in db]
     existing = [p for p in targets if p.exists()]
     if existing and not force:
         raise InputError(f"{existing[0]} exists (use --force to overwrite)")
-    pages = PdfPages(out) if pdf else None
-    try:
-        for marker, target in zip(db, targets if not pdf else [out] * len(db), strict=True):
-            img, cells = marker_image(marker)
-            outer_mm = marker.size * 1000.0 * (cells + 2) / cells
-            width_mm, height_mm = PAPER_MM.get(paper, (outer_mm + 40.0, outer_mm + 70.0))
-            if outer_mm + 20.0 > width_mm or outer_mm + 50.0 > height_mm:
-                raise ConfigError(
-                    f"marker {marker.id}: {outer_mm:.0f} mm with its quiet zone does not fit on {paper} "
-                    f"({width_mm:.0f} x {height_mm:.0f} mm); use --paper a3 or fit"
-                )
-            fig = plt.figure(figsize=(width_mm / 25.4, height_mm / 25.4))
-            left = (width_mm - outer_mm) / 2.0
-            bottom = height_mm - 15.0 - outer_mm
-            ax = fig.add_axes([left / width_mm, bottom / height_mm, outer_mm / width_mm, outer_mm / height_mm])
-            ax.imshow(img, cmap="gray", vmin=0, vmax=255, interpolation="nearest")
-            ax.set_axis_off()
-            fig.text(
-                0.5,
-                (bottom - 8.0) / height_mm,
-                f"id {marker.id}   {marker.dictionary}   black square {marker.size * 1000:.0f} mm",
-                ha="center",
-                fontsize=12,
-            )
-            draw_scale_bar(fig, left, bottom - 30.0, width_mm, height_mm)
-            if pdf:
+    if pdf:
+        with atomic_path(out) as tmp, PdfPages(tmp) as pages:
+            for marker in db:
+                fig = _sheet(plt, marker, paper)
                 pages.savefig(fig)
-            else:
-                save_figure_atomic(fig, target, dpi=dpi)
+                plt.close(fig)
+    else:
+        for marker, target in zip(db, targets, strict=True):
+            fig = _sheet(plt, marker, paper)
+            save_figure_atomic(fig, target, dpi=dpi)
             plt.close(fig)
-    finally:
-        if pages is not None:
-            pages.close()
     return targets
+
+
+def _sheet(plt, marker, paper: str):
+    """The page figure of one marker (:func:`write_marker_sheets`); ConfigError if it does not fit ``paper``."""
+    img, cells = marker_image(marker)
+    outer_mm = marker.size * 1000.0 * (cells + 2) / cells
+    width_mm, height_mm = PAPER_MM.get(paper, (outer_mm + 40.0, outer_mm + 70.0))
+    if outer_mm + 20.0 > width_mm or outer_mm + 50.0 > height_mm:
+        raise ConfigError(
+            f"marker {marker.id}: {outer_mm:.0f} mm with its quiet zone does not fit on {paper} "
+            f"({width_mm:.0f} x {height_mm:.0f} mm); use --paper a3 or fit"
+        )
+    fig = plt.figure(figsize=(width_mm / 25.4, height_mm / 25.4))
+    left = (width_mm - outer_mm) / 2.0
+    bottom = height_mm - 15.0 - outer_mm
+    ax = fig.add_axes([left / width_mm, bottom / height_mm, outer_mm / width_mm, outer_mm / height_mm])
+    ax.imshow(img, cmap="gray", vmin=0, vmax=255, interpolation="nearest")
+    ax.set_axis_off()
+    fig.text(
+        0.5,
+        (bottom - 8.0) / height_mm,
+        f"id {marker.id}   {marker.dictionary}   black square {marker.size * 1000:.0f} mm",
+        ha="center",
+        fontsize=12,
+    )
+    draw_scale_bar(fig, left, bottom - 30.0, width_mm, height_mm)
+    return fig
 
 
 def draw_scale_bar(fig, left_mm: float, bottom_mm: float, page_w_mm: float, page_h_mm: float) -> None:

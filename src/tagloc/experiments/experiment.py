@@ -3,7 +3,8 @@
 Layout of ``--out DIR``:
 
 - ``results.json``: ``summary`` (one record per scenario and route, aggregated over seeds),
-  ``runs`` (one record per run), ``gains``, ``setup`` (what was run), and ``interrupted``.
+  ``runs`` (one record per run), ``gains``, ``faults`` (per fault scenario over all its runs:
+  :func:`tagloc.experiments.faults.fault_summary`), ``setup`` (what was run), and ``interrupted``.
 - ``runs/<scenario>_r<route>_s<seed>.json``: each run's record, written as soon as it ends, so
   that an interrupted experiment keeps what it finished.
 - ``traj/<scenario>_r<route>_s<seed>_{est,gt}.tum``: trajectories in TUM format (10 Hz).
@@ -29,9 +30,10 @@ from tagloc.atomic import atomic_path
 from tagloc.atomic import write_text_atomic as write_atomic
 from tagloc.errors import ConfigError
 from tagloc.experiments.engine import dask_client, run_tasks
+from tagloc.experiments.faults import fault_summary
 from tagloc.experiments.metrics import aggregate, gain
 from tagloc.experiments.runner import RunSpec, run_one
-from tagloc.experiments.scenarios import SCENARIOS, Scenario
+from tagloc.experiments.scenarios import FAULT_MATRIX, SCENARIOS, Scenario
 from tagloc.filters.amcl import AmclConfig
 from tagloc.io.tum import write_tum
 
@@ -39,6 +41,7 @@ from tagloc.io.tum import write_tum
 GAIN_PAIRS = (
     ("S2", "S1"), ("S4", "S3"), ("S2+", "S1"), ("S4+", "S3"),
     ("E1", "E1-amcl"), ("E2", "E2-amcl"), ("E3", "E3-amcl"), ("E4", "E4-amcl"), ("E5", "E5-amcl"),
+    *((f"F{k}", f"F{k}-amcl") for k in range(1, len(FAULT_MATRIX) + 1)),
 )
 
 
@@ -217,6 +220,7 @@ def run_experiment(
         "interrupted": interrupted,
         "summary": summary,
         "gains": gains(summary),
+        "faults": fault_summary(records),
         "runs": records,
     }
     write_atomic(out / "results.json", json.dumps(results, indent=1, sort_keys=True))

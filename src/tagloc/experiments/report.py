@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from tagloc.atomic import write_text_atomic
+from tagloc.experiments.faults import BAR_GOAL_RATE, BAR_RECOVER_S, FAULT_AT
 from tagloc.experiments.metrics import DISSERTATION, gain
 
 #: Dissertation table → (AMCL-only scenario, markers scenario, our policy).
@@ -111,6 +112,29 @@ def _extensions(summary: list[dict], runs: list[dict]) -> list[str]:
     return lines + [""]
 
 
+def _faults(results: dict) -> list[str]:
+    faults = results.get("faults") or {}
+    if not faults:
+        return []
+    lines = [
+        "### Fault matrix (each against its AMCL-only twin, worst over all routes and seeds)",
+        "",
+        f"The fault starts {FAULT_AT:.0f} s into the run. Recovered: the error back below 0.1 m for good, from the "
+        "fault's end and from the first fix applied after it. The bar (with markers): every run back within "
+        f"{BAR_RECOVER_S:.0f} s of that fix and the goal in ≥ {BAR_GOAL_RATE:.0%} of the runs.",
+        "",
+        "| scenario | fault | runs | max error | recovered after | after the next fix | goal | bar |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    never = lambda v: "never" if v is None else f"{v:.2f} s"  # noqa: E731
+    for name, f in faults.items():
+        fix = never(f["recovered_after_fix_s"]) if "recovered_after_fix_s" in f else "–"
+        bar = ("met" if f["meets_bar"] else "**not met**") if "meets_bar" in f else "–"
+        lines.append(f"| {name} | {f['fault']} | {f['runs']} | {_f(f['max_err_m'])} | {never(f['recovered_after_s'])} "
+                     f"| {fix} | {f['goal_rate']:.0%} | {bar} |")
+    return lines + [""]
+
+
 def _marker_metric(summary: list[dict]) -> list[str]:
     rows = [s for s in summary if s.get("marker_vs_amcl_err_mean_m") is not None]
     if not rows:
@@ -180,6 +204,7 @@ def write_report(results: dict, out: str | Path) -> Path:
     for kind in TABLES:
         lines += _table(summary, kind, setup["seeds"], map_name)
     lines += _extensions(summary, runs)
+    lines += _faults(results)
     lines += _marker_metric(summary)
     lines += ["### Figures", ""] + [f"- `{f.relative_to(out)}`" for f in figures] + [""]
     path = out / "report.md"

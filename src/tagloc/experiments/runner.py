@@ -15,6 +15,9 @@ scans, A* through the route's waypoints, DWA, recoveries). Per run:
    marker fix there (the dissertation's real-robot metric, Tables 6.3/6.4).
 4. The estimate the robot uses is the Localizer's map→odom∘odom→base_link. It is scored against
    ground truth at 10 Hz.
+
+A fault scenario (``F<k>``) puts a :class:`tagloc.experiments.faults.FaultInjector` between the
+simulator and the Localizer: it drops scans or frames, changes the odometry or shifts the stamps.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from functools import lru_cache
 import numpy as np
 
 from tagloc.errors import ConfigError
+from tagloc.experiments.faults import FaultInjector, fault_metrics, loop_route, move_cabinet, recovery, route_middle
 from tagloc.experiments.metrics import first_converged, run_metrics
 from tagloc.experiments.scenarios import Scenario
 from tagloc.filters.amcl import AmclConfig
@@ -175,6 +179,18 @@ def _localizer_database(world, scenario: Scenario, markers_path: str | None = No
     return MarkerDatabase(moved, source=f"{db.source} with marker {scenario.misplaced_marker} misplaced")
 
 
+def _rendered_markers(world, scenario: Scenario, nodes: list[int]):
+    """The markers the ceiling camera renders: the world's, without the removed one (``marker_removed``)."""
+    from tagloc.markers.database import MarkerDatabase
+
+    db = world.marker_database()
+    if scenario.fault != "marker_removed":
+        return db
+    middle = route_middle(world, nodes)
+    gone = min(db, key=lambda m: math.hypot(m.x - middle[0], m.y - middle[1])).id
+    return MarkerDatabase([m for m in db if m.id != gone], source=f"{db.source} without marker {gone}")
+
+
 def _seed_for(spec: RunSpec) -> int:
     """Seed of the simulated world: the same for a scenario and its twin, and across methods."""
     return spec.seed * 1000 + spec.route
@@ -209,23 +225,26 @@ def run_one(spec: RunSpec) -> tuple[dict, dict]:
 def _drive(run, scn) -> None:
     from tagloc.sim.simulation import GroundTruth, Odometry, Scan, WaypointReached
 
-    sim, loc = run.sim, run.loc
+    sim, loc, fault = run.sim, run.loc, run.fault
     for ev in sim.run():
         if isinstance(ev, GroundTruth):
             run.on_truth(ev)
         elif isinstance(ev, Odometry):
             # The simulator emits odometry right after ground truth of the same tick: score and
             # render here, so that the estimate and the frame see this tick's odometry.
-            loc.on_odom(ev.stamp, ev.base_in_odom)
+            loc.on_odom(fault.stamp(ev.stamp), fault.odom(ev.stamp, ev.base_in_odom))
             run.sample(ev.stamp)
             if scn.uses_markers and ev.stamp + 1e-9 >= run.next_frame:
                 run.next_frame += 1.0 / SAMPLE_RATE_HZ
                 run.on_frame(ev.stamp, waypoint=False)
         elif isinstance(ev, Scan):
-            if loc.on_scan(ev.stamp, ev.ranges, base_in_odom=ev.base_in_odom):
-                sim.set_estimate(loc.base_in_map(ev.base_in_odom))
+            if fault.drops_scan(ev.stamp):
+                continue
+            odom = fault.scan_odom(ev.base_in_odom)
+            if loc.on_scan(fault.stamp(ev.stamp), ev.ranges, base_in_odom=odom):
+                sim.set_estimate(loc.base_in_map(odom))
                 if run.view is not None:
-                    run.record_update(ev)
+                    run.record_update(ev, odom)
         elif isinstance(ev, WaypointReached):
             if scn.uses_markers:
                 loc.on_waypoint()
@@ -250,6 +269,7 @@ class _Run:
         if spec.goal is None:
             nodes = world.waypoints.route(str(spec.route))
             nodes = nodes if spec.waypoints is None else nodes[: max(2, spec.waypoints)]
+            nodes = loop_route(nodes, scn.loops)
         else:
             nodes = [world.waypoints.nearest(np.asarray(spec.goal, float)[:2])]
         self.nodes = nodes
@@ -269,13 +289,17 @@ class _Run:
                         / (0.5 * self.robot_cfg.max_vel_x) + 30.0)
         steer = "estimate" if spec.steer_from == "estimate" else "ground_truth"
         people = PeopleConfig(count=scn.people if spec.people is None else spec.people, standing=spec.standing)
-        self.sim = Simulation(world, nodes, robot=self.robot_cfg, lidar=lidar_cfg, camera=None,
+        self.fault = FaultInjector(scn.fault, scn.fault_s, route_middle(world, nodes))
+        # The moved cabinet is in the simulated world only: the map (and self.world) keep it where it was.
+        sim_world = move_cabinet(world, nodes)[0] if scn.fault == "furniture_moved" else world
+        self.sim = Simulation(sim_world, nodes, robot=self.robot_cfg, lidar=lidar_cfg, camera=None,
                               people=people, seed=_seed_for(spec),
                               config=SimConfig(max_duration=max_duration, steer_from=steer, drive=spec.drive),
                               nav_map=grid, start=None if spec.goal is None else start, goal=spec.goal)
         rng_filter, rng_camera = (np.random.default_rng(s) for s in _filter_seed(spec).spawn(2))
         cam_cfg = _camera_config(scn)
-        self.camera = CeilingCamera(cam_cfg, markers=world.marker_database(), ceiling_height=world.ceiling_height)
+        self.camera = CeilingCamera(cam_cfg, markers=_rendered_markers(world, scn, nodes),
+                                    ceiling_height=world.ceiling_height)
         self.rng_camera = rng_camera
         self.laser = laser = LaserSpec(lidar_cfg.angles, lidar_cfg.range_min, lidar_cfg.range_max,
                                        tuple(lidar_cfg.laser_in_base))
@@ -298,6 +322,7 @@ class _Run:
         self.next_sample = self.next_frame = 0.0
         self.fixed_since_sample = False
         self.kidnapped, self.kidnap_t, self.first_fix_after_kidnap = not scn.kidnap, None, None
+        self.first_fix_after_fault = None
         self.misplaced_applied = 0
         self.teleport = np.zeros((0, 2))
         self.view = None
@@ -309,13 +334,13 @@ class _Run:
             self.view.markers(0.0, database)
             self.last_image = -math.inf
 
-    def record_update(self, ev) -> None:
-        """A filter update (scan ``ev``) to the recording."""
+    def record_update(self, ev, base_in_odom) -> None:
+        """A filter update (scan ``ev``, with the odometry ``base_in_odom`` the Localizer got) to the recording."""
         from tagloc.io.runview import scan_points_in_base
 
         lz = self.laser
         valid = (ev.ranges >= lz.range_min) & (ev.ranges < lz.range_max)
-        self.view.localizer_update(ev.stamp, self.loc, ev.base_in_odom,
+        self.view.localizer_update(ev.stamp, self.loc, base_in_odom,
                                    scan_points_in_base(ev.ranges, lz.angles, valid, lz.laser_in_base))
 
     def on_truth(self, ev) -> None:
@@ -347,11 +372,13 @@ class _Run:
     def on_frame(self, stamp: float, waypoint: bool) -> None:
         """Render a ceiling frame and hand it to the Localizer; score AMCL against the fix."""
         sim, loc, scn = self.sim, self.loc, self.spec.scenario
+        if self.fault.drops_frame(stamp, sim.base_in_map):
+            return
         robot = sim.robot
         image = self.camera.render(sim.base_in_map, self.rng_camera, turn_rate=robot.w,
                                    accel=(robot.accel, robot.v * robot.w))
         detections = loc.detect(image)  # on_image in two halves, so that the recording shows these
-        out = loc.on_detections(stamp, detections)
+        out = loc.on_detections(self.fault.stamp(stamp), detections)
         if self.view is not None:
             if stamp - self.last_image >= 1.0:
                 self.last_image = stamp
@@ -368,6 +395,8 @@ class _Run:
             self.misplaced_applied += 1
         if self.kidnap_t is not None and self.first_fix_after_kidnap is None:
             self.first_fix_after_kidnap = stamp
+        if scn.fault is not None and self.first_fix_after_fault is None and stamp >= self.fault.end:
+            self.first_fix_after_fault = stamp
         self.fixes.append(out.base_in_map)
         self.fixed_since_sample = True
         now = loc.base_in_map()
@@ -427,6 +456,9 @@ class _Run:
             record["misplaced_marker_fixes_applied"] = int(self.misplaced_applied)
         if scn.kidnap:
             record.update(_kidnap_metrics(t, err, self.kidnap_t, self.first_fix_after_kidnap))
+        if scn.fault is not None:
+            record.update(fault_metrics(t, err, self.fault, self.first_fix_after_fault))
+            record["drops"] = {k: int(v) for k, v in sorted(status.drops.items())}
         traces = {"t": t, "est": est_arr, "gt": gt_arr, "distance": np.asarray(s["distance"]),
                   "fixes": np.asarray(self.fixes).reshape(-1, 3), "teleport": self.teleport}
         return record, traces
@@ -445,19 +477,6 @@ def _nav_metrics(nav) -> dict:
 
 def _kidnap_metrics(t, err, kidnap_t, first_fix_t) -> dict:
     """Recovery after the teleport: the first time the error is back below 0.1 m for good."""
-    out = {"kidnap_t_s": kidnap_t, "kidnap_first_fix_t_s": first_fix_t, "recovered_after_s": None,
-           "recovered_after_fix_s": None}
-    if kidnap_t is None or not len(t):
-        return out
-    after = t >= kidnap_t
-    bad = np.flatnonzero(after & (err >= 0.1))
-    if not bad.size:
-        back = float(t[after][0])
-    elif bad[-1] + 1 < len(t):
-        back = float(t[bad[-1] + 1])
-    else:
-        return out
-    out["recovered_after_s"] = back - kidnap_t
-    if first_fix_t is not None:
-        out["recovered_after_fix_s"] = max(0.0, back - first_fix_t)
-    return out
+    rec, rec_fix = (None, None) if kidnap_t is None else recovery(t, err, kidnap_t, first_fix_t)
+    return {"kidnap_t_s": kidnap_t, "kidnap_first_fix_t_s": first_fix_t, "recovered_after_s": rec,
+            "recovered_after_fix_s": rec_fix}

@@ -13,9 +13,20 @@ E2         the kidnapped robot: teleported 3 m back along its heading mid-route
 E3         one misplaced marker: marker 7's database entry off by 0.3 m and 10°
 E4         bad lighting and camera noise
 E5         a cheap LiDAR (RPLiDAR A1) and cheap odometry
+F1, F2     the fault matrix (:mod:`tagloc.experiments.faults`; the route out and back
+           twice, the fault 10 s in): LiDAR dropout of 2 s, of 10 s
+F3         camera dropout of 30 s
+F4         wheel slip: the odometry jumps 0.5 m forward
+F5         wheel slip: odometry scale +20 % for 5 s
+F6         clock jump: every stamp from then on is 100 s earlier (a clock reset)
+F7         a marker removed: the one nearest the route's middle is not rendered
+F8         lights off: no frames within 4 m of the route's middle
+F9         furniture moved after mapping: the cabinet nearest the route 1 m along its
+           long side from where the map has it
 =========  ======================================================================
 
-Every ``E<k>`` has an AMCL-only twin ``E<k>-amcl`` with the same world, sensors and seed.
+Every ``E<k>`` and ``F<k>`` has an AMCL-only twin (``E<k>-amcl``, ``F<k>-amcl``) with the same
+world, sensors, faults and seed.
 """
 
 from __future__ import annotations
@@ -24,6 +35,7 @@ import dataclasses
 from dataclasses import dataclass
 
 from tagloc.errors import ConfigError
+from tagloc.experiments.faults import FAULT_KINDS, LOOPS
 
 
 @dataclass(frozen=True)
@@ -53,6 +65,13 @@ class Scenario:
         ``clean`` or ``bad`` (noise, blur, vignetting, uneven lighting, exposure changes).
     lidar, robot : str
         Sensor presets of :mod:`tagloc.sim`.
+    fault : str or None
+        A fault of :data:`tagloc.experiments.faults.FAULT_KINDS`, injected
+        :data:`~tagloc.experiments.faults.FAULT_AT` seconds into the run.
+    fault_s : float
+        The fault's duration [s] (dropouts, odometry scale).
+    loops : int
+        Drive the route out and back this many times after the first pass (0: once).
     """
 
     name: str
@@ -67,6 +86,15 @@ class Scenario:
     camera_realism: str = "clean"
     lidar: str = "ust10lx"
     robot: str = "magni"
+    fault: str | None = None
+    fault_s: float = 0.0
+    loops: int = 0
+
+    def __post_init__(self):
+        if self.fault is not None and self.fault not in FAULT_KINDS:
+            raise ConfigError(f"scenario {self.name}: unknown fault {self.fault!r} (known: {', '.join(FAULT_KINDS)})")
+        if not (self.fault_s >= 0 and self.loops >= 0):
+            raise ConfigError(f"scenario {self.name}: fault_s={self.fault_s} and loops={self.loops} must be >= 0")
 
     @property
     def uses_markers(self) -> bool:
@@ -75,6 +103,14 @@ class Scenario:
 
 _DISSERTATION = dict(policy="reset", trigger="start+waypoint", combine="closest", gated=False)
 _OURS = dict(policy="fuse+inject", trigger="always", combine="fused", gated=True)
+
+
+#: The fault matrix F1, F2, ... in order: (fault, duration [s]).
+FAULT_MATRIX = (
+    ("lidar_dropout", 2.0), ("lidar_dropout", 10.0), ("camera_dropout", 30.0), ("odom_jump", 0.0),
+    ("odom_scale", 5.0), ("clock_jump", 0.0), ("marker_removed", 0.0), ("lights_off", 0.0),
+    ("furniture_moved", 0.0),
+)
 
 
 def _with_twin(name: str, **changes) -> list[Scenario]:
@@ -96,6 +132,8 @@ SCENARIOS: dict[str, Scenario] = {
         *_with_twin("E3", misplaced_marker=7),
         *_with_twin("E4", camera_realism="bad"),
         *_with_twin("E5", lidar="rplidar_a1", robot="cheap"),
+        *(s for k, (fault, length) in enumerate(FAULT_MATRIX, 1)
+          for s in _with_twin(f"F{k}", fault=fault, fault_s=length, loops=LOOPS)),
     ]
 }
 

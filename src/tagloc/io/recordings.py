@@ -304,13 +304,17 @@ class Recording:
         except Exception as exc:  # rosbags raises several unrelated types for a bad file
             raise FormatError(f"{self.path}: not a readable recording: {_one_line(exc)}{_ros1_truncation(self.path)}"
                               ) from None
-        self._conns = {}
-        for c in self._reader.connections:
-            self._conns.setdefault(c.topic, []).append(c)
-        self.types = {topic: conns[0].msgtype for topic, conns in sorted(self._conns.items())}
-        self.counts = {topic: sum(c.msgcount for c in conns) for topic, conns in self._conns.items()}
-        self.streams = self._find_streams(dict(topics or {}))
-        self.static = self._read_static()
+        try:  # the reader is open: close it (and its file) whatever goes wrong before the caller has it
+            self._conns = {}
+            for c in self._reader.connections:
+                self._conns.setdefault(c.topic, []).append(c)
+            self.types = {topic: conns[0].msgtype for topic, conns in sorted(self._conns.items())}
+            self.counts = {topic: sum(c.msgcount for c in conns) for topic, conns in self._conns.items()}
+            self.streams = self._find_streams(dict(topics or {}))
+            self.static = self._read_static()
+        except BaseException:
+            self.close()
+            raise
 
     def __enter__(self) -> Recording:
         return self
