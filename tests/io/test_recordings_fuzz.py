@@ -15,6 +15,7 @@ import shutil
 import warnings
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -93,6 +94,8 @@ def _file(folder, fmt):
     return path
 
 
+# A file left open (a ResourceWarning when it is collected) fails the test.
+@pytest.mark.filterwarnings("error::ResourceWarning", "error::pytest.PytestUnraisableExceptionWarning")
 @settings(max_examples=EXAMPLES, deadline=None)
 @given(content=recordings(), fmt=st.sampled_from(["ros1", *SUFFIX]), data=st.data())
 def test_recording_round_trip_and_mutations(fuzz_dir, content, fmt, data):
