@@ -16,6 +16,7 @@ import pytest
 
 from tagloc.experiments.recordings import trajectory_errors
 from tagloc.io.recordings import GroundTruth, Recording
+from tagloc.io.tum import read_tum
 from tagloc.sim.simulation import start_pose
 from tagloc.sim.world import export_map, load_world
 from tests.ros.conftest import wait_for
@@ -129,7 +130,13 @@ def test_rosbag_record_replays_through_tagloc_localize(recorded):
                            "--out", str(out)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     stats = json.loads((out / "stats.json").read_text())
-    assert stats["topics"]["ground_truth"] == "/base_pose_ground_truth" and stats["err_scored"] == stats["scans"]
+    # every localized scan inside the recorded ground truth's span is scored; `rosbag record` may catch a scan
+    # after the node's last ground-truth message (or before its first), and those are not
+    scan_t, _ = read_tum(out / "trajectory.tum")
+    outside = int(((scan_t < truth[0].stamp - 1e-6) | (scan_t > truth[-1].stamp + 1e-6)).sum())
+    assert outside <= 2 and scan_t.size == stats["scans"]
+    assert stats["topics"]["ground_truth"] == "/base_pose_ground_truth"
+    assert stats["err_scored"] == stats["scans"] - outside
     lidar, events, gt_t, gt_p = _simulated()
     # the bag holds the in-process run: the same ground truth at the same stamps
     stamps = np.array([e.stamp for e in truth])
