@@ -46,6 +46,7 @@ FURNITURE_SHIFT_M = 1.0
 #: The kinds of fault (module docstring).
 FAULT_KINDS = ("lidar_dropout", "camera_dropout", "odom_jump", "odom_scale", "clock_jump", "marker_removed",
                "lights_off", "furniture_moved")
+_ODOM_FAULTS = ("odom_jump", "odom_scale")
 #: The issue's bar with markers: every run back below 0.1 m within this many seconds of the next
 #: applied fix, and the goal reached in at least this share of the runs.
 BAR_RECOVER_S = 5.0
@@ -92,7 +93,12 @@ class FaultInjector:
         return t + CLOCK_JUMP_S if self.kind == "clock_jump" and t >= self.start else t
 
     def odom(self, t: float, true) -> np.ndarray:
-        """The odometry (3,) the Localizer gets at robot time ``t`` for the true odometry ``true``."""
+        """The odometry (3,) the Localizer gets at robot time ``t`` for the true odometry ``true``.
+
+        ``true`` itself, untouched, unless the fault is ``odom_jump`` or ``odom_scale``.
+        """
+        if self.kind not in _ODOM_FAULTS:
+            return true
         true = np.asarray(true, float)
         if self._reported is None:
             self._reported = true.copy()
@@ -109,6 +115,8 @@ class FaultInjector:
 
     def scan_odom(self, true) -> np.ndarray:
         """The odometry (3,) the Localizer gets with a scan whose true odometry is ``true``."""
+        if self.kind not in _ODOM_FAULTS:
+            return true
         return compose(self._odom_in_reported, np.asarray(true, float))
 
     def drops_scan(self, t: float) -> bool:
