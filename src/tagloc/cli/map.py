@@ -21,6 +21,10 @@ def register(subparsers) -> None:
     parser.add_argument("--odom-topic", help="recordings: Odometry topic (default: found by type, else /tf)")
     parser.add_argument("--force", action="store_true", help="overwrite existing outputs in --out")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--markers", choices=("anchored", "first", "off"), default="anchored",
+                        help="simulator runs with camera frames: marker sightings in the SLAM graph, anchored on the "
+                        "run's marker table (anchored) or with the first marker seen as the origin (first), or not "
+                        "in the graph, the map aligned to them afterwards (off) [anchored]")
     parser.add_argument("--debug-png", type=Path, default=None,
                         help="draw the map with the accepted and rejected loop closures into this PNG")
     parser.set_defaults(func=_map)
@@ -34,7 +38,7 @@ def _map(args: argparse.Namespace) -> int:
     cfg = slam_config(preset, args.config, overrides)
     topics = {k: v for k, v in (("scan", args.scan_topic), ("odom", args.odom_topic)) if v}
     _, stats = map_log(args.log, args.out, cfg, force=args.force, progress=not args.quiet, debug_png=args.debug_png,
-                       topics=topics)
+                       topics=topics, markers=args.markers)
     print(f"{stats['scans']} scans, {stats['nodes']} nodes, {stats['submaps']} submaps, "
           f"{stats['loop_closures']} loop closures; rejected candidates: "
           + ", ".join(f"{k} {v}" for k, v in stats["loop_rejected"].items()), file=sys.stderr)

@@ -31,10 +31,15 @@ from tagloc.io.tum import write_tum
 from tagloc.maps import OccupancyGrid, save_map
 from tagloc.slam.align import align_to_markers, transform_grid
 from tagloc.slam.config import SlamConfig
+from tagloc.slam.landmarks import MarkerSightings
 from tagloc.slam.mapper import SlamResult, run_slam
 from tagloc.yamlio import parse_yaml
 
 OUTPUTS = ("map.yaml", "map.pgm", "trajectory.tum", "stats.json")
+#: How a simulator run's marker sightings enter the map (``tagloc map --markers``): in the graph, anchored on
+#: the run's marker table; in the graph with the first marker seen as the origin (no database); or not in
+#: the graph, the map aligned to the markers afterwards as a rigid whole.
+MARKER_MODES = ("anchored", "first", "off")
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,36 +98,42 @@ def marker_database(meta: dict):
     )
 
 
-def marker_sightings(run, scan_times, scan_poses, scan_odom, progress: bool = False):
-    """Detect markers in every camera frame and place them in the SLAM frame.
+@dataclass(frozen=True, eq=False)
+class RunSightings:
+    """Accepted marker sightings of a run's camera frames (:func:`detect_markers`).
 
-    Parameters
-    ----------
-    run : RunLog
-    scan_times : ndarray, shape (N,)
-    scan_poses : ndarray, shape (N, 3)
-        base_link in the SLAM frame at each scan.
-    scan_odom : ndarray, shape (N, 3)
-        base_link in odom at each scan.
-
-    Returns
-    -------
-    ids : ndarray of int, shape (K,)
-    xy_in_slam : ndarray, shape (K, 2)
-    summary : dict
-        Frames, frames with an accepted marker, accepted/rejected counts.
+    ``sightings`` is what :func:`tagloc.slam.run_slam` takes; ``frames`` (K,) the frame index of
+    each, ``marker_in_base`` (K, 4, 4) the full 3-D marker pose in base_link (camera mount ∘ the
+    solver's ``marker_in_camera``), and ``summary`` the frame and rejection counts.
     """
+
+    sightings: MarkerSightings
+    frames: np.ndarray
+    marker_in_base: np.ndarray
+    summary: dict
+
+
+def detect_markers(run, progress: bool = False) -> RunSightings:
+    """Detect and solve the markers in every camera frame of a :class:`tagloc.sim.log.RunLog`.
+
+    Uses the run's camera model, mount, dictionary and marker table (``MarkerDetector`` and
+    ``MarkerLocalizer``). Each accepted marker gives its planar pose in base_link with the
+    solver's standard deviations (the square roots of the fix covariance's diagonal).
+    """
+    from tagloc.geometry import transform_from_xyzrpy
     from tagloc.markers.camera import load_camera
     from tagloc.markers.detection import DetectorConfig, MarkerDetector
     from tagloc.markers.localize import MarkerLocalizer, MarkerLocalizerConfig
 
+    empty = MarkerSightings(np.zeros(0), np.zeros((0, 3)), np.zeros(0, int), np.zeros((0, 3)), np.ones((0, 3)))
     if run.camera is None or not run.meta.get("camera"):
-        return np.zeros(0, int), np.zeros((0, 2)), {"frames": 0}
+        return RunSightings(empty, np.zeros(0, int), np.zeros((0, 4, 4)), {"frames": 0})
     cam_cfg = run.meta["camera"]
     camera = load_camera(cam_cfg["camera"])
     db = marker_database(run.meta)
     detector = MarkerDetector(DetectorConfig(dictionary=run.meta["marker_dictionary"]), camera)
     loc = MarkerLocalizer(MarkerLocalizerConfig(), camera, cam_cfg["camera_in_base"], db, detector)
+    camera_in_base = transform_from_xyzrpy(*cam_cfg["camera_in_base"])
     stamps = np.asarray(run.camera["stamp"], float)
     frame_odom = np.asarray(run.camera["base_in_odom"], float)
     frames = range(len(stamps))
@@ -130,22 +141,33 @@ def marker_sightings(run, scan_times, scan_poses, scan_odom, progress: bool = Fa
         from tqdm import tqdm
 
         frames = tqdm(frames, desc="markers", unit="frame", mininterval=1.0)
-    ids, xy, seen = [], [], 0
+    rows, full, seen = [], [], 0
     for k in frames:
         obs, _ = loc.locate(run.camera_frame(k), f"frame {k}")
         accepted = [o for o in obs if o.accepted]
-        if not accepted:
-            continue
-        seen += 1
-        j = int(np.clip(np.searchsorted(scan_times, stamps[k], side="right") - 1, 0, len(scan_times) - 1))
-        base_in_slam = compose(scan_poses[j], relative(scan_odom[j], frame_odom[k]))
+        seen += bool(accepted)
         for o in accepted:
             m = o.marker
-            marker_in_base = relative(o.base_in_map, np.array([m.x, m.y, m.yaw]))
-            ids.append(m.id)
-            xy.append(compose(base_in_slam, marker_in_base)[:2])
+            rows.append((k, m.id, relative(o.base_in_map, np.array([m.x, m.y, m.yaw])), np.sqrt(np.diag(o.cov))))
+            full.append(camera_in_base @ o.marker_in_camera)
     summary = {"frames": len(stamps), "frames_with_markers": seen, **loc.rejection_summary()}
-    return np.array(ids, int), np.array(xy, float).reshape(-1, 2), summary
+    if not rows:
+        return RunSightings(empty, np.zeros(0, int), np.zeros((0, 4, 4)), summary)
+    idx = np.array([r[0] for r in rows], int)
+    sightings = MarkerSightings(times=stamps[idx], base_in_odom=frame_odom[idx], ids=np.array([r[1] for r in rows]),
+                                marker_in_base=np.array([r[2] for r in rows]), sigmas=np.array([r[3] for r in rows]))
+    return RunSightings(sightings, idx, np.array(full), summary)
+
+
+def sightings_in_frame(sightings: MarkerSightings, scan_times, scan_poses, scan_odom) -> np.ndarray:
+    """Sighted marker positions (K, 2) in the frame of ``scan_poses`` (base_link at each scan, (N, 3)).
+
+    Each frame's base pose is the nearest earlier scan's pose plus the odometry increment from
+    that scan (``scan_odom`` (N, 3), base_link in odom) to the frame.
+    """
+    j = np.clip(np.searchsorted(scan_times, sightings.times, side="right") - 1, 0, len(scan_times) - 1)
+    base = compose(scan_poses[j], relative(np.asarray(scan_odom)[j], sightings.base_in_odom))
+    return compose(base, sightings.marker_in_base)[:, :2].reshape(-1, 2)
 
 
 def wall_point_errors(base_poses, scans: SimScans, scan_ids, segments: np.ndarray, max_dist: float = 1.0) -> dict:
@@ -239,7 +261,7 @@ def slam_config(preset: str = "default", config_path: str | Path | None = None,
 
 def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None = None, force: bool = False,
             progress: bool = False, debug_png: str | Path | None = None,
-            topics: Mapping[str, str] | None = None) -> tuple[SlamResult, dict]:
+            topics: Mapping[str, str] | None = None, markers: str = "anchored") -> tuple[SlamResult, dict]:
     """Run SLAM on a log and write ``map.yaml``/``map.pgm``, ``trajectory.tum`` and ``stats.json``.
 
     ``log_path`` is a CARMEN log (``.clf``, ``.clf.bz2``, ``.clf.gz``), a simulator run directory
@@ -249,9 +271,12 @@ def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None
     own beam angles. The trajectory holds base_link in map at every scan, stamped with the scan time
     (for CARMEN the FLASER ``ipc_timestamp``, for a recording the LaserScan header stamp). ``stats.json`` has ``wall_s``
     (reading + SLAM + writing) and ``realtime_factor`` (log duration / wall time). For a simulator
-    run whose camera sighted at least two markers, map and trajectory are aligned to the marker
-    frame (:func:`tagloc.slam.align.align_to_markers`) and ``stats.json`` reports the alignment
-    and the errors against the run's ground truth. Existing outputs are an error unless ``force``.
+    run with camera frames, ``markers`` (:data:`MARKER_MODES`) says how the marker sightings enter:
+    ``anchored`` (landmark edges, the run's marker table as anchors: the map is in the marker frame
+    by construction), ``first`` (landmark edges, the first marker seen is the origin) or ``off``
+    (the map aligned afterwards by :func:`tagloc.slam.align.align_to_markers`, given two sighted
+    markers). ``stats.json`` then reports the marker frame and the errors against the run's ground
+    truth. Existing outputs are an error unless ``force``.
     ``debug_png`` draws the map with the accepted and rejected loop closures
     (:func:`tagloc.experiments.plots.draw_slam_debug`).
     """
@@ -262,7 +287,10 @@ def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None
     if existing and not force:
         raise InputError(f"{out_dir}: would overwrite {', '.join(existing)} (use --force)")
     cfg = config or SlamConfig()
+    if markers not in MARKER_MODES:
+        raise ConfigError(f"unknown marker mode {markers!r}; choose one of {', '.join(MARKER_MODES)}")
     extra: dict = {}
+    sightings, anchors = None, None
     if log_path.is_dir() and is_sim_run(log_path):
         from tagloc.sim.log import load_run
 
@@ -271,6 +299,9 @@ def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None
         times, ranges, angles, valid = scans.times, scans.ranges, scans.angles, scans.valid
         odom, laser_in_base, duration = scans.odom_poses, scans.laser_in_base, scans.duration
         header = f"base_link in map from simulator run {log_path.name}; stamps = scan stamps"
+        sightings = detect_markers(run, progress)
+        if markers == "anchored":
+            anchors = {m.id: (m.x, m.y, m.yaw) for m in marker_database(run.meta)}
     elif is_recording(log_path):
         run = None
         log = read_laser_log(log_path, topics)
@@ -296,9 +327,11 @@ def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None
         times, ranges, angles, valid = log.scan_times, log.ranges, log.angles, log.valid
         odom, laser_in_base, duration = log.odom_poses, log.laser_in_base, log.duration
         header = f"base_link in map from {log_path.name}; stamps = FLASER ipc_timestamp"
-    result = run_slam(times, ranges, angles, valid, odom, laser_in_base, cfg, progress=progress)
+    in_graph = sightings is not None and markers != "off" and len(sightings.sightings) > 0
+    result = run_slam(times, ranges, angles, valid, odom, laser_in_base, cfg, progress=progress,
+                      markers=sightings.sightings if in_graph else None, anchors=anchors)
     if run is not None:
-        extra = _align_sim_run(run, scans, result, progress)
+        extra = _report_sim_run(run, scans, result, sightings, markers)
     out_dir.mkdir(parents=True, exist_ok=True)
     save_map(result.grid, out_dir / "map.yaml")
     write_tum(out_dir / "trajectory.tum", result.times, result.poses, header=header)
@@ -347,34 +380,54 @@ def draw_closures(result: SlamResult, name: str, png: str | Path) -> None:
                     f"{name}: {result.stats['loop_closures']} loop closures; rejected: {rej}", Path(png))
 
 
-def _align_sim_run(run, scans, result: SlamResult, progress: bool) -> dict:
-    """Align ``result`` (in place) to the marker frame and measure it against the run's ground truth."""
+def _report_sim_run(run, scans, result: SlamResult, found: RunSightings, mode: str) -> dict:
+    """Put ``result`` (in place) in the marker frame unless the graph did, and measure it against the run's truth."""
     from tagloc.sim.world import load_world
 
-    ids, xy, seen = marker_sightings(run, result.times, result.poses, scans.odom_poses, progress)
-    out: dict = {"marker_frames": seen}
+    sightings = found.sightings
+    ids = np.asarray(sightings.ids, int)
+    out: dict = {"marker_frames": found.summary, "markers_mode": mode}
     db = marker_database(run.meta)
-    if len(set(ids.tolist())) >= 2:
-        al = align_to_markers(ids, xy, {m.id: (m.x, m.y) for m in db})
+    known = {m.id: (m.x, m.y) for m in db}
+    out["alignment"] = None
+    if result.markers.get("anchored"):
+        t = result.markers
+        err = t["poses"][:, :2] - np.array([known[i] for i in t["ids"]])
+        dyaw = wrap_angle(t["poses"][:, 2] - np.array([db[i].yaw for i in t["ids"]]))
+        out["marker_nodes"] = {
+            "anchors": [int(i) for i in t["anchors"]],
+            "marker_ids": [int(i) for i in t["ids"]],
+            "sightings": [int(v) for v in t["sightings"]],
+            "errors_m": [float(v) for v in np.hypot(err[:, 0], err[:, 1])],
+            "yaw_errors_deg": [float(v) for v in np.degrees(dyaw)],
+            "sigma_xy_m": [float(v) for v in np.sqrt(np.maximum(t["cov"][:, 0, 0] + t["cov"][:, 1, 1], 0.0))],
+        }
+    elif len(set(ids.tolist())) >= 2:
+        xy = sightings_in_frame(sightings, result.times, result.poses, scans.odom_poses)
+        al = align_to_markers(ids, xy, known)
         result.poses = compose(al.slam_in_markers, result.poses)
         result.grid = transform_grid(result.grid, al.slam_in_markers)
-        aligned = {i: compose(al.slam_in_markers, np.append(xy[ids == i].mean(axis=0), 0.0))[:2]
-                   for i in al.marker_ids}
-        out["alignment"] = {
-            "slam_in_markers": [float(v) for v in al.slam_in_markers],
-            "rms_residual_m": al.rms_residual,
-            "marker_ids": list(al.marker_ids),
-            "sightings": [int(v) for v in al.sightings],
-            "marker0_offset_m": float(np.hypot(*(aligned[0] - [db[0].x, db[0].y]))) if 0 in aligned else None,
-        }
-        err = result.poses - scans.truth
-        out["trajectory_rms_m"] = float(np.sqrt(np.mean(err[:, 0] ** 2 + err[:, 1] ** 2)))
-        out["trajectory_yaw_rms_deg"] = float(np.degrees(np.sqrt(np.mean(wrap_angle(err[:, 2]) ** 2))))
-        world = load_world(run.meta["world"])
-        out["walls"] = wall_errors(result.grid, world.segments)
-        nodes = result.node_scans
-        out["wall_points"] = wall_point_errors(result.poses[nodes], scans, nodes, world.segments)
-        out["wall_points_truth"] = wall_point_errors(scans.truth[nodes], scans, nodes, world.segments)
+        out["alignment"] = {"slam_in_markers": [float(v) for v in al.slam_in_markers],
+                            "rms_residual_m": al.rms_residual}
     else:
-        out["alignment"] = None
+        return out
+    xy = sightings_in_frame(sightings, result.times, result.poses, scans.odom_poses)
+    used = sorted(i for i in set(ids.tolist()) if i in known)
+    off = {i: float(np.hypot(*(xy[ids == i].mean(axis=0) - known[i]))) for i in used}
+    out["sighted"] = {
+        "marker_ids": used,
+        "sightings": [int(np.count_nonzero(ids == i)) for i in used],
+        "offsets_m": [off[i] for i in used],
+        "rms_m": float(np.sqrt(np.average([off[i] ** 2 for i in used], weights=[np.count_nonzero(ids == i)
+                                                                                 for i in used]))),
+        "marker0_offset_m": off.get(0),
+    }
+    err = result.poses - scans.truth
+    out["trajectory_rms_m"] = float(np.sqrt(np.mean(err[:, 0] ** 2 + err[:, 1] ** 2)))
+    out["trajectory_yaw_rms_deg"] = float(np.degrees(np.sqrt(np.mean(wrap_angle(err[:, 2]) ** 2))))
+    world = load_world(run.meta["world"])
+    out["walls"] = wall_errors(result.grid, world.segments)
+    nodes = result.node_scans
+    out["wall_points"] = wall_point_errors(result.poses[nodes], scans, nodes, world.segments)
+    out["wall_points_truth"] = wall_point_errors(scans.truth[nodes], scans, nodes, world.segments)
     return out

@@ -67,6 +67,12 @@ class SlamConfig:
     loop_min_group_size: int = 2
     loop_consistency_translation: float = 0.3
     loop_consistency_rotation: float = math.radians(2.0)
+    # Markers in the graph (tagloc.slam.landmarks): anchor priors and the closures' check against the markers.
+    marker_anchor_translation_sigma: float = 0.001
+    marker_anchor_rotation_sigma: float = math.radians(0.05)
+    marker_check_distance: float = 5.0
+    marker_check_translation: float = 0.3
+    marker_check_rotation: float = math.radians(3.0)
     # Pose graph (sparse Levenberg-Marquardt; Huber, then dynamic covariance scaling on loop closures).
     optimize_every_n_nodes: int = 90
     intra_translation_sigma: float = 0.02
@@ -109,12 +115,13 @@ class SlamConfig:
         check_range("loop_max_see_through_fraction", self.loop_max_see_through_fraction, 0.0, 1.0)
         for name in ("loop_see_through_margin", "loop_drift_translation", "loop_drift_rotation", "loop_drift_growth",
                      "loop_drift_angular_growth", "loop_group_distance", "loop_consistency_translation",
-                     "loop_consistency_rotation"):
+                     "loop_consistency_rotation", "marker_check_distance", "marker_check_translation",
+                     "marker_check_rotation"):
             check_range(name, getattr(self, name), 0.0)
         check_range("loop_min_group_size", self.loop_min_group_size, 1)
         check_range("optimize_every_n_nodes", self.optimize_every_n_nodes, 1)
         for name in ("intra_translation_sigma", "intra_rotation_sigma", "odometry_translation_sigma",
                      "odometry_rotation_sigma", "loop_translation_sigma", "loop_rotation_sigma", "huber_scale",
-                     "dcs_phi"):
+                     "dcs_phi", "marker_anchor_translation_sigma", "marker_anchor_rotation_sigma"):
             check_range(name, getattr(self, name), 1e-9)
         check_range("optimizer_max_iterations", self.optimizer_max_iterations, 1, 1000)

@@ -38,8 +38,9 @@ from tagloc.slam.closures import (
 )
 from tagloc.slam.config import SlamConfig
 from tagloc.slam.grid import ProbabilityGrid
+from tagloc.slam.landmarks import MarkerGraph, MarkerSightings
 from tagloc.slam.matching import branch_and_bound, correlative_search, precompute_grids, refine
-from tagloc.slam.pose_graph import optimize_pose_graph
+from tagloc.slam.pose_graph import marginal_covariances, optimize_pose_graph
 
 SUBMAP_MARGIN = 1.0
 GRID_CACHE_SIZE = 8
@@ -48,7 +49,7 @@ MAP_MISS_PROBABILITY = 0.4
 INTERMEDIATE_ITERATIONS = 5
 #: A closure whose DCS scale s ends below this (information × s² < 1/4) counts as switched off.
 SWITCHED_OFF_SCALE = 0.5
-REJECTION_REASONS = ("score", "free_space", "odometry", "group", "switched_off")
+REJECTION_REASONS = ("score", "free_space", "markers", "odometry", "group", "switched_off")
 
 
 @dataclass
@@ -69,6 +70,9 @@ class SlamResult:
         Counts (nodes, submaps, loop closures, rejected candidates by reason, …) and timings [s].
     closures : dict
         Every loop-closure candidate that passed the score (see :func:`closure_table`).
+    markers : dict
+        With marker sightings: the marker nodes (:meth:`tagloc.slam.landmarks.MarkerGraph.table`,
+        ``cov`` the marginal covariance of each in the graph); else empty.
     """
 
     times: np.ndarray
@@ -77,6 +81,7 @@ class SlamResult:
     grid: OccupancyGrid
     stats: dict = field(default_factory=dict)
     closures: dict = field(default_factory=dict)
+    markers: dict = field(default_factory=dict)
 
 
 class _Submap:
@@ -128,6 +133,7 @@ class _Graph:
         self.travel_at_closure = 0.0
         self.reach = cfg.max_range
         self.cache: OrderedDict = OrderedDict()
+        self.marks: MarkerGraph | None = None
         self.t_ns = np.array([1 / cfg.intra_translation_sigma] * 2 + [1 / cfg.intra_rotation_sigma])
         self.t_odom = np.array([1 / cfg.odometry_translation_sigma] * 2 + [1 / cfg.odometry_rotation_sigma])
         self.t_loop = np.array([1 / cfg.loop_translation_sigma] * 2 + [1 / cfg.loop_rotation_sigma])
@@ -207,6 +213,9 @@ class _Graph:
                                     cfg.loop_see_through_margin) > cfg.loop_max_see_through_fraction:
                 self._reject(closure, "free_space")
                 continue
+            if self.marks is not None and self.marks.contradicts(self, node, s, pose):
+                self._reject(closure, "markers")
+                continue
             drift = since if old else self.travel[node] - self.travel[sm.nodes[-1]]
             if not within_drift(relative(g, self.implied(closure)), drift, cfg.loop_drift_translation,
                                 cfg.loop_drift_rotation, cfg.loop_drift_growth, cfg.loop_drift_angular_growth):
@@ -266,7 +275,8 @@ class _Graph:
 
 
 def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 0.0),
-             config: SlamConfig | None = None, progress: bool = False) -> SlamResult:
+             config: SlamConfig | None = None, progress: bool = False, markers: MarkerSightings | None = None,
+             anchors=None) -> SlamResult:
     """Map a laser log.
 
     Parameters
@@ -286,6 +296,13 @@ def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 
     config : SlamConfig
     progress : bool
         Show a tqdm bar on stderr.
+    markers : MarkerSightings, optional
+        Ceiling-marker sightings: landmark edges to marker nodes (:mod:`tagloc.slam.landmarks`),
+        and a check of every loop-closure candidate against them. Without them the graph is the
+        laser's alone.
+    anchors : mapping id -> (x, y, yaw), optional
+        Markers with a known pose in the marker frame [m, rad]: the map comes out in that frame.
+        Without anchors (and with ``markers``), the first marker seen is the origin.
     """
     cfg = config or SlamConfig()
     t_start = time.perf_counter()
@@ -297,6 +314,8 @@ def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 
     laser_odom = compose(np.asarray(odom_poses, float), laser_in_base)
     n_scans = len(times)
     graph = _Graph(cfg)
+    if markers is not None and len(markers):
+        graph.marks = MarkerGraph(markers, anchors, laser_in_base, cfg)
     use = valid & (ranges <= cfg.max_range)
     graph.reach = max(float(ranges[use].max()) if use.any() else 0.0, cfg.missing_data_ray_length)
     local = np.zeros((n_scans, 3))
@@ -310,6 +329,8 @@ def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 
 
         iterator = tqdm(iterator, desc="slam", unit="scan", mininterval=1.0)
     for k in iterator:
+        if graph.marks is not None and k > 0:
+            graph.marks.add_until(times[k], graph, local[k - 1], laser_odom[k - 1])
         hits, misses = scan_points(ranges[k], angles[k], valid[k], cfg)
         if k == 0:
             pose = laser_odom[0].copy()
@@ -333,13 +354,16 @@ def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 
         if node % cfg.constraint_sampling == 0 and len(hits) >= 3:
             graph.search_loops(node, hits)
         graph.check_groups(node)
-        if nodes_since_opt >= cfg.optimize_every_n_nodes and graph.loop_closures > loops_at_opt:
-            graph.optimize(INTERMEDIATE_ITERATIONS)
+        new_marks = graph.marks is not None and graph.marks.new_sightings > 0
+        if nodes_since_opt >= cfg.optimize_every_n_nodes and (graph.loop_closures > loops_at_opt or new_marks):
+            _optimize(graph, INTERMEDIATE_ITERATIONS)
             nodes_since_opt = 0
             loops_at_opt = graph.loop_closures
+    if graph.marks is not None:
+        graph.marks.add_until(math.inf, graph, local[-1], laser_odom[-1])
     if graph.node_local:
         graph.check_groups(len(graph.node_local) - 1, final=True)
-    graph.optimize(cfg.optimizer_max_iterations)
+    solution = _optimize(graph, cfg.optimizer_max_iterations)
     graph.switch_off()
     t_graph = time.perf_counter() - t_start
     laser_map = _all_scan_poses(graph, local, times)
@@ -357,8 +381,40 @@ def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 
         "slam_s": t_graph,
         "map_s": time.perf_counter() - t_start - t_graph,
     }
+    table = {}
+    if graph.marks is not None:
+        stats["marker_sightings"] = len(graph.marks.edge_node)
+        stats["marker_nodes"] = len(graph.marks.marker_ids)
+        table = graph.marks.table(_marker_covariances(graph, solution))
     return SlamResult(times=times, poses=poses, node_scans=np.array(graph.node_scan, int), grid=grid, stats=stats,
-                      closures=closure_table(graph))
+                      closures=closure_table(graph), markers=table)
+
+
+def _optimize(graph: _Graph, max_iterations: int):
+    """Optimise the graph; with markers, with their nodes, landmark edges and anchors (returns that problem)."""
+    marks = graph.marks
+    if marks is None:
+        graph.optimize(max_iterations)
+        return None
+    x0, a, b, z, info, robust, n_edges = marks.problem(graph)
+    if len(a) == 0 or len(x0) < 2:
+        return None
+    cfg = graph.cfg
+    # As _Graph.optimize: Huber first, then DCS from there.
+    x, _, _ = optimize_pose_graph(x0, a, b, z, info, robust, cfg.huber_scale, max_iterations)
+    x, _, w = optimize_pose_graph(x, a, b, z, info, robust, cfg.huber_scale, max_iterations, cfg.dcs_phi)
+    graph.weights = w[:n_edges]
+    marks.set_solution(graph, x)
+    return x, a, b, z, info, w
+
+
+def _marker_covariances(graph: _Graph, solution):
+    """Marginal covariances (M, 3, 3) of the marker nodes at the final solution, or None."""
+    if solution is None or not graph.marks.marker_ids:
+        return None
+    x, a, b, z, info, w = solution
+    first = len(x) - len(graph.marks.marker_ids)
+    return marginal_covariances(x, a, b, z, info, w, np.arange(first, len(x)))
 
 
 def closure_table(graph: _Graph) -> dict:

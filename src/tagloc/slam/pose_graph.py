@@ -140,3 +140,29 @@ def optimize_pose_graph(poses, a, b, z, sqrt_info, robust, huber: float, max_ite
         if rel < 1e-6 or np.abs(step).max() < 1e-7:
             break
     return x, cost, w
+
+
+def marginal_covariances(poses, a, b, z, sqrt_info, weights, variables) -> np.ndarray:
+    """Marginal covariances (M, 3, 3) of the poses ``variables`` (M,) at a solution of :func:`optimize_pose_graph`.
+
+    The 3 × 3 blocks of ``(JᵀWJ)⁻¹`` with pose 0 held fixed (its own block is zero), ``J`` the
+    whitened Jacobian at ``poses`` and ``W`` the final IRLS ``weights`` (E,) of the edges.
+    """
+    x = np.asarray(poses, float)
+    a = np.asarray(a, np.int64)
+    b = np.asarray(b, np.int64)
+    sqrt_info = np.asarray(sqrt_info, float)
+    _, trig = _residuals(x, a, b, np.asarray(z, float), sqrt_info)
+    jw = sp.diags(np.repeat(np.sqrt(np.asarray(weights, float)), 3)) @ _jacobian(x, a, b, sqrt_info, trig, len(x))
+    hess = (jw.T @ jw).tocsc()[3:, 3:]
+    variables = np.asarray(variables, np.int64)
+    out = np.zeros((len(variables), 3, 3))
+    free = variables > 0
+    if not free.any():
+        return out
+    cols = (3 * (variables[free] - 1)[:, None] + np.arange(3)).ravel()
+    rhs = np.zeros((hess.shape[0], len(cols)))
+    rhs[cols, np.arange(len(cols))] = 1.0
+    sol = spla.splu(hess.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0).solve(rhs)
+    out[free] = np.stack([sol[cols[3 * k:3 * k + 3], 3 * k:3 * k + 3] for k in range(int(free.sum()))])
+    return out

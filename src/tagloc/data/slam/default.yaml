@@ -62,6 +62,12 @@ loop_group_distance: 5.0              # [m]
 loop_min_group_size: 2
 loop_consistency_translation: 0.3     # [m], plus loop_drift_growth per metre between the closures
 loop_consistency_rotation: 0.0349066  # [rad] (2 deg), plus loop_drift_angular_growth per metre
+# Markers in the graph (runs with ceiling-camera frames only; docs/slam.md, "Markers in the graph").
+marker_anchor_translation_sigma: 0.001  # [m] prior on a marker with a known pose
+marker_anchor_rotation_sigma: 0.000873  # [rad] (0.05 deg)
+marker_check_distance: 5.0             # [m] travel from a closure's node to the marker sighting that checks it
+marker_check_translation: 0.3          # [m], plus loop_drift_growth per metre of that travel
+marker_check_rotation: 0.0523599       # [rad] (3 deg), plus loop_drift_angular_growth per metre
 
 # Pose graph (sparse Levenberg-Marquardt; loop closures get a Huber loss, then dynamic covariance
 # scaling, which switches off a closure that disagrees with the rest of the graph)
