@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -25,6 +26,9 @@ def register(subparsers) -> None:
                         help="simulator runs with camera frames: marker sightings in the SLAM graph, anchored on the "
                         "run's marker table (anchored) or with the first marker seen as the origin (first), or not "
                         "in the graph, the map aligned to them afterwards (off) [anchored]")
+    parser.add_argument("--camera-in-base", type=float, nargs=6, metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"),
+                        help="simulator runs: the camera mount for the marker sightings, metres and degrees "
+                        "(default: the run's own)")
     parser.add_argument("--debug-png", type=Path, default=None,
                         help="draw the map with the accepted and rejected loop closures into this PNG")
     parser.set_defaults(func=_map)
@@ -36,9 +40,12 @@ def _map(args: argparse.Namespace) -> int:
     overrides = {} if args.resolution is None else {"resolution": args.resolution}
     preset = args.preset or ("sim" if is_sim_run(args.log) else "default")
     cfg = slam_config(preset, args.config, overrides)
+    mount = None
+    if args.camera_in_base is not None:
+        mount = [*args.camera_in_base[:3], *(math.radians(v) for v in args.camera_in_base[3:])]
     topics = {k: v for k, v in (("scan", args.scan_topic), ("odom", args.odom_topic)) if v}
     _, stats = map_log(args.log, args.out, cfg, force=args.force, progress=not args.quiet, debug_png=args.debug_png,
-                       topics=topics, markers=args.markers)
+                       topics=topics, markers=args.markers, camera_in_base=mount)
     print(f"{stats['scans']} scans, {stats['nodes']} nodes, {stats['submaps']} submaps, "
           f"{stats['loop_closures']} loop closures; rejected candidates: "
           + ", ".join(f"{k} {v}" for k, v in stats["loop_rejected"].items()), file=sys.stderr)

@@ -113,11 +113,12 @@ class RunSightings:
     summary: dict
 
 
-def detect_markers(run, progress: bool = False) -> RunSightings:
+def detect_markers(run, progress: bool = False, camera_in_base=None) -> RunSightings:
     """Detect and solve the markers in every camera frame of a :class:`tagloc.sim.log.RunLog`.
 
-    Uses the run's camera model, mount, dictionary and marker table (``MarkerDetector`` and
-    ``MarkerLocalizer``). Each accepted marker gives its planar pose in base_link with the
+    Uses the run's camera model, dictionary and marker table (``MarkerDetector`` and
+    ``MarkerLocalizer``), and its mount unless ``camera_in_base`` (6,) (x, y, z [m], roll, pitch,
+    yaw [rad]) is given. Each accepted marker gives its planar pose in base_link with the
     solver's standard deviations (the square roots of the fix covariance's diagonal).
     """
     from tagloc.geometry import transform_from_xyzrpy
@@ -132,8 +133,9 @@ def detect_markers(run, progress: bool = False) -> RunSightings:
     camera = load_camera(cam_cfg["camera"])
     db = marker_database(run.meta)
     detector = MarkerDetector(DetectorConfig(dictionary=run.meta["marker_dictionary"]), camera)
-    loc = MarkerLocalizer(MarkerLocalizerConfig(), camera, cam_cfg["camera_in_base"], db, detector)
-    camera_in_base = transform_from_xyzrpy(*cam_cfg["camera_in_base"])
+    mount = np.asarray(cam_cfg["camera_in_base"] if camera_in_base is None else camera_in_base, float)
+    loc = MarkerLocalizer(MarkerLocalizerConfig(), camera, mount, db, detector)
+    camera_in_base = transform_from_xyzrpy(*mount)
     stamps = np.asarray(run.camera["stamp"], float)
     frame_odom = np.asarray(run.camera["base_in_odom"], float)
     frames = range(len(stamps))
@@ -261,7 +263,8 @@ def slam_config(preset: str = "default", config_path: str | Path | None = None,
 
 def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None = None, force: bool = False,
             progress: bool = False, debug_png: str | Path | None = None,
-            topics: Mapping[str, str] | None = None, markers: str = "anchored") -> tuple[SlamResult, dict]:
+            topics: Mapping[str, str] | None = None, markers: str = "anchored",
+            camera_in_base=None) -> tuple[SlamResult, dict]:
     """Run SLAM on a log and write ``map.yaml``/``map.pgm``, ``trajectory.tum`` and ``stats.json``.
 
     ``log_path`` is a CARMEN log (``.clf``, ``.clf.bz2``, ``.clf.gz``), a simulator run directory
@@ -275,10 +278,10 @@ def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None
     ``anchored`` (landmark edges, the run's marker table as anchors: the map is in the marker frame
     by construction), ``first`` (landmark edges, the first marker seen is the origin) or ``off``
     (the map aligned afterwards by :func:`tagloc.slam.align.align_to_markers`, given two sighted
-    markers). ``stats.json`` then reports the marker frame and the errors against the run's ground
-    truth. Existing outputs are an error unless ``force``.
-    ``debug_png`` draws the map with the accepted and rejected loop closures
-    (:func:`tagloc.experiments.plots.draw_slam_debug`).
+    markers); ``camera_in_base`` (6,) [m, rad] replaces the run's camera mount (:func:`detect_markers`).
+    ``stats.json`` then reports the marker frame and the errors against the run's ground truth.
+    Existing outputs are an error unless ``force``. ``debug_png`` draws the map with the accepted and
+    rejected loop closures (:func:`tagloc.experiments.plots.draw_slam_debug`).
     """
     t0 = time.perf_counter()
     log_path = Path(log_path)
@@ -299,7 +302,7 @@ def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None
         times, ranges, angles, valid = scans.times, scans.ranges, scans.angles, scans.valid
         odom, laser_in_base, duration = scans.odom_poses, scans.laser_in_base, scans.duration
         header = f"base_link in map from simulator run {log_path.name}; stamps = scan stamps"
-        sightings = detect_markers(run, progress)
+        sightings = detect_markers(run, progress, camera_in_base)
         if markers == "anchored":
             anchors = {m.id: (m.x, m.y, m.yaw) for m in marker_database(run.meta)}
     elif is_recording(log_path):

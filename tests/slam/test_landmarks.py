@@ -1,0 +1,196 @@
+"""Markers in the pose graph: the landmark edge, anchors, and the loop-closure check (tagloc.slam.landmarks)."""
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from tagloc.errors import InputError
+from tagloc.geometry import compose, relative, wrap_angle
+from tagloc.slam import run_slam
+from tagloc.slam.config import SlamConfig
+from tagloc.slam.landmarks import MarkerGraph, MarkerSightings
+from tagloc.slam.pose_graph import _jacobian, _residuals, marginal_covariances, optimize_pose_graph
+from tests.slam.synthetic import ranges_at
+
+ANGLES = np.radians(np.arange(-135.0, 135.01, 1.0))
+#: Three ceiling markers of the synthetic 10 m × 6 m room (x, y, yaw) in the marker frame.
+MARKERS = {0: np.array([1.0, 1.0, 0.0]), 1: np.array([5.0, 3.0, 0.4]), 2: np.array([8.5, 4.5, -0.2])}
+
+
+def test_landmark_edge_jacobian_matches_finite_differences():
+    # Variables: a fixed origin, two robot nodes and two markers; edges: node→marker sightings and an
+    # origin→marker anchor (the prior), whose residual is marker − anchor.
+    rng = np.random.default_rng(5)
+    x = np.column_stack([rng.uniform(-3, 3, (5, 2)), rng.uniform(-3, 3, 5)])
+    x[0] = 0.0
+    a = np.array([1, 2, 2, 0])
+    b = np.array([3, 3, 4, 4])
+    z = rng.normal(size=(4, 3))
+    info = rng.uniform(0.5, 20.0, (4, 3))
+    r0, trig = _residuals(x, a, b, z, info)
+    jac = _jacobian(x, a, b, info, trig, len(x)).toarray()
+    num = np.zeros_like(jac)
+    h = 1e-6
+    for v in range(len(x)):
+        for c in range(3):
+            xp, xm = x.copy(), x.copy()
+            xp[v, c] += h
+            xm[v, c] -= h
+            rp, _ = _residuals(xp, a, b, z, info)
+            rm, _ = _residuals(xm, a, b, z, info)
+            num[:, 3 * v + c] = (rp - rm).ravel() / (2 * h)
+    np.testing.assert_allclose(jac, num, atol=1e-6)
+    # The anchor edge from the origin is a prior: residual (marker − z) · sqrt_info.
+    d = np.array([*(x[4, :2] - z[3, :2]), wrap_angle(x[4, 2] - z[3, 2])]) * info[3]
+    np.testing.assert_allclose(r0[3], d, atol=1e-12)
+
+
+def test_marginal_covariances_match_the_dense_inverse():
+    rng = np.random.default_rng(2)
+    truth = np.column_stack([rng.uniform(-2, 2, (6, 2)), rng.uniform(-1, 1, 6)])
+    a = np.array([0, 1, 2, 3, 4, 0, 2])
+    b = np.array([1, 2, 3, 4, 5, 3, 5])
+    z = relative(truth[a], truth[b])
+    info = rng.uniform(1.0, 30.0, (len(a), 3))
+    w = rng.uniform(0.2, 1.0, len(a))
+    cov = marginal_covariances(truth, a, b, z, info, w, [0, 2, 5])
+    _, trig = _residuals(truth, a, b, z, info)
+    j = _jacobian(truth, a, b, info, trig, len(truth)).toarray() * np.repeat(np.sqrt(w), 3)[:, None]
+    dense = np.linalg.inv((j.T @ j)[3:, 3:])
+    np.testing.assert_allclose(cov[0], 0.0)
+    np.testing.assert_allclose(cov[1], dense[3:6, 3:6], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(cov[2], dense[12:15, 12:15], rtol=1e-9, atol=1e-12)
+
+
+def _room_drive(odom_in_world):
+    """A drive around the synthetic room: truth (N, 3), odometry (N, 3), scans and exact marker sightings."""
+    t = np.linspace(0.0, 1.0, 160)
+    x = 5.0 + 3.3 * np.cos(2 * np.pi * t)
+    y = 3.0 + 1.8 * np.sin(2 * np.pi * t)
+    yaw = np.arctan2(np.gradient(y), np.gradient(x))
+    truth = np.column_stack([x, y, yaw])
+    odom = relative(odom_in_world, truth)
+    ranges = np.array([ranges_at(p, ANGLES) for p in truth])
+    stamps, frame_odom, ids, in_base = [], [], [], []
+    for k in range(0, len(t) - 1, 2):
+        base = truth[k]  # the frame is taken at the scan's time
+        for mid, m in MARKERS.items():
+            if math.hypot(*(m[:2] - base[:2])) < 2.5:
+                stamps.append(float(k))
+                frame_odom.append(odom[k])
+                ids.append(mid)
+                in_base.append(relative(base, m))
+    sightings = MarkerSightings(np.array(stamps), np.array(frame_odom), np.array(ids), np.array(in_base),
+                                np.tile([0.005, 0.005, 0.003], (len(ids), 1)))
+    return truth, odom, ranges, sightings
+
+
+@pytest.fixture(scope="module")
+def room():
+    # The odometry frame is off the marker frame by (1.5 m, −0.8 m, 40°): the map must not care.
+    return _room_drive(np.array([1.5, -0.8, math.radians(40.0)]))
+
+
+def test_anchored_markers_put_the_map_in_the_marker_frame(room):
+    truth, odom, ranges, sightings = room
+    valid = ranges < 30.0
+    times = np.arange(len(truth), dtype=float)
+    res = run_slam(times, ranges, ANGLES, valid, odom, config=SlamConfig(), markers=sightings, anchors=MARKERS)
+    err = (res.poses - truth)[res.node_scans]  # scans between nodes add local matching error (3 cm at scan 1)
+    assert np.max(np.hypot(err[:, 0], err[:, 1])) < 0.01
+    assert np.max(np.abs(wrap_angle(err[:, 2]))) < math.radians(0.6)
+    t = res.markers
+    assert t["anchored"] and list(t["ids"]) == [0, 1, 2] and t["sightings"].sum() == len(sightings)
+    for mid, pose in zip(t["ids"], t["poses"], strict=True):
+        np.testing.assert_allclose(pose[:2], MARKERS[mid][:2], atol=0.003)
+    assert np.all(np.sqrt(t["cov"][:, 0, 0]) < 0.002)  # the anchors' 1 mm, and their sightings
+    # Without markers the map stays in the odometry's frame, 1.5 m and 40° away.
+    plain = run_slam(times, ranges, ANGLES, valid, odom, config=SlamConfig())
+    assert np.hypot(*(plain.poses[0, :2] - truth[0, :2])) > 1.0
+    assert plain.markers == {}
+
+
+def test_without_anchors_the_first_marker_seen_is_the_origin(room):
+    truth, odom, ranges, sightings = room
+    times = np.arange(len(truth), dtype=float)
+    res = run_slam(times, ranges, ANGLES, ranges < 30.0, odom, config=SlamConfig(), markers=sightings)
+    first = int(sightings.ids[0])
+    t = res.markers
+    assert t["anchors"] == [first]
+    np.testing.assert_allclose(t["poses"][list(t["ids"]).index(first)], 0.0, atol=1e-3)
+    expected = relative(MARKERS[first], truth)
+    err = (res.poses - expected)[res.node_scans]
+    assert np.max(np.hypot(err[:, 0], err[:, 1])) < 0.01
+    for mid, pose in zip(t["ids"], t["poses"], strict=True):
+        np.testing.assert_allclose(pose[:2], relative(MARKERS[first], MARKERS[mid])[:2], atol=0.01)
+
+
+def _corridor_graph():
+    """A straight corridor driven out along +x (nodes 0–99) and back (100–199), 0.1 m apart.
+
+    One submap holds the outbound nodes 40–60 (x = 4–6 m); its frame is the local frame. Marker 7
+    hangs at (5, 0) and is seen from the nodes within 0.6 m of it on both passes.
+    """
+    out = np.column_stack([np.arange(100) * 0.1, np.zeros(100), np.zeros(100)])
+    back = np.column_stack([9.9 - np.arange(100) * 0.1, np.full(100, 0.05), np.full(100, math.pi)])
+    local = np.concatenate([out, back])
+    graph = SimpleNamespace(node_local=[], node_global=[], submap_global=[], travel=list(np.arange(200) * 0.1),
+                            submaps=[SimpleNamespace(nodes=list(range(40, 61)), pose_local=np.zeros(3))])
+    marker = np.array([5.0, 0.0, 0.0])
+    seen = [k for k in range(200) if abs(local[k, 0] - 5.0) < 0.6]
+    sightings = MarkerSightings(np.array(seen, float), local[seen], np.full(len(seen), 7),
+                                relative(local[seen], marker), np.tile([0.005, 0.005, 0.003], (len(seen), 1)))
+    marks = MarkerGraph(sightings, {7: marker}, np.zeros(3), SlamConfig(marker_check_distance=3.0))
+    for k in range(200):
+        graph.node_local.append(local[k])
+        graph.node_global.append(local[k])
+        marks.add_until(k + 1.0, graph, local[k], local[k])
+    return graph, marks, local
+
+
+def test_a_self_similar_corridor_closure_is_rejected_by_the_markers():
+    graph, marks, local = _corridor_graph()
+    node = 150  # on the way back, at x = 4.9 m
+    true_pose = relative(graph.submaps[0].pose_local, local[node])
+    assert not marks.contradicts(graph, node, 0, true_pose)
+    # The corridor looks the same 1.5 m further on: the scan matcher's false match.
+    false_pose = compose(true_pose, np.array([-1.5, 0.0, 0.0]))
+    assert marks.contradicts(graph, node, 0, false_pose)
+    assert marks.contradicts(graph, node, 0, compose(true_pose, np.array([0.0, 0.0, math.radians(5.0)])))
+    # 4.4 m past the last sighting (more than marker_check_distance = 3 m) the markers cannot tell.
+    far = 199
+    assert not marks.contradicts(graph, far, 0, compose(local[far], [-1.5, 0.0, 0.0]))
+
+
+def test_sightings_are_checked():
+    ok = dict(times=np.zeros(2), base_in_odom=np.zeros((2, 3)), ids=np.array([1, 2]),
+              marker_in_base=np.zeros((2, 3)), sigmas=np.ones((2, 3)))
+    with pytest.raises(InputError, match="marker_in_base has shape"):
+        MarkerSightings(**(ok | {"marker_in_base": np.zeros((2, 2))}))
+    with pytest.raises(InputError, match="finite"):
+        MarkerSightings(**(ok | {"marker_in_base": np.array([[0, 0, np.nan], [0, 0, 0]])}))
+    with pytest.raises(InputError, match="non-decreasing"):
+        MarkerSightings(**(ok | {"times": np.array([1.0, 0.0])}))
+    with pytest.raises(InputError, match="positive"):
+        MarkerSightings(**(ok | {"sigmas": np.zeros((2, 3))}))
+    with pytest.raises(InputError, match="anchor 3"):
+        MarkerGraph(MarkerSightings(**ok), {3: (0.0, 1.0)}, np.zeros(3), SlamConfig())
+
+
+def test_pose_graph_with_an_anchor_and_no_fixed_node():
+    # Two nodes and a marker; the origin (variable 0) is fixed and the marker anchored at (2, 1, 0.3):
+    # the nodes land where the sightings put them, whatever the start.
+    marker = np.array([2.0, 1.0, 0.3])
+    nodes = np.array([[0.5, 0.2, 0.1], [1.2, -0.4, 0.7]])
+    x_true = np.vstack([np.zeros(3), nodes, marker])
+    a = np.array([1, 2, 1, 0])
+    b = np.array([2, 3, 3, 3])
+    z = np.vstack([relative(nodes[0], nodes[1]), relative(nodes[1], marker), relative(nodes[0], marker), marker])
+    info = np.tile([100.0, 100.0, 100.0], (4, 1))
+    init = x_true + np.vstack([np.zeros(3), [[0.3, -0.2, 0.2]] * 3])
+    x, cost, _ = optimize_pose_graph(init, a, b, z, info, np.zeros(4, bool), huber=3.0, max_iterations=30)
+    np.testing.assert_allclose(x[:, :2], x_true[:, :2], atol=1e-7)
+    np.testing.assert_allclose(wrap_angle(x[:, 2] - x_true[:, 2]), 0.0, atol=1e-7)
+    assert cost < 1e-12
