@@ -16,21 +16,34 @@ def route1_run(tmp_path_factory):
     return out
 
 
-def test_map_sim_run_aligned_to_markers(route1_run, tmp_path):
+def test_map_sim_run_with_markers_in_the_graph(route1_run, tmp_path):
     out = tmp_path / "map"
     assert main(["map", str(route1_run), "--out", str(out), "--quiet"]) == 0
     stats = json.loads((out / "stats.json").read_text())
     assert stats["config"]["ceres_translation_weight"] == 10.0  # the sim preset is the default for runs
-    al = stats["alignment"]
-    assert len(al["marker_ids"]) >= 3
-    assert al["marker0_offset_m"] < 0.05
-    assert al["rms_residual_m"] < 0.05
-    assert stats["trajectory_rms_m"] < 0.05
-    assert stats["walls"]["wall_rms_m"] < 0.05
+    assert stats["markers_mode"] == "anchored" and stats["alignment"] is None
+    nodes = stats["marker_nodes"]
+    assert len(nodes["marker_ids"]) >= 3 and nodes["anchors"] == list(range(20))
+    sighted = stats["sighted"]
+    assert sighted["marker0_offset_m"] < 0.005
+    assert sighted["rms_m"] < 0.005
+    assert stats["trajectory_rms_m"] < 0.005
+    assert stats["walls"]["wall_rms_m"] < 0.03
     assert stats["walls"]["wall_far_fraction"] < 0.01
     assert stats["marker_frames"]["frames_with_markers"] > 10
+    assert stats["marker_sightings"] == sum(nodes["sightings"])
     traj = np.loadtxt(out / "trajectory.tum")
     assert traj.shape[1] == 8 and np.all(np.diff(traj[:, 0]) > 0)
+    # The same run aligned to the markers afterwards, as a rigid whole: worse on every count
+    # (measured: marker 0 at 6.5 mm against 3.2 mm, trajectory 5.6 against 3.4 mm, walls 3.4 against 2.6 cm).
+    rigid_out = tmp_path / "rigid"
+    assert main(["map", str(route1_run), "--out", str(rigid_out), "--quiet", "--markers", "off"]) == 0
+    rigid = json.loads((rigid_out / "stats.json").read_text())
+    assert rigid["alignment"]["rms_residual_m"] < 0.05 and "marker_nodes" not in rigid
+    assert rigid["sighted"]["marker0_offset_m"] < 0.05
+    assert sighted["marker0_offset_m"] < 0.75 * rigid["sighted"]["marker0_offset_m"]
+    assert stats["trajectory_rms_m"] < 0.8 * rigid["trajectory_rms_m"]
+    assert stats["walls"]["wall_rms_m"] < rigid["walls"]["wall_rms_m"]
 
 
 def test_sim_run_without_camera_is_not_aligned(tmp_path):

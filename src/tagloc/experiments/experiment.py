@@ -52,8 +52,9 @@ def build_slam_map(out: Path, progress: bool = True) -> tuple[Path, dict]:
 
     Simulates the ``mapping`` route (seed :data:`MAPPING_SEED`, LiDAR, odometry and the ceiling
     camera) into ``out/mapping_run``, runs ``tagloc map`` on it (preset :data:`SLAM_PRESET`) into
-    ``out/slam_map``, which aligns the map to the marker frame, and returns the map YAML and a
-    summary of how good the map is (alignment residual, wall errors against the world).
+    ``out/slam_map``, whose graph holds the marker sightings anchored on the run's markers (the
+    map comes out in the marker frame), and returns the map YAML and a summary of how good the map
+    is (sighted markers against their poses, wall errors against the world).
     """
     from tagloc.experiments.mapping import map_log, slam_config
     from tagloc.sim.camera import CeilingCameraConfig
@@ -61,16 +62,16 @@ def build_slam_map(out: Path, progress: bool = True) -> tuple[Path, dict]:
 
     run_dir, map_dir = out / "mapping_run", out / "slam_map"
     if progress:
-        print("building the map: simulated mapping run, then tagloc map (SLAM + marker-frame alignment)",
+        print("building the map: simulated mapping run, then tagloc map (SLAM with the markers in the graph)",
               file=sys.stderr)
     simulate(run_dir, "cedri", route="mapping", seed=MAPPING_SEED, camera=CeilingCameraConfig(), progress=progress)
     _, stats = map_log(run_dir, map_dir, slam_config(SLAM_PRESET), progress=progress)
-    align = stats.get("alignment") or {}
+    sighted = stats.get("sighted") or {}
     quality = {
         "source": f"tagloc map --preset {SLAM_PRESET} on tagloc simulate --route mapping --seed {MAPPING_SEED}",
-        "marker0_offset_m": align.get("marker0_offset_m"),
-        "alignment_rms_m": align.get("rms_residual_m"),
-        "markers_sighted": len(align.get("marker_ids", [])),
+        "marker0_offset_m": sighted.get("marker0_offset_m"),
+        "alignment_rms_m": sighted.get("rms_m"),
+        "markers_sighted": len(sighted.get("marker_ids", [])),
         "trajectory_rms_m": stats.get("trajectory_rms_m"),
         "wall_rms_m": (stats.get("walls") or {}).get("wall_rms_m"),
     }

@@ -37,9 +37,10 @@ def _map_name(setup: dict) -> str:
     q = setup.get("map_quality")
     if setup["map"] == "slam" and q:
         return (
-            f"the map built from the robot's own sensors ({q['source']}), aligned to the marker frame: "
-            f"marker 0 {_f(q['marker0_offset_m'])} from the origin, alignment RMS {_f(q['alignment_rms_m'])} over "
-            f"{q['markers_sighted']} markers, walls {_f(q['wall_rms_m'])} RMS from the true walls"
+            f"the map built from the robot's own sensors ({q['source']}), in the marker frame: "
+            f"marker 0 {_f(q['marker0_offset_m'])} from the origin, sighted markers "
+            f"{_f(q['alignment_rms_m'])} RMS over {q['markers_sighted']} markers, walls {_f(q['wall_rms_m'])} RMS "
+            "from the true walls"
         )
     return setup["map"]
 
