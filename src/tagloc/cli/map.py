@@ -29,6 +29,9 @@ def register(subparsers) -> None:
     parser.add_argument("--camera-in-base", type=float, nargs=6, metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"),
                         help="simulator runs: the camera mount for the marker sightings, metres and degrees "
                         "(default: the run's own)")
+    parser.add_argument("--anchor", action="append", default=[], metavar="ID=X,Y,Z,ROLL,PITCH,YAW",
+                        help="with --markers anchored: a marker of known pose (metres, degrees; z, roll and pitch are "
+                        "not used by the planar graph), instead of the run's marker table; repeat for more")
     parser.add_argument("--debug-png", type=Path, default=None,
                         help="draw the map with the accepted and rejected loop closures into this PNG")
     parser.set_defaults(func=_map)
@@ -40,12 +43,15 @@ def _map(args: argparse.Namespace) -> int:
     overrides = {} if args.resolution is None else {"resolution": args.resolution}
     preset = args.preset or ("sim" if is_sim_run(args.log) else "default")
     cfg = slam_config(preset, args.config, overrides)
+    from tagloc.cli.markers import parse_anchor
+
+    anchors = {m.id: (m.x, m.y, m.yaw) for m in (parse_anchor(a) for a in args.anchor)}
     mount = None
     if args.camera_in_base is not None:
         mount = [*args.camera_in_base[:3], *(math.radians(v) for v in args.camera_in_base[3:])]
     topics = {k: v for k, v in (("scan", args.scan_topic), ("odom", args.odom_topic)) if v}
     _, stats = map_log(args.log, args.out, cfg, force=args.force, progress=not args.quiet, debug_png=args.debug_png,
-                       topics=topics, markers=args.markers, camera_in_base=mount)
+                       topics=topics, markers=args.markers, camera_in_base=mount, anchors=anchors)
     print(f"{stats['scans']} scans, {stats['nodes']} nodes, {stats['submaps']} submaps, "
           f"{stats['loop_closures']} loop closures; rejected candidates: "
           + ", ".join(f"{k} {v}" for k, v in stats["loop_rejected"].items()), file=sys.stderr)

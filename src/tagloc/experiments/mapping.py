@@ -264,7 +264,7 @@ def slam_config(preset: str = "default", config_path: str | Path | None = None,
 def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None = None, force: bool = False,
             progress: bool = False, debug_png: str | Path | None = None,
             topics: Mapping[str, str] | None = None, markers: str = "anchored",
-            camera_in_base=None) -> tuple[SlamResult, dict]:
+            camera_in_base=None, anchors: Mapping[int, Any] | None = None) -> tuple[SlamResult, dict]:
     """Run SLAM on a log and write ``map.yaml``/``map.pgm``, ``trajectory.tum`` and ``stats.json``.
 
     ``log_path`` is a CARMEN log (``.clf``, ``.clf.bz2``, ``.clf.gz``), a simulator run directory
@@ -278,7 +278,8 @@ def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None
     ``anchored`` (landmark edges, the run's marker table as anchors: the map is in the marker frame
     by construction), ``first`` (landmark edges, the first marker seen is the origin) or ``off``
     (the map aligned afterwards by :func:`tagloc.slam.align.align_to_markers`, given two sighted
-    markers); ``camera_in_base`` (6,) [m, rad] replaces the run's camera mount (:func:`detect_markers`).
+    markers); ``camera_in_base`` (6,) [m, rad] replaces the run's camera mount (:func:`detect_markers`),
+    and ``anchors`` (id -> (x, y, yaw) [m, rad]) the run's marker table as the anchors.
     ``stats.json`` then reports the marker frame and the errors against the run's ground truth.
     Existing outputs are an error unless ``force``. ``debug_png`` draws the map with the accepted and
     rejected loop closures (:func:`tagloc.experiments.plots.draw_slam_debug`).
@@ -293,7 +294,9 @@ def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None
     if markers not in MARKER_MODES:
         raise ConfigError(f"unknown marker mode {markers!r}; choose one of {', '.join(MARKER_MODES)}")
     extra: dict = {}
-    sightings, anchors = None, None
+    sightings, graph_anchors = None, None
+    if anchors and markers != "anchored":
+        raise ConfigError(f"marker anchors need --markers anchored, not {markers!r}")
     if log_path.is_dir() and is_sim_run(log_path):
         from tagloc.sim.log import load_run
 
@@ -304,7 +307,7 @@ def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None
         header = f"base_link in map from simulator run {log_path.name}; stamps = scan stamps"
         sightings = detect_markers(run, progress, camera_in_base)
         if markers == "anchored":
-            anchors = {m.id: (m.x, m.y, m.yaw) for m in marker_database(run.meta)}
+            graph_anchors = anchors or {m.id: (m.x, m.y, m.yaw) for m in marker_database(run.meta)}
     elif is_recording(log_path):
         run = None
         log = read_laser_log(log_path, topics)
@@ -332,7 +335,7 @@ def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None
         header = f"base_link in map from {log_path.name}; stamps = FLASER ipc_timestamp"
     in_graph = sightings is not None and markers != "off" and len(sightings.sightings) > 0
     result = run_slam(times, ranges, angles, valid, odom, laser_in_base, cfg, progress=progress,
-                      markers=sightings.sightings if in_graph else None, anchors=anchors)
+                      markers=sightings.sightings if in_graph else None, anchors=graph_anchors)
     if run is not None:
         extra = _report_sim_run(run, scans, result, sightings, markers)
     out_dir.mkdir(parents=True, exist_ok=True)
