@@ -4,10 +4,16 @@
     tagloc map RUN --out SLAM                                               # its SLAM trajectory
     python benchmarks/survey_cedri.py RUN --slam SLAM/trajectory.tum --out survey/ \
         [--anchors 0 19] [--routes 1 2 3] [--localize truth slam_anchored]
+    # with the markers in the SLAM graph (tagloc map --markers first, or anchored on --anchor markers):
+    python benchmarks/survey_cedri.py RUN --graph GRAPH/trajectory.tum --graph-anchored GRAPH_A/trajectory.tum \
+        --out survey/ --localize graph graph_anchored
 
 Surveys: robot poses from the simulator's truth and, with ``--slam``, from the SLAM trajectory,
 with the first marker seen as the origin; with ``--anchors``, also from the SLAM trajectory with
-those markers' true poses (Table 4.1, as if measured by hand) as anchors. For each it prints per
+those markers' true poses (Table 4.1, as if measured by hand) as anchors. ``--graph`` and
+``--graph-anchored`` are trajectories of SLAM with the markers in its graph, already in the marker
+frame (the first marker seen as the origin, or anchored on hand-measured markers): surveyed in the
+poses' frame, with no rigid move afterwards (``graph``, ``graph_anchored``). For each it prints per
 marker the position and yaw error against the markers the simulator placed, and the fitted camera
 tilt against the run's true one. Then it runs scenario S2+ on each route with the true database
 and with each surveyed database named in ``--localize``, and compares the mean errors. Writes
@@ -32,10 +38,10 @@ from tagloc.experiments.survey import run_truth, survey_run, truth_errors, write
 from tagloc.sim.world import load_world
 
 
-def survey_table(run: Path, name: str, poses: str, out: Path, anchors=None) -> dict:
+def survey_table(run: Path, name: str, poses: str, out: Path, anchors=None, origin: str = "first") -> dict:
     t0 = time.perf_counter()
     truth = run_truth(run)
-    rs = survey_run(run, poses=poses, origin="first", anchors={i: truth[i] for i in anchors or ()})
+    rs = survey_run(run, poses=poses, origin=origin, anchors={i: truth[i] for i in anchors or ()})
     wall = time.perf_counter() - t0
     path = out / f"survey_{name}.yaml"
     write_survey(rs, path)
@@ -43,7 +49,7 @@ def survey_table(run: Path, name: str, poses: str, out: Path, anchors=None) -> d
     meta = json.loads((run / "meta.json").read_text())
     true_tilt = np.degrees(meta["camera"]["camera_in_base"][3:5])
     fitted = np.degrees(rs.result.camera_in_base[3:5])
-    frame = anchors or "none (first marker seen is the origin)"
+    frame = anchors or ("none (the poses' frame)" if origin == "poses" else "none (first marker seen is the origin)")
     print(f"\n== {name}: poses {poses}, anchors {frame}")
     print(f"{rs.result.sightings} sightings, RMS {rs.result.rms_px:.3f} px, {wall:.0f} s")
     print(f"camera tilt roll/pitch: fitted {fitted[0]:.3f} / {fitted[1]:.3f} deg, "
@@ -91,9 +97,13 @@ def main() -> None:
     p.add_argument("--slam", help="SLAM trajectory (TUM) of the run")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--anchors", type=int, nargs="*", default=[], help="anchor marker ids for the SLAM survey")
+    p.add_argument("--graph", help="trajectory (TUM) of SLAM with the markers in the graph, first marker = origin")
+    p.add_argument("--graph-anchored", help="trajectory (TUM) of SLAM with the markers in the graph, anchored")
     p.add_argument("--routes", type=int, nargs="*", default=[1, 2, 3])
     p.add_argument("--localize", nargs="*", default=["truth"], help="surveys to run S2+ with")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--png", type=Path, help="figure path (default OUT/survey_cedri.png), written atomically")
+    p.add_argument("--draw", nargs="*", help="surveys to draw (default all; the figure has three colours)")
     args = p.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     done = [survey_table(args.run, "truth", "truth", args.out)]
@@ -101,8 +111,12 @@ def main() -> None:
         done.append(survey_table(args.run, "slam", args.slam, args.out))
         if args.anchors:
             done.append(survey_table(args.run, "slam_anchored", args.slam, args.out, args.anchors))
+    for name, traj in (("graph", args.graph), ("graph_anchored", args.graph_anchored)):
+        if traj:
+            done.append(survey_table(args.run, name, traj, args.out, origin="poses"))
     surveys = [d for _, d in done]
-    draw_survey(load_world("cedri"), {d["name"]: r for r, d in done}, args.out / "survey_cedri.png")
+    shown = {d["name"]: r for r, d in done if d["name"] in args.draw} if args.draw else {d["name"]: r for r, d in done}
+    draw_survey(load_world("cedri"), shown, args.png or args.out / "survey_cedri.png")
     results = {"run": str(args.run), "surveys": surveys}
     databases = {"true": None, **{s["name"]: s["database"] for s in surveys if s["name"] in args.localize}}
     if args.routes:
