@@ -16,9 +16,16 @@ def route1_run(tmp_path_factory):
     return out
 
 
-def test_map_sim_run_with_markers_in_the_graph(route1_run, tmp_path):
-    out = tmp_path / "map"
+@pytest.fixture(scope="module")
+def route1_map(route1_run, tmp_path_factory):
+    """``tagloc map`` of the route-1 run with its defaults: the markers in the graph, anchored on the run's table."""
+    out = tmp_path_factory.mktemp("map") / "map"
     assert main(["map", str(route1_run), "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def test_map_sim_run_with_markers_in_the_graph(route1_run, route1_map, tmp_path):
+    out = route1_map
     stats = json.loads((out / "stats.json").read_text())
     assert stats["config"]["ceres_translation_weight"] == 10.0  # the sim preset is the default for runs
     assert stats["markers_mode"] == "anchored" and stats["alignment"] is None
@@ -73,3 +80,19 @@ def test_debug_png_preview_keeps_walls_and_unknown():
     assert (small.data == 100).sum() == 1
     assert np.all(small.data[:, 1000:] == -1) and np.all(small.data[:, :1000][small.data[:, :1000] != 100] == 0)
     assert preview_grid(OccupancyGrid(data[:, :2000], 0.05)).data.shape == (10, 2000)
+
+
+def test_survey_takes_the_graph_frame_from_a_map_folder(route1_run, route1_map, tmp_path, capsys):
+    """``markers survey --poses MAPDIR``: the graph's trajectory, already in the marker frame (no first-marker move)."""
+    from tagloc.markers.database import load_marker_db
+
+    out = tmp_path / "survey.yaml"
+    assert main(["markers", "survey", str(route1_run), "--poses", str(route1_map), "--out", str(out),
+                 "--camera-in-base", "0", "0", "0.3", "0", "0", "0"]) == 0
+    db = load_marker_db(out)
+    truth = {m["id"]: m for m in json.loads((route1_run / "meta.json").read_text())["markers"]}
+    errors = [float(np.hypot(m.x - truth[m.id]["x"], m.y - truth[m.id]["y"])) for m in db]
+    assert len(errors) >= 3
+    assert max(errors) < 0.01
+    # The first marker seen is not moved onto the origin: its error is the graph's, not zero.
+    assert 0 < errors[0]

@@ -69,8 +69,9 @@ def register(subparsers) -> None:
     sur.add_argument(
         "--origin",
         choices=["first", "poses"],
-        default="first",
-        help="without anchors: first = the first marker seen is the origin; poses = keep the poses' frame",
+        default=None,
+        help="without anchors: first = the first marker seen is the origin; poses = keep the poses' frame "
+        "[poses for a tagloc map folder whose graph held the markers (already in the marker frame), else first]",
     )
     sur.add_argument("--force", action="store_true", help="overwrite --out")
     sur.set_defaults(func=_survey)
@@ -247,8 +248,8 @@ def _run_arguments(parser) -> None:
     parser.add_argument(
         "--poses",
         default="truth",
-        help="robot poses: truth (simulator), a TUM trajectory (tagloc map's trajectory.tum), or none "
-        "(chain markers seen together from the anchors) [truth]",
+        help="robot poses: truth (simulator), a TUM trajectory, a tagloc map output folder (its "
+        "trajectory.tum), or none (chain markers seen together from the anchors) [truth]",
     )
     parser.add_argument("--camera", help="camera_info YAML or preset (default: the run's camera)")
     parser.add_argument(
@@ -321,7 +322,10 @@ def _survey(args) -> int:
     for text in args.anchor:
         m = parse_anchor(text, args.size)
         anchors[m.id] = m
-    result = _run_survey(args, anchors, args.origin)
+    from tagloc.experiments.survey import graph_frame
+
+    origin = args.origin or ("poses" if graph_frame(args.poses) else "first")
+    result = _run_survey(args, anchors, origin)
     write_survey(result, out, map_txt=out.suffix.lower() == ".txt")
     r = result.result
     print(

@@ -29,11 +29,25 @@ WRONG_D2 = 18.467
 _CHECKED = (0, 1, 2, 5)
 
 
+def graph_frame(poses: str) -> bool:
+    """True if ``poses`` is a ``tagloc map`` output folder whose SLAM graph held the markers (the
+    trajectory is then in the marker frame already: anchored, or the first marker seen as the origin)."""
+    import json
+
+    stats = Path(poses) / "stats.json"
+    if poses in ("truth", "none") or not stats.is_file():
+        return False
+    try:
+        return bool(json.loads(stats.read_text()).get("marker_nodes"))
+    except (OSError, ValueError):
+        return False
+
+
 def frame_poses(run, poses: str) -> np.ndarray:
     """Robot pose (F, 3) ``[x, y, yaw]`` of each camera frame of ``run`` (a RunLog).
 
-    ``poses`` is ``truth`` or a TUM file; a TUM trajectory is interpolated linearly (yaw
-    unwrapped) and must cover every frame stamp.
+    ``poses`` is ``truth``, a TUM file or a ``tagloc map`` output folder (its ``trajectory.tum``);
+    a TUM trajectory is interpolated linearly (yaw unwrapped) and must cover every frame stamp.
     """
     if run.camera is None:
         raise InputError(f"{run.path}: the run has no camera frames (simulate it with --camera)")
@@ -41,6 +55,8 @@ def frame_poses(run, poses: str) -> np.ndarray:
         return np.asarray(run.camera["base_in_map"], float)
     from tagloc.io.tum import read_tum
 
+    if Path(poses).is_dir():
+        poses = str(Path(poses) / "trajectory.tum")
     times, traj = read_tum(poses)
     return interpolate_poses(times, traj, run.camera["stamp"], poses)
 
