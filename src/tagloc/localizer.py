@@ -53,10 +53,11 @@ from tagloc.atomic import write_text_atomic
 from tagloc.config import config_from_mapping
 from tagloc.correction.consistency import ConsistencyConfig
 from tagloc.correction.policies import PolicyConfig
+from tagloc.correction.tilt import TiltConfig, TiltEstimator
 from tagloc.correction.triggers import CorrectorConfig, MarkerCorrector
 from tagloc.errors import ConfigError, FormatError, InputError, TaglocError
 from tagloc.filters.amcl import Amcl, AmclConfig, Estimate
-from tagloc.geometry import compose, inverse, relative, wrap_angle
+from tagloc.geometry import compose, inverse, relative, transform_from_xyzrpy, wrap_angle, xyzrpy_from_transform
 from tagloc.maps import OccupancyGrid
 from tagloc.markers.detection import Detection, DetectorConfig, MarkerDetector
 from tagloc.markers.localize import MarkerFix, MarkerLocalizer, MarkerLocalizerConfig, MarkerObservation
@@ -70,6 +71,8 @@ STATE_FORMAT = "tagloc-localizer-state"
 #: handed in. Beyond about 1e150 the particle covariance overflows to inf, and far before that
 #: float spacing makes a particle cloud meaningless; no map is a million kilometres wide.
 MAX_COORD = 1e9
+#: Step [rad] of the roll and pitch by which a fix's sensitivity to the camera tilt is differenced.
+TILT_PROBE = 1e-3
 #: A marker fix farther than this [m] outside the map's rectangle is rejected (``off_map``).
 OFF_MAP_MARGIN = 1.0
 
@@ -113,11 +116,13 @@ class LocalizerConfig:
     sections ``markers`` (:class:`~tagloc.markers.localize.MarkerLocalizerConfig`), ``detector``
     (:class:`~tagloc.markers.detection.DetectorConfig`) and ``corrector``
     (:class:`~tagloc.correction.triggers.CorrectorConfig`, with its own ``policy`` and
-    ``consistency`` sections). An unknown key is an error. ``tagloc dump-config`` writes the defaults.
+    ``consistency`` sections) and ``tilt_estimation`` (:class:`~tagloc.correction.tilt.TiltConfig`,
+    the online camera-tilt estimate). An unknown key is an error. ``tagloc dump-config`` writes the
+    defaults.
 
     Parameters
     ----------
-    amcl, markers, detector, corrector
+    amcl, markers, detector, corrector, tilt_estimation
         The components' configs.
     odom_tolerance : float
         How far [s] a scan or frame may be newer than the latest odometry (extrapolated).
@@ -129,6 +134,7 @@ class LocalizerConfig:
     markers: MarkerLocalizerConfig = field(default_factory=MarkerLocalizerConfig)
     detector: DetectorConfig = field(default_factory=DetectorConfig)
     corrector: CorrectorConfig = field(default_factory=CorrectorConfig)
+    tilt_estimation: TiltConfig = field(default_factory=TiltConfig)
     odom_tolerance: float = 0.1
     odom_history: float = 2.0
 
@@ -143,7 +149,7 @@ class LocalizerConfig:
         """Build from a mapping laid out as the YAML file (class docstring)."""
         if not isinstance(values, Mapping):
             raise ConfigError(f"{source}: expected a mapping of parameters, got {type(values).__name__}")
-        sections = {"markers": MarkerLocalizerConfig, "detector": DetectorConfig}
+        sections = {"markers": MarkerLocalizerConfig, "detector": DetectorConfig, "tilt_estimation": TiltConfig}
         amcl_keys = {f.name for f in dataclasses.fields(AmclConfig)}
         top = {f.name for f in dataclasses.fields(cls)} - {"amcl", *sections, "corrector"}
         unknown = set(values) - amcl_keys - top - set(sections) - {"corrector"}
@@ -181,6 +187,7 @@ class LocalizerConfig:
             "markers": dataclasses.asdict(self.markers),
             "detector": dataclasses.asdict(self.detector),
             "corrector": corrector,
+            "tilt_estimation": dataclasses.asdict(self.tilt_estimation),
         }
 
 
@@ -232,7 +239,11 @@ class FixOutcome:
 
 @dataclass(frozen=True)
 class LocalizerStatus:
-    """A small record of the localizer's state and counters (see :meth:`Localizer.status`)."""
+    """A small record of the localizer's state and counters (see :meth:`Localizer.status`).
+
+    ``tilt`` is the online camera-tilt estimate (:meth:`TiltEstimator.status
+    <tagloc.correction.tilt.TiltEstimator.status>`, radians) when ``tilt_estimation`` is enabled.
+    """
 
     converged: bool
     clusters: int
@@ -242,6 +253,7 @@ class LocalizerStatus:
     fixes: dict
     drops: dict
     last_fix: FixOutcome | None
+    tilt: dict | None = None
 
     @property
     def fixes_applied(self) -> int:
@@ -288,6 +300,17 @@ class _OdomHistory:
         k = int(np.searchsorted(np.fromiter(t, float, len(t)), stamp, side="right"))
         t0, t1 = t[k - 1], t[k]
         return _interpolate(p[k - 1], p[k], 0.0 if t1 <= t0 else (stamp - t0) / (t1 - t0))
+
+
+    def acceleration(self, stamp: float, dt: float = 0.1) -> float:
+        """Acceleration [m/s²] of base_link at ``stamp``: forward ``dv/dt`` and centripetal ``v·ω``,
+        by backward differences over ``dt`` [s]; inf when the history does not cover them."""
+        p = [self.at(stamp - k * dt) for k in (2, 1, 0)]
+        if any(isinstance(q, str) for q in p):
+            return math.inf
+        v0, v1 = (relative(a, b)[0] / dt for a, b in zip(p[:-1], p[1:], strict=True))
+        w1 = float(wrap_angle(p[2][2] - p[1][2])) / dt
+        return float(math.hypot((v1 - v0) / dt, v1 * w1))
 
 
 def _interpolate(a: np.ndarray, b: np.ndarray, s: float) -> np.ndarray:
@@ -393,6 +416,12 @@ class Localizer:
                 raise ConfigError("markers and camera given without camera_in_base")
             self._markers = MarkerLocalizer(config.markers, camera, camera_in_base, markers)
             self._detector = MarkerDetector(config.detector, camera)
+        self._tilt: TiltEstimator | None = None
+        if self._markers is not None and config.tilt_estimation.enabled:
+            self._mount = xyzrpy_from_transform(self._markers.camera_in_base)
+            self._tilt = TiltEstimator(config.tilt_estimation, self._mount[3:5])
+            self._tilt_applied: np.ndarray | None = None
+            self._tilt_probes = self._probes(self._mount)
         self._corrector = MarkerCorrector(config.corrector, rng)
         self._last_scan_stamp = -math.inf
         self._last_frame_stamp = -math.inf
@@ -449,7 +478,8 @@ class Localizer:
         return LocalizerStatus(
             converged=bool(self._amcl.converged), clusters=int(est.n_clusters), laser_scans=self._scans,
             laser_updates=self._updates, frames=self._frames, fixes=dict(self._fates), drops=dict(self._drops),
-            last_fix=self._last_fix)
+            last_fix=self._last_fix,
+            tilt=None if self._tilt is None else self._tilt.status(self._tilt_applied))
 
     @property
     def marker_localizer(self) -> MarkerLocalizer | None:
@@ -483,6 +513,8 @@ class Localizer:
                 self._drops["odom_backwards"] += 1
                 return
             self._drops["clock_reset"] += 1
+            if self._tilt is not None:
+                self._tilt.close_segment()
             self._odom = _OdomHistory(self.config.odom_history, self.config.odom_tolerance)
             self._last_scan_stamp = self._last_frame_stamp = -math.inf
         self._odom.add(t, pose)
@@ -633,6 +665,8 @@ class Localizer:
                 reason = ",".join(sorted(self._corrector.held - held_before))
                 self._corrector.on_frame(self._amcl, None)
                 return self._outcome(FixOutcome(t, "held", reason, estimate_before=before))
+        if self._tilt is not None:
+            self._observe_tilt(t, odom_f, accepted)
         fix = self._markers.combine(kept)
         pose_ref, cov_ref = _carry(fix.base_in_map, fix.cov, delta)
         event = self._corrector.on_frame(self._amcl, MarkerFix(pose_ref, cov_ref, fix.marker_ids))
@@ -648,6 +682,47 @@ class Localizer:
             self._amcl.anchor(ref)
         self._publish()
         return self._outcome(FixOutcome(t, "applied", event.action, **common))
+
+    # -- camera tilt -------------------------------------------------------------------
+    def _probes(self, mount: np.ndarray) -> list[MarkerLocalizer]:
+        """Marker solvers with the mount's roll, then pitch, raised by TILT_PROBE (for the sensitivity)."""
+        out = []
+        for axis in (3, 4):
+            m = mount.copy()
+            m[axis] += TILT_PROBE
+            ml = self._markers
+            out.append(MarkerLocalizer(ml.config, ml.camera, transform_from_xyzrpy(*m), ml.markers))
+        return out
+
+    def _observe_tilt(self, t: float, odom: np.ndarray, accepted: list[MarkerObservation]) -> None:
+        """Feed one frame's fix, its noise and its sensitivity to the tilt to the estimator."""
+        obs = [o for o in accepted if not self._corrector.monitor.is_flagged(o.marker.id)]
+        if not obs or self._odom.acceleration(t) > self.config.tilt_estimation.max_accel:
+            return
+        fix = self._markers.combine(obs)
+        columns = []
+        for probe in self._tilt_probes:
+            moved = [probe.observe_one(o.detection) if o.detection is not None
+                     else probe.observe_pose(o.marker.id, o.marker_in_camera) for o in obs]
+            if not all(o.accepted for o in moved):
+                return
+            other = probe.combine(moved)
+            if other.marker_ids != fix.marker_ids:
+                return
+            d = other.base_in_map - fix.base_in_map
+            d[2] = wrap_angle(d[2])
+            columns.append(-d / TILT_PROBE)  # the fix moves against a raised configured tilt
+        used = [o for o in obs if o.marker.id in fix.marker_ids]
+        share = np.mean([(o.marker_in_camera[2, 3] * self.config.markers.sigma_tilt) ** 2 for o in used])
+        noise = np.asarray(fix.cov, float) - np.diag([share, share, 0.0])
+        used_tilt = self._mount[3:5] if self._tilt_applied is None else self._tilt_applied
+        self._tilt.add(odom, fix.base_in_map, noise, np.column_stack(columns), used_tilt)
+        tilt = self._tilt.to_apply()
+        if tilt is not None and (self._tilt_applied is None or np.abs(tilt - self._tilt_applied).max() > 1e-5):
+            self._tilt_applied = tilt
+            mount = np.r_[self._mount[:3], tilt, self._mount[5]]
+            self._markers.camera_in_base = transform_from_xyzrpy(*mount)
+            self._tilt_probes = self._probes(mount)
 
     # -- commands ------------------------------------------------------------------------
     def on_navigation_start(self) -> None:

@@ -196,6 +196,8 @@ def localize_recording(path, grid, out_dir, config=None, *, markers=None, camera
         "start": "tracking" if initial_pose is not None else "global",
         "seed": seed,
     }
+    if status.tilt is not None:
+        stats["camera_tilt"] = tilt_degrees(status.tilt)
     gt = ground_truth if ground_truth is not None else (
         (np.array([t for t, _ in truth]), np.array([p for _, p in truth])) if truth else None)
     if gt is not None:
@@ -239,6 +241,19 @@ def camera_model(info: CameraInfo):
 
     return CameraModel(width=info.width, height=info.height, K=info.k, dist=info.d,
                        distortion_model=info.distortion_model, name=info.frame_id or "camera")
+
+
+def tilt_degrees(tilt: dict) -> dict:
+    """:attr:`LocalizerStatus.tilt <tagloc.localizer.LocalizerStatus.tilt>` with its angles in degrees (``*_deg``)."""
+    out = {}
+    for key, value in tilt.items():
+        if key in ("segments", "fixes", "flagged"):
+            out[key] = value
+        elif key == "applied":
+            out["applied_deg"] = None if value is None else [math.degrees(v) for v in value]
+        else:
+            out[f"{key}_deg"] = None if value is None else math.degrees(value)
+    return out
 
 
 def trajectory_errors(times, poses, gt_times, gt_poses, tolerance: float = 0.05) -> dict:
