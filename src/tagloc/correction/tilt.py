@@ -19,9 +19,13 @@ pose of fix 0 written ``F_0 ∘ ξ``, to first order (SE(2), ``⊖`` the pose of
 (3×2) is the fix's sensitivity to the tilt in its own frame, by finite differences of the
 localizer's own solver; ``c_k`` the tilt that fix was solved with; ``n_k`` the fix's noise
 (its covariance without the unmodelled-tilt share) and the odometry's (``odom_error`` of the path
-and of the turn). The segment's ξ is eliminated (Schur complement) and its information on τ is
-added to the estimate: least squares over all segments, the covariance scaled by the residual
-variance per degree of freedom. A segment counts only when its heading turns by
+and of the turn). Wheel odometry's own calibration errors (a wheel radius, the track: a
+0.2 % track error turns a 90° turn by 0.18°, which after 1.5 m is 5 mm, a tenth of a degree of
+tilt) are two more unknowns common to all segments, ``κ_s`` and ``κ_t``, the relative errors of
+the path length and of the turn, entering as ``−E_k κ`` with ``E_k`` the change of ``e_k`` when
+the odometry steps are rescaled. The segment's ξ is eliminated (Schur complement) and its
+information on (τ, κ) is added to the estimate: least squares over all segments, the covariance
+scaled by the residual variance per degree of freedom. A segment counts only when its heading turns by
 ``min_heading_change``: on a straight pass ``B_k`` is nearly constant and ξ takes it.
 """
 
@@ -35,6 +39,10 @@ import numpy as np
 from tagloc.config import check_range
 from tagloc.geometry import compose, relative, wrap_angle
 
+#: Unknowns common to all segments: roll, pitch [rad], and the odometry's relative scale and turn errors.
+N_GLOBAL = 4
+#: Step of the odometry scale and turn errors by which their effect is differenced.
+ODOM_PROBE = 1e-3
 #: χ²₂ at 99.9 %: a departure from the configured tilt this significant (and over the threshold) is flagged.
 FLAG_CHI2 = 13.82
 
@@ -84,6 +92,15 @@ class TiltConfig:
         check_range("apply_std", self.apply_std, 0.0)
 
 
+def _integrate(steps, scale: float, turn: float) -> np.ndarray:
+    """Poses (K + 1, 3) from the origin along odometry steps (K, 3), their lengths scaled by
+    ``1 + scale`` and their turns by ``1 + turn``."""
+    out = [np.zeros(3)]
+    for step in steps:
+        out.append(compose(out[-1], step * [1.0 + scale, 1.0 + scale, 1.0 + turn]))
+    return np.array(out)
+
+
 def adjoint_inverse(u) -> np.ndarray:
     """``Ad(U⁻¹)`` (3, 3): a perturbation ξ of a pose carried through the motion U (3,) to its end frame."""
     t, phi = np.asarray(u[:2], float), float(u[2])
@@ -108,8 +125,8 @@ class TiltEstimator:
     def __init__(self, config: TiltConfig, configured):
         self.config = config
         self.configured = np.asarray(configured, float).reshape(2)
-        self._info = np.zeros((2, 2))
-        self._vec = np.zeros(2)
+        self._info = np.zeros((N_GLOBAL, N_GLOBAL))  # over roll, pitch, odometry scale and turn errors
+        self._vec = np.zeros(N_GLOBAL)
         self._rss = 0.0
         self._dof = 0
         self.segments = 0
@@ -159,14 +176,21 @@ class TiltEstimator:
         turns = [abs(float(wrap_angle(o[2] - odom0[2]))) for o, *_ in seg]
         if max(turns) < self.config.min_heading_change:
             return False
-        normal = np.zeros((5, 5))
-        rhs = np.zeros(5)
+        odoms = np.array([o for o, *_ in seg])
+        steps = relative(odoms[:-1], odoms[1:])
+        motion = _integrate(steps, 0.0, 0.0)
+        probes = (_integrate(steps, ODOM_PROBE, 0.0), _integrate(steps, 0.0, ODOM_PROBE))
+        n = 3 + N_GLOBAL
+        normal = np.zeros((n, n))
+        rhs = np.zeros(n)
         yy = 0.0
-        for odom, fix, cov, sens, used in seg:
-            u = relative(odom0, odom)
+        for k, (_, fix, cov, sens, used) in enumerate(seg):
+            u = motion[k]
             e = relative(compose(fix0, u), fix)
+            # The odometry's scale and turn errors: e with the corrected motion is the model's.
+            odom_errors = [(relative(compose(fix0, g[k]), fix) - e) / ODOM_PROBE for g in probes]
             y = e + sens @ used
-            a = np.hstack([adjoint_inverse(u), sens])
+            a = np.hstack([adjoint_inverse(u), sens, -np.column_stack(odom_errors)])
             w = np.linalg.inv(cov)
             normal += a.T @ w @ a
             rhs += a.T @ w @ y
@@ -176,9 +200,9 @@ class TiltEstimator:
             gain = np.linalg.solve(nxx, np.hstack([nxt, rhs[:3, None]]))
         except np.linalg.LinAlgError:
             return False
-        self._info += ntt - nxt.T @ gain[:, :2]
-        self._vec += rhs[3:] - nxt.T @ gain[:, 2]
-        self._rss += yy - float(rhs[:3] @ gain[:, 2])
+        self._info += ntt - nxt.T @ gain[:, :-1]
+        self._vec += rhs[3:] - nxt.T @ gain[:, -1]
+        self._rss += yy - float(rhs[:3] @ gain[:, -1])
         self._dof += 3 * len(seg) - 3
         self.segments += 1
         self.fixes += len(seg)
@@ -189,10 +213,10 @@ class TiltEstimator:
         if self.segments == 0 or np.linalg.eigvalsh(self._info).min() <= 1e-9 * max(np.trace(self._info), 1e-300):
             return None
         cov = np.linalg.inv(self._info)
-        tau = cov @ self._vec
-        dof = self._dof - 2
-        s2 = (self._rss - float(tau @ self._vec)) / dof if dof > 0 else 1.0
-        return tau, max(s2, 0.0) * cov
+        x = cov @ self._vec
+        dof = self._dof - N_GLOBAL
+        s2 = (self._rss - float(x @ self._vec)) / dof if dof > 0 else 1.0
+        return x[:2], max(s2, 0.0) * cov[:2, :2]
 
     def flagged(self) -> bool:
         """True when the estimate departs from the configured tilt by over ``flag_threshold``, significantly."""

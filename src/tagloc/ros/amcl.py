@@ -504,8 +504,12 @@ class AmclNode:
             state = {"time": rospy.get_time(), "drops": dict(self.drops.counts),
                      "navigation_requests": self.navigation_requests, "detections_in": dict(self.external)}
             est = None if self.loc is None else self.loc.estimate()
+            tilt = None
             if self.loc is not None:
                 s = self.loc.status()
+                tilt = s.tilt
+                if tilt is not None:
+                    state["camera_tilt"] = tilt
                 last = s.last_fix
                 state.update(converged=s.converged, clusters=s.clusters, laser_scans=s.laser_scans,
                              laser_updates=s.laser_updates, frames=s.frames, fixes=s.fixes,
@@ -514,10 +518,15 @@ class AmclNode:
                               "marker_ids": list(last.marker_ids)})
         self.status_pub.publish(String(json.dumps(state)))
         if est is not None:
-            self.diagnostics_pub.publish(self.diagnostics(est.cov))
+            self.diagnostics_pub.publish(self.diagnostics(est.cov, tilt))
 
-    def diagnostics(self, cov):
-        """amcl's diagnostic_updater status "Standard deviation": WARN "Too large" above ``~std_warn_level_*``."""
+    def diagnostics(self, cov, tilt=None):
+        """amcl's diagnostic_updater status "Standard deviation": WARN "Too large" above ``~std_warn_level_*``.
+
+        With the online tilt estimate (``tilt``: :attr:`LocalizerStatus.tilt
+        <tagloc.localizer.LocalizerStatus.tilt>`), a second status "Camera tilt": WARN when it is
+        flagged (departs from the configured extrinsic), with the estimate in degrees.
+        """
         array = message_class(_DIAGNOSTICS)()
         array.header.stamp = rospy.Time.now()
         status = message_class("diagnostic_msgs/DiagnosticStatus")()
@@ -534,7 +543,26 @@ class AmclNode:
         kv = message_class("diagnostic_msgs/KeyValue")
         status.values = [kv(key, f"{value:g}") for key, value in {**stds, **levels}.items()]
         array.status = [status]
+        if tilt is not None:
+            array.status.append(self._tilt_status(tilt, kv))
         return array
+
+    @staticmethod
+    def _tilt_status(tilt: dict, kv):
+        status = message_class("diagnostic_msgs/DiagnosticStatus")()
+        status.name = f"{rospy.get_name().lstrip('/')}: Camera tilt"
+        status.hardware_id = "None"
+        status.level = status.WARN if tilt["flagged"] else status.OK
+        if tilt["flagged"]:
+            status.message = "Departs from the configured extrinsic"
+        else:
+            status.message = "No estimate yet" if tilt["roll"] is None else "OK"
+        values = {k: tilt[k] for k in ("segments", "fixes")}
+        for key in ("roll", "pitch", "std_roll", "std_pitch", "configured_roll", "configured_pitch"):
+            values[f"{key}_deg"] = "" if tilt[key] is None else f"{math.degrees(tilt[key]):.4f}"
+        values["applied"] = "no" if tilt["applied"] is None else "yes"
+        status.values = [kv(key, str(value)) for key, value in values.items()]
+        return status
 
 
 def main(argv: list[str]) -> int:
