@@ -367,3 +367,21 @@ def test_run_from_bag_replays_tf_and_scans_with_bag_scan_period(nodes, rospy_nod
     assert len(rec.get("/scan")) == counts["/scan"]  # and republished every one
     assert math.hypot(final[0] - last.x, final[1] - last.y) < 0.1
     assert abs(rospy.get_param("/amcl/initial_pose_x") - final[0]) <= 5e-4  # saved at the end (log: 3 decimals)
+
+
+def test_camera_tilt_diagnostics(rospy_node):
+    """The online tilt estimate in /diagnostics: WARN when it departs from the configured extrinsic."""
+    from tagloc.ros.amcl import AmclNode
+    from tagloc.ros.msgs import message_class
+
+    kv = message_class("diagnostic_msgs/KeyValue")
+    tilt = {"roll": 0.0015, "pitch": 0.0176, "std_roll": 0.0004, "std_pitch": 0.0004, "configured_roll": 0.0,
+            "configured_pitch": 0.0, "segments": 7, "fixes": 223, "flagged": True, "applied": None}
+    status = AmclNode._tilt_status(tilt, kv)
+    values = {v.key: v.value for v in status.values}
+    assert status.name.endswith(": Camera tilt") and status.level == status.WARN
+    assert status.message == "Departs from the configured extrinsic"
+    assert float(values["pitch_deg"]) == pytest.approx(math.degrees(0.0176), abs=1e-4) and values["segments"] == "7"
+    status = AmclNode._tilt_status({**tilt, "flagged": False, "roll": None, "pitch": None, "std_roll": None,
+                                    "std_pitch": None}, kv)
+    assert status.level == status.OK and status.message == "No estimate yet"
