@@ -24,8 +24,10 @@ and of the turn). Wheel odometry's own calibration errors (a wheel radius, the t
 tilt) are two more unknowns common to all segments, ``κ_s`` and ``κ_t``, the relative errors of
 the path length and of the turn, entering as ``−E_k κ`` with ``E_k`` the change of ``e_k`` when
 the odometry steps are rescaled. The segment's ξ is eliminated (Schur complement) and its
-information on (τ, κ) is added to the estimate: least squares over all segments, the covariance
-scaled by the residual variance per degree of freedom. A segment counts only when its heading turns by
+information on (τ, κ) is added to the estimate: least squares over all segments. The covariance
+is scaled by the residual variance per degree of freedom, or by the scatter of the segments' own
+fits about the estimate when that is larger (errors that last over a pass, such as a detection
+bias along it, leave the residuals within a segment small). A segment counts only when its heading turns by
 ``min_heading_change``: on a straight pass ``B_k`` is nearly constant and ξ takes it.
 """
 
@@ -75,7 +77,7 @@ class TiltConfig:
     """
 
     enabled: bool = False
-    window: float = 6.0
+    window: float = 3.0
     min_heading_change: float = math.radians(30.0)
     odom_error: float = 0.01
     max_accel: float = 0.05
@@ -129,6 +131,8 @@ class TiltEstimator:
         self._vec = np.zeros(N_GLOBAL)
         self._rss = 0.0
         self._dof = 0
+        self._parts: list[tuple[np.ndarray, np.ndarray]] = []  # each segment's (Λₛ, ηₛ)
+        self._estimate: tuple | None = None
         self.segments = 0
         self.fixes = 0
         self._segment: list[tuple] = []
@@ -200,8 +204,12 @@ class TiltEstimator:
             gain = np.linalg.solve(nxx, np.hstack([nxt, rhs[:3, None]]))
         except np.linalg.LinAlgError:
             return False
-        self._info += ntt - nxt.T @ gain[:, :-1]
-        self._vec += rhs[3:] - nxt.T @ gain[:, -1]
+        info = ntt - nxt.T @ gain[:, :-1]
+        vec = rhs[3:] - nxt.T @ gain[:, -1]
+        self._info += info
+        self._vec += vec
+        self._parts.append((info, vec))
+        self._estimate = None
         self._rss += yy - float(rhs[:3] @ gain[:, -1])
         self._dof += 3 * len(seg) - 3
         self.segments += 1
@@ -209,13 +217,31 @@ class TiltEstimator:
         return True
 
     def estimate(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """Roll and pitch (2,) [rad] and their covariance (2, 2), or None before two counted segments' worth."""
-        if self.segments == 0 or np.linalg.eigvalsh(self._info).min() <= 1e-9 * max(np.trace(self._info), 1e-300):
+        """Roll and pitch (2,) [rad] and their covariance (2, 2); None until the segments determine them."""
+        if self._estimate is None and self.segments:
+            self._estimate = self._solve()
+        return self._estimate
+
+    def _solve(self) -> tuple[np.ndarray, np.ndarray] | None:
+        if np.linalg.eigvalsh(self._info).min() <= 1e-9 * max(np.trace(self._info), 1e-300):
             return None
         cov = np.linalg.inv(self._info)
         x = cov @ self._vec
         dof = self._dof - N_GLOBAL
         s2 = (self._rss - float(x @ self._vec)) / dof if dof > 0 else 1.0
+        if len(self._parts) > 2:
+            # Errors that last over a pass (a detection bias along it) leave the residuals within a
+            # segment small; they show as the scatter of each segment's tilt (odometry errors at
+            # the estimate's) about the estimate.
+            chi2 = 0.0
+            for info, vec in self._parts:
+                ntt = info[:2, :2]
+                try:
+                    d = np.linalg.solve(ntt, vec[:2] - info[:2, 2:] @ x[2:]) - x[:2]
+                except np.linalg.LinAlgError:
+                    continue
+                chi2 += float(d @ ntt @ d)
+            s2 = max(s2, chi2 / (2 * len(self._parts) - 2))
         return x[:2], max(s2, 0.0) * cov[:2, :2]
 
     def flagged(self) -> bool:
