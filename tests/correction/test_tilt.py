@@ -24,9 +24,9 @@ def test_adjoint_carries_a_perturbation_through_a_motion():
     np.testing.assert_allclose(moved, adjoint_inverse(u) @ xi, atol=5e-9)  # second order: |ξ|² |t| ≈ 2e-9
 
 
-def _synthetic(tau, rng, fix_std=0.0, odom_std=0.0, n=600, odom_error=0.01):
+def _synthetic(tau, rng, fix_std=0.0, odom_std=0.0, n=480):
     """Fixes biased by B(τ) in the robot's frame along a winding drive, odometry with a random walk."""
-    est = TiltEstimator(TiltConfig(enabled=True, window=4.0, odom_error=odom_error), [0.0, 0.0])
+    est = TiltEstimator(TiltConfig(enabled=True, window=4.0), [0.0, 0.0])
     pose, odom = np.zeros(3), np.array([5.0, 1.0, 2.0])
     for k in range(n):
         step = np.array([0.05, 0.0, 0.05 * math.sin(k / 15)])
@@ -45,22 +45,22 @@ def test_estimator_recovers_a_known_bias_exactly_without_noise():
     tau = np.radians([0.5, -1.0])
     est = _synthetic(tau, np.random.default_rng(0))
     got, cov = est.estimate()
-    assert est.segments == 8 and est.fixes == 600
+    assert est.segments == 6 and est.fixes == 480
     np.testing.assert_allclose(got, tau, atol=1e-5)  # the model is first order in the 4 cm bias: 1e-6 rad
 
 
-def test_estimator_error_is_within_its_standard_deviation_with_noise():
+@pytest.mark.parametrize("fix_std, odom_std", [(0.003, 0.0), (0.003, 0.0005)])
+def test_estimator_error_is_within_its_standard_deviation_with_noise(fix_std, odom_std):
+    """Fix noise (3 mm) alone, and with a random walk of the odometry (0.5 mm per 5 cm step), which
+    the model takes as independent per fix: the scatter between segments keeps the std honest."""
     tau = np.radians([0.5, -1.0])
     z = []
-    for seed in range(6):  # fix noise alone (3 mm), as the model has it: the std is right
-        est = _synthetic(tau, np.random.default_rng(seed), fix_std=0.003, odom_error=1e-4)
-        got, cov = est.estimate()
-        z.append((got - tau) / np.sqrt(np.diag(cov)))
-    assert 0.5 < np.sqrt(np.mean(np.square(z))) < 1.6
-    for seed in range(3):  # and a random walk of the odometry (0.5 mm per 5 cm step): still within 0.05°
-        got, cov = _synthetic(tau, np.random.default_rng(seed), fix_std=0.003, odom_std=0.0005).estimate()
+    for seed in range(5):
+        got, cov = _synthetic(tau, np.random.default_rng(seed), fix_std=fix_std, odom_std=odom_std).estimate()
         assert np.degrees(np.abs(got - tau)).max() < 0.05
-    est = _synthetic(tau, np.random.default_rng(0), fix_std=0.003, odom_std=0.0005)
+        z.append((got - tau) / np.sqrt(np.diag(cov)))
+    assert 0.5 < np.sqrt(np.mean(np.square(z))) < 1.8
+    est = _synthetic(tau, np.random.default_rng(0), fix_std=fix_std, odom_std=odom_std)
     assert est.flagged()  # 1.1° from the configured 0
 
 
