@@ -43,6 +43,27 @@ def test_run_bag_carries_the_run(sim_bag):
     np.testing.assert_allclose(truth[-1].base_in_map, run.ground_truth["base_in_map"][-1], atol=1e-12)
 
 
+def test_localize_reports_the_camera_tilt_estimate(sim_bag):
+    """``tilt_estimation`` on: ``stats.json`` has ``camera_tilt`` in degrees; the true mount is not flagged."""
+    import dataclasses
+    import json
+
+    from tagloc.correction.tilt import TiltConfig
+    from tagloc.localizer import LocalizerConfig, preset_path
+    from tagloc.markers.database import load_marker_db
+    from tagloc.sim.world import load_world, rasterize
+
+    tmp, run, _ = sim_bag
+    cfg = dataclasses.replace(LocalizerConfig.from_yaml(preset_path("cedri_tracking")),
+                              tilt_estimation=TiltConfig(enabled=True, min_heading_change=0.0))
+    res = localize_recording(tmp / "run.bag", rasterize(load_world("cedri")), tmp / "out_tilt", cfg,
+                             markers=load_marker_db("cedri"), initial_pose=run.ground_truth["base_in_map"][0], seed=5)
+    tilt = json.loads((tmp / "out_tilt" / "stats.json").read_text())["camera_tilt"]
+    assert tilt == res.stats["camera_tilt"]
+    assert tilt["configured_roll_deg"] == 0.0 and tilt["configured_pitch_deg"] == 0.0
+    assert tilt["flagged"] is False and tilt["applied_deg"] is None and tilt["fixes"] >= 2
+
+
 def _in_process(run, grid, db, cfg, start, seed):
     """The run's events fed straight to a Localizer (no bag): trajectory errors against ground truth."""
     from tagloc.localizer import LaserSpec, Localizer

@@ -45,6 +45,8 @@ from tagloc.geometry import compose, relative, wrap_angle
 N_GLOBAL = 4
 #: Step of the odometry scale and turn errors by which their effect is differenced.
 ODOM_PROBE = 1e-3
+#: Segments before the estimate may be flagged or applied (their scatter enters the covariance from 3).
+MIN_SEGMENTS = 3
 #: χ²₂ at 99.9 %: a departure from the configured tilt this significant (and over the threshold) is flagged.
 FLAG_CHI2 = 13.82
 
@@ -67,11 +69,12 @@ class TiltConfig:
         Skip frames taken while base_link accelerates more than this [m/s²] (forward and
         centripetal, from odometry): the body tilts on its suspension then.
     flag_threshold : float
-        Flag when the estimate departs from the configured roll and pitch by more than this [rad]
-        (and significantly, χ²₂ 99.9 %).
+        Flag when the estimate departs from the configured roll and pitch by more than this [rad],
+        significantly (χ²₂ 99.9 %), with its standard deviations below a third of it and at least
+        :data:`MIN_SEGMENTS` segments.
     apply : bool
         Solve the fixes with the estimated roll and pitch once both standard deviations are
-        below ``apply_std``.
+        below ``apply_std`` (and :data:`MIN_SEGMENTS` segments count).
     apply_std : float
         [rad]; see ``apply``.
     """
@@ -245,11 +248,17 @@ class TiltEstimator:
         return x[:2], max(s2, 0.0) * cov[:2, :2]
 
     def flagged(self) -> bool:
-        """True when the estimate departs from the configured tilt by over ``flag_threshold``, significantly."""
+        """True when the estimate departs from the configured tilt by over ``flag_threshold``, significantly.
+
+        Only once :data:`MIN_SEGMENTS` segments count (so that their scatter is in the covariance)
+        and the standard deviations are below a third of the threshold.
+        """
         est = self.estimate()
-        if est is None:
+        if est is None or self.segments < MIN_SEGMENTS:
             return False
         tau, cov = est
+        if np.sqrt(np.diag(cov)).max() > self.config.flag_threshold / 3.0:
+            return False
         d = tau - self.configured
         try:
             significant = float(d @ np.linalg.solve(cov, d)) > FLAG_CHI2
@@ -260,7 +269,7 @@ class TiltEstimator:
     def to_apply(self) -> np.ndarray | None:
         """The roll and pitch (2,) [rad] to solve fixes with (``apply`` and precise enough), else None."""
         est = self.estimate()
-        if not self.config.apply or est is None:
+        if not self.config.apply or est is None or self.segments < MIN_SEGMENTS:
             return None
         tau, cov = est
         return tau if np.sqrt(np.diag(cov)).max() <= self.config.apply_std else None
