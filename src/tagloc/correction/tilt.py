@@ -34,6 +34,7 @@ bias along it, leave the residuals within a segment small). A segment counts onl
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,6 +46,8 @@ from tagloc.geometry import compose, relative, wrap_angle
 N_GLOBAL = 4
 #: Step of the odometry scale and turn errors by which their effect is differenced.
 ODOM_PROBE = 1e-3
+#: The scatter between segments is taken over the last this many (each costs a 2×2 solve per estimate).
+SCATTER_SEGMENTS = 1000
 #: Segments before the estimate may be flagged or applied (their scatter enters the covariance from 3).
 MIN_SEGMENTS = 3
 #: χ²₂ at 99.9 %: a departure from the configured tilt this significant (and over the threshold) is flagged.
@@ -134,7 +137,7 @@ class TiltEstimator:
         self._vec = np.zeros(N_GLOBAL)
         self._rss = 0.0
         self._dof = 0
-        self._parts: list[tuple[np.ndarray, np.ndarray]] = []  # each segment's (Λₛ, ηₛ)
+        self._parts: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=SCATTER_SEGMENTS)  # segments' (Λₛ, ηₛ)
         self._estimate: tuple | None = None
         self.segments = 0
         self.fixes = 0
@@ -244,7 +247,7 @@ class TiltEstimator:
                 except np.linalg.LinAlgError:
                     continue
                 chi2 += float(d @ ntt @ d)
-            s2 = max(s2, chi2 / (2 * len(self._parts) - 2))
+            s2 = max(s2, chi2 / (2 * len(self._parts) - 2))  # (the last SCATTER_SEGMENTS)
         return x[:2], max(s2, 0.0) * cov[:2, :2]
 
     def flagged(self) -> bool:
