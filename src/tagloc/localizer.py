@@ -301,7 +301,6 @@ class _OdomHistory:
         t0, t1 = t[k - 1], t[k]
         return _interpolate(p[k - 1], p[k], 0.0 if t1 <= t0 else (stamp - t0) / (t1 - t0))
 
-
     def acceleration(self, stamp: float, dt: float = 0.1) -> float:
         """Acceleration [m/s²] of base_link at ``stamp``: forward ``dv/dt`` and centripetal ``v·ω``,
         by backward differences over ``dt`` [s]; inf when the history does not cover them."""
@@ -643,6 +642,8 @@ class Localizer:
             reasons = ",".join(sorted({o.reason for o in observations}))
             self._corrector.on_frame(self._amcl, None)
             return self._outcome(FixOutcome(t, "gated", reasons, estimate_before=before))
+        if self._tilt is not None:  # every accepted marker, whatever the screen and the trigger make of it
+            self._observe_tilt(t, odom_f, accepted)
         # The particles' instant; before the first scan, the frame's own (anchored if the fix is applied).
         ref = self._amcl.odom_ref if self._amcl.odom_ref is not None else odom_f
         delta = relative(odom_f, ref)
@@ -665,8 +666,6 @@ class Localizer:
                 reason = ",".join(sorted(self._corrector.held - held_before))
                 self._corrector.on_frame(self._amcl, None)
                 return self._outcome(FixOutcome(t, "held", reason, estimate_before=before))
-        if self._tilt is not None:
-            self._observe_tilt(t, odom_f, accepted)
         fix = self._markers.combine(kept)
         pose_ref, cov_ref = _carry(fix.base_in_map, fix.cov, delta)
         event = self._corrector.on_frame(self._amcl, MarkerFix(pose_ref, cov_ref, fix.marker_ids))
