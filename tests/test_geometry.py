@@ -77,3 +77,14 @@ def test_se2_projection_matches_planar_composition():
         p, q = rng.uniform(-3, 3, 3), rng.uniform(-3, 3, 3)
         t = transform_from_se2(p) @ transform_from_se2(q, z=0.7)
         assert se2_from_transform(t) == pytest.approx(compose(p, q), abs=1e-12)
+
+
+def test_single_pose_path_equals_the_broadcast_path():
+    """compose/inverse of one pose (the float fast path) give bit for bit the batched numpy result."""
+    from tagloc.geometry import compose, inverse
+
+    rng = np.random.default_rng(3)
+    a = rng.uniform([-50, -50, -10], [50, 50, 10], size=(500, 3))
+    b = rng.uniform([-50, -50, -10], [50, 50, 10], size=(500, 3))
+    assert np.array_equal(np.array([compose(p, q) for p, q in zip(a, b, strict=True)]), compose(a, b))
+    assert np.array_equal(np.array([inverse(p) for p in a]), inverse(a))

@@ -10,6 +10,8 @@ order of ROS ``tf`` ``quaternionFromRPY``).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -22,6 +24,11 @@ def compose(a_in_b, c_in_a):
     """Return ``c_in_b = a_in_b ∘ c_in_a``; both ``(..., 3)``."""
     a_in_b = np.asarray(a_in_b, float)
     c_in_a = np.asarray(c_in_a, float)
+    if a_in_b.shape == c_in_a.shape == (3,):  # one pose: plain floats are ~10x faster, with the same result
+        ax, ay, at = a_in_b.tolist()
+        cx, cy, ct = c_in_a.tolist()
+        c, s = math.cos(at), math.sin(at)
+        return np.array([ax + c * cx - s * cy, ay + s * cx + c * cy, (at + ct + math.pi) % (2.0 * math.pi) - math.pi])
     c, s = np.cos(a_in_b[..., 2]), np.sin(a_in_b[..., 2])
     x = a_in_b[..., 0] + c * c_in_a[..., 0] - s * c_in_a[..., 1]
     y = a_in_b[..., 1] + s * c_in_a[..., 0] + c * c_in_a[..., 1]
@@ -31,6 +38,10 @@ def compose(a_in_b, c_in_a):
 def inverse(a_in_b):
     """Return ``b_in_a`` for ``a_in_b`` of shape ``(..., 3)``."""
     a_in_b = np.asarray(a_in_b, float)
+    if a_in_b.shape == (3,):
+        ax, ay, at = a_in_b.tolist()
+        c, s = math.cos(at), math.sin(at)
+        return np.array([-c * ax - s * ay, s * ax - c * ay, (-at + math.pi) % (2.0 * math.pi) - math.pi])
     c, s = np.cos(a_in_b[..., 2]), np.sin(a_in_b[..., 2])
     x = -c * a_in_b[..., 0] - s * a_in_b[..., 1]
     y = s * a_in_b[..., 0] - c * a_in_b[..., 1]

@@ -115,3 +115,14 @@ def test_mines_log_is_recognised_and_refused_clearly(tmp_path):
 
     with pytest.raises(FormatError, match="BreezySLAM Mines log .* needs the robot's wheel geometry"):
         map_log(shared_path("datasets", "breezyslam-mines", "exp1.dat"), tmp_path / "out")
+
+
+def test_loop_threshold_follows_a_weak_submaps_own_score():
+    """A submap whose own scans score a median m needs min(min_score, min_score_ratio · m) for a loop."""
+    from tagloc.slam.config import SlamConfig
+    from tagloc.slam.mapper import loop_min_score
+
+    cfg = SlamConfig(min_score=0.55, min_score_ratio=0.8)
+    assert loop_min_score([0.78, 0.80, 0.83], cfg) == 0.55  # a strong submap (Intel): the absolute threshold
+    assert loop_min_score([0.40, 0.44, 0.60], cfg) == pytest.approx(0.8 * 0.44)  # a weak one (hospital)
+    assert loop_min_score([], cfg) == 0.55

@@ -67,3 +67,28 @@ def test_dcs_scale_closed_form():
     from tagloc.slam.pose_graph import dcs_scale
 
     np.testing.assert_allclose(dcs_scale([0.0, 1.0, 3.0, 99.0], 1.0), [1.0, 1.0, 0.5, 0.02])
+
+
+def test_normal_equations_match_the_sparse_jacobian():
+    """The block-assembled JᵀWJ and JᵀWr equal those of the explicit Jacobian, on a ring with two closures."""
+    import scipy.sparse as sp
+
+    from tagloc.slam.pose_graph import _jacobian, _NormalEquations, _residuals
+
+    rng = np.random.default_rng(5)
+    truth = _ring()
+    a, b, z = _edges(truth, extra=[(0, 6), (3, 9), (9, 3)])
+    x = truth + rng.normal(scale=[0.2, 0.2, 0.1], size=truth.shape)
+    info = rng.uniform(5.0, 50.0, size=(len(a), 3))
+    w = rng.uniform(0.1, 1.0, size=len(a))
+    r, trig = _residuals(x, a, b, z, info)
+    normal = _NormalEquations(a, b, len(x))
+    data, grad = normal.assemble(info, r, trig, w)
+    hess = sp.csc_matrix((data, normal.indices, normal.indptr), shape=(normal.size, normal.size)).toarray()
+    jw = sp.diags(np.repeat(np.sqrt(w), 3)) @ _jacobian(x, a, b, info, trig, len(x))
+    np.testing.assert_allclose(hess, (jw.T @ jw).toarray()[3:, 3:], atol=1e-9)
+    np.testing.assert_allclose(grad, (jw.T @ (np.repeat(np.sqrt(w), 3) * r.ravel()))[3:], atol=1e-9)
+    # The step with the reused ordering (second solve) equals the one with a fresh ordering (first).
+    first = normal.solve(data, grad, 1e-3)
+    np.testing.assert_allclose(normal.solve(data, grad, 1e-3), first, atol=1e-9)
+    np.testing.assert_allclose(first, np.linalg.solve(hess + np.diag(1e-3 * np.diag(hess) + 1e-9), -grad), atol=1e-8)

@@ -133,13 +133,13 @@ def pairwise_consistent(implied, estimated, travel, bound) -> np.ndarray:
     """
     n = len(implied)
     ok = np.eye(n, dtype=bool)
-    for i in range(n):
-        for j in range(i + 1, n):
-            r_c = compose(inverse(implied[i]), implied[j])
-            r_o = compose(inverse(estimated[i]), estimated[j])
-            eps = compose(inverse(r_o), r_c)
-            dist = abs(travel[i, 0] - travel[j, 0]) + abs(travel[i, 1] - travel[j, 1])
-            ok[i, j] = ok[j, i] = bound(eps, dist)
+    i, j = np.triu_indices(n, 1)
+    r_c = compose(inverse(implied[i]), implied[j])
+    r_o = compose(inverse(estimated[i]), estimated[j])
+    eps = compose(inverse(r_o), r_c)
+    dist = np.abs(travel[i, 0] - travel[j, 0]) + np.abs(travel[i, 1] - travel[j, 1])
+    for k in range(len(i)):
+        ok[i[k], j[k]] = ok[j[k], i[k]] = bound(eps[k], dist[k])
     return ok
 
 

@@ -56,6 +56,7 @@ class SlamConfig:
     max_loop_angular_search_window: float = math.radians(30.0)
     branch_and_bound_depth: int = 7
     min_score: float = 0.55
+    min_score_ratio: float = 0.8
     # Loop-closure verification (tagloc.slam.closures): free space, odometry drift, group consistency.
     loop_max_see_through_fraction: float = 0.1
     loop_see_through_margin: float = 0.3
@@ -69,8 +70,8 @@ class SlamConfig:
     loop_consistency_rotation: float = math.radians(2.0)
     # Pose graph (sparse Levenberg-Marquardt; Huber, then dynamic covariance scaling on loop closures).
     optimize_every_n_nodes: int = 90
-    intra_translation_sigma: float = 0.02
-    intra_rotation_sigma: float = math.radians(0.5)
+    intra_translation_sigma: float = 0.1
+    intra_rotation_sigma: float = math.radians(2.0)
     odometry_translation_sigma: float = 0.01
     odometry_rotation_sigma: float = math.radians(0.3)
     loop_translation_sigma: float = 0.02
@@ -106,6 +107,7 @@ class SlamConfig:
         check_range("max_submaps_per_node", self.max_submaps_per_node, 0)
         check_range("branch_and_bound_depth", self.branch_and_bound_depth, 1, 12)
         check_range("min_score", self.min_score, 0.0, 1.0)
+        check_range("min_score_ratio", self.min_score_ratio, 0.0, 1.0)
         check_range("loop_max_see_through_fraction", self.loop_max_see_through_fraction, 0.0, 1.0)
         for name in ("loop_see_through_margin", "loop_drift_translation", "loop_drift_rotation", "loop_drift_growth",
                      "loop_drift_angular_growth", "loop_group_distance", "loop_consistency_translation",

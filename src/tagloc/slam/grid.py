@@ -21,11 +21,16 @@ def logit(p: float) -> float:
 
 
 @numba.njit(cache=True, nogil=True)
-def _update(lo, prob, stamp, r, c, stamp_id, delta, lo_min, lo_max):
+def _update(lo, prob, stamp, r, c, stamp_id, delta, lo_min, lo_max, lo_floor):
+    # A miss on a cell already at the lower clamp changes nothing, and needs no stamp: the scan's hits
+    # came first, so only misses can follow.
+    v0 = lo[r, c]
+    if delta < 0 and v0 <= lo_floor:
+        return
     if stamp[r, c] == stamp_id:
         return
     stamp[r, c] = stamp_id
-    v = lo[r, c] + delta
+    v = v0 + delta
     if v < lo_min:
         v = lo_min
     elif v > lo_max:
@@ -43,11 +48,12 @@ def insert_rays(lo, prob, stamp, stamp_id, sx, sy, hits, misses, res, l_hit, l_m
     (excluding) each ray end is a miss. Rays are traced with a DDA over cell boundaries.
     """
     h, w = lo.shape
+    lo_floor = np.float32(lo_min)  # the lower clamp as stored (float32)
     for k in range(hits.shape[0]):
         c = int(math.floor(hits[k, 0] / res))
         r = int(math.floor(hits[k, 1] / res))
         if 0 <= r < h and 0 <= c < w:
-            _update(lo, prob, stamp, r, c, stamp_id, l_hit, lo_min, lo_max)
+            _update(lo, prob, stamp, r, c, stamp_id, l_hit, lo_min, lo_max, lo_floor)
     n_hits = hits.shape[0]
     for k in range(n_hits + misses.shape[0]):
         if k < n_hits:
@@ -68,7 +74,7 @@ def insert_rays(lo, prob, stamp, stamp_id, sx, sy, hits, misses, res, l_hit, l_m
         n = abs(ce - c) + abs(re - r)
         for _ in range(n):
             if 0 <= r < h and 0 <= c < w:
-                _update(lo, prob, stamp, r, c, stamp_id, l_miss, lo_min, lo_max)
+                _update(lo, prob, stamp, r, c, stamp_id, l_miss, lo_min, lo_max, lo_floor)
             if t_c < t_r:
                 c += step_c
                 t_c += t_dc

@@ -89,6 +89,8 @@ class _Submap:
                                     cfg.min_probability, cfg.max_probability)
         self.nodes: list[int] = []
         self.finished = False
+        self.local_scores: list[float] = []
+        self.loop_min_score = cfg.min_score
 
     @property
     def pose_local(self) -> np.ndarray:
@@ -167,6 +169,13 @@ class _Graph:
                                                  self.cfg.dcs_phi)
         self.node_global = list(x[:n])
         self.submap_global = list(x[n:])
+        self._applied_loops()
+
+    def _applied_loops(self) -> None:
+        """Restart the loop drift budget at the newest loop closure that the optimised graph keeps on."""
+        for c in self.closures:
+            if c.old and c.status == "accepted" and math.sqrt(self.weights[c.edge]) >= SWITCHED_OFF_SCALE:
+                self.travel_at_closure = max(self.travel_at_closure, self.travel[c.node])
 
     def search_loops(self, node: int, points: np.ndarray) -> None:
         """Match ``node`` against nearby finished submaps; verify each match that scores ``min_score``."""
@@ -179,12 +188,11 @@ class _Graph:
                        max(cfg.loop_angular_search_window, cfg.loop_angular_window_growth * since))
         recent_limit = node - 2 * cfg.submaps_num_range_data
         candidates = []
-        for s, sm in enumerate(self.submaps):
-            if not sm.finished or node in sm.nodes:
-                continue
-            old = sm.nodes[-1] < recent_limit
+        finished = [s for s, sm in enumerate(self.submaps) if sm.finished and node not in sm.nodes]
+        centres = self._submap_centres(finished)
+        for s, center in zip(finished, centres, strict=True):
+            old = self.submaps[s].nodes[-1] < recent_limit
             lin = wide_lin if old else cfg.loop_linear_search_window
-            center = compose(self.submap_global[s], sm.center_in_submap)
             d = math.hypot(center[0] - g[0], center[1] - g[1])
             if d <= cfg.max_constraint_distance + lin - cfg.loop_linear_search_window:
                 candidates.append((d, s, old, lin))
@@ -194,8 +202,8 @@ class _Graph:
             guess = relative(self.submap_global[s], g)
             ang = wide_ang if old else cfg.loop_angular_search_window
             best, score = branch_and_bound(self.grids(s), points, guess, cfg.resolution, lin, ang,
-                                           cfg.loop_angular_step, cfg.min_score)
-            if score < cfg.min_score:
+                                           cfg.loop_angular_step, sm.loop_min_score)
+            if score < sm.loop_min_score:
                 self.rejected["score"] += 1
                 continue
             pose, _ = refine(sm.grid.prob, points, best, best, cfg.resolution, cfg.ceres_occupied_space_weight,
@@ -216,6 +224,13 @@ class _Graph:
                 self.pending.append(closure)
             else:
                 self._accept(closure)
+
+    def _submap_centres(self, submaps: list[int]) -> np.ndarray:
+        """Centres (S, 3) of finished submaps in the map frame (the mean of their nodes' local positions)."""
+        if not submaps:
+            return np.zeros((0, 3))
+        return compose(np.array([self.submap_global[s] for s in submaps]),
+                       np.array([self.submaps[s].center_in_submap for s in submaps]))
 
     def implied(self, c: Closure) -> np.ndarray:
         """The node pose in the map frame that closure ``c`` implies."""
@@ -244,8 +259,6 @@ class _Graph:
                 self._accept(c)
             else:
                 self._reject(c, "group")
-        if keep:
-            self.travel_at_closure = max(self.travel_at_closure, max(self.travel[group[k].node] for k in keep))
 
     def _accept(self, c: Closure) -> None:
         c.status = "accepted"
@@ -317,7 +330,8 @@ def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 
             pose = compose(local[k - 1], relative(laser_odom[k - 1], laser_odom[k]))
             if active and len(hits) >= 3:
                 sm = graph.submaps[active[0]]
-                pose = _match_local(sm.grid, hits, pose, cfg)
+                pose, score = _match_local(sm.grid, hits, pose, cfg)
+                sm.local_scores.append(score)
         local[k] = pose
         if graph.node_local:
             d = relative(graph.node_local[-1], pose)
@@ -386,7 +400,7 @@ def closure_table(graph: _Graph) -> dict:
 def _match_local(grid: ProbabilityGrid, hits, prediction, cfg: SlamConfig):
     o = np.array([grid.origin[0], grid.origin[1], 0.0])
     guess = prediction - o
-    best, _ = correlative_search(grid.prob, hits, guess, cfg.resolution, cfg.csm_linear_search_window,
+    best, score = correlative_search(grid.prob, hits, guess, cfg.resolution, cfg.csm_linear_search_window,
                                  cfg.csm_angular_search_window, cfg.csm_angular_step,
                                  cfg.csm_translation_delta_cost_weight, cfg.csm_rotation_delta_cost_weight)
     prior = np.array([guess[0], guess[1], best[2]])
@@ -395,7 +409,7 @@ def _match_local(grid: ProbabilityGrid, hits, prediction, cfg: SlamConfig):
                      cfg.min_probability)
     pose = pose + o
     pose[2] = wrap_angle(pose[2])
-    return pose
+    return pose, score
 
 
 def _add_node(graph: _Graph, active: list[int], k: int, pose, hits, misses, cfg: SlamConfig) -> list[int]:
@@ -436,12 +450,25 @@ def _finish(graph: _Graph, s: int) -> None:
     sm.grid.freeze()
     shift = sm.pose_local - old
     sm.finished = True
+    sm.loop_min_score = loop_min_score(sm.local_scores, graph.cfg)
     centre = np.mean([graph.node_local[i][:2] for i in sm.nodes], axis=0)
     sm.center_in_submap = np.array([centre[0] - sm.grid.origin[0], centre[1] - sm.grid.origin[1], 0.0])
     graph.submap_global[s] = compose(graph.submap_global[s], shift)
     for idx, e in enumerate(graph.edges):
         if e[0] == 0 and e[1] == s:
             graph.edges[idx] = (0, s, e[2], compose(inverse(shift), e[3]), e[4], e[5])
+
+
+def loop_min_score(local_scores, cfg: SlamConfig) -> float:
+    """The score a loop closure into a submap needs: ``min_score``, or less where the submap itself scores low.
+
+    A submap whose own scans matched into it with a median score m (local SLAM's correlative score) cannot
+    give a true loop match much more than m: sparse far-range scans hit most wall cells once. The threshold
+    is ``min(min_score, min_score_ratio · m)``.
+    """
+    if not local_scores:
+        return cfg.min_score
+    return min(cfg.min_score, cfg.min_score_ratio * float(np.median(local_scores)))
 
 
 def _all_scan_poses(graph: _Graph, local: np.ndarray, times: np.ndarray) -> np.ndarray:

@@ -17,6 +17,7 @@ minimum-degree ordering of AᵀA (``MMD_AT_PLUS_A``, the symmetric ordering). Po
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -73,6 +74,115 @@ def _jacobian(x, a, b, sqrt_info, trig, n_vars):
     return sp.csr_matrix((v, (r, c)), shape=(3 * e, 3 * n_vars))
 
 
+@numba.njit(cache=True, nogil=True)
+def _pattern_slots(a, b, indptr, indices):
+    """Slot in the CSC data of each entry of each edge's four 3 × 3 blocks (−1: a row or column of pose 0)."""
+    e = a.shape[0]
+    slots = np.full((e, 4, 3, 3), -1, np.int64)
+    for k in range(e):
+        for blk in range(4):
+            p = a[k] if blk < 2 else b[k]
+            q = a[k] if blk % 2 == 0 else b[k]
+            if p == 0 or q == 0:
+                continue
+            for i in range(3):
+                for j in range(3):
+                    row, col = 3 * (p - 1) + i, 3 * (q - 1) + j
+                    lo, hi = indptr[col], indptr[col + 1]
+                    while lo < hi:
+                        mid = (lo + hi) // 2
+                        if indices[mid] < row:
+                            lo = mid + 1
+                        else:
+                            hi = mid
+                    slots[k, blk, i, j] = lo
+    return slots
+
+
+@numba.njit(cache=True, nogil=True)
+def _assemble(slots, a, b, sqrt_info, r, ca, sa, dx, dy, w, n_data, size):
+    """Hessian data JᵀWJ in the CSC slots and gradient JᵀWr (pose 0 left out) of the whitened edges."""
+    data = np.zeros(n_data)
+    grad = np.zeros(size + 3)
+    jac = np.zeros((2, 3, 3))
+    for k in range(a.shape[0]):
+        jac[:] = 0.0
+        jac[0, 0, 0], jac[0, 0, 1], jac[0, 0, 2] = -ca[k], -sa[k], -sa[k] * dx[k] + ca[k] * dy[k]
+        jac[0, 1, 0], jac[0, 1, 1], jac[0, 1, 2] = sa[k], -ca[k], -ca[k] * dx[k] - sa[k] * dy[k]
+        jac[0, 2, 2] = -1.0
+        jac[1, 0, 0], jac[1, 0, 1] = ca[k], sa[k]
+        jac[1, 1, 0], jac[1, 1, 1] = -sa[k], ca[k]
+        jac[1, 2, 2] = 1.0
+        for side in range(2):
+            for m in range(3):
+                for j in range(3):
+                    jac[side, m, j] *= sqrt_info[k, m]
+        for blk in range(4):
+            p, q = blk // 2, blk % 2
+            for i in range(3):
+                for j in range(3):
+                    slot = slots[k, blk, i, j]
+                    if slot < 0:
+                        continue
+                    v = 0.0
+                    for m in range(3):
+                        v += jac[p, m, i] * jac[q, m, j]
+                    data[slot] += w[k] * v
+        for side in range(2):
+            v0 = a[k] if side == 0 else b[k]
+            for i in range(3):
+                g = 0.0
+                for m in range(3):
+                    g += jac[side, m, i] * r[k, m]
+                grad[3 * v0 + i] += w[k] * g
+    return data, grad[3:]
+
+
+class _NormalEquations:
+    """The damped normal equations ``(JᵀWJ + D) δ = −JᵀWr`` of one graph, assembled block by block.
+
+    The sparsity pattern (3 × 3 blocks aa, ab, ba, bb of each edge, pose 0 left out) is found once;
+    each iteration sums the blocks into it. The fill-reducing ordering comes from the first
+    factorisation (``MMD_AT_PLUS_A``) and is reused for the later ones, which have the same pattern.
+    """
+
+    def __init__(self, a, b, n_vars):
+        self.a, self.b = a, b
+        self.size = 3 * (n_vars - 1)
+        key = np.unique(np.concatenate([a * n_vars + a, a * n_vars + b, b * n_vars + a, b * n_vars + b]))
+        blocks = np.column_stack([key // n_vars, key % n_vars])
+        blocks = blocks[(blocks[:, 0] > 0) & (blocks[:, 1] > 0)] - 1
+        k = np.arange(3)
+        rows = (3 * blocks[:, 0, None, None] + k[:, None]).repeat(3, axis=2).ravel()
+        cols = (3 * blocks[:, 1, None, None] + k[None, :]).repeat(3, axis=1).ravel()
+        pattern = sp.csc_matrix((np.ones(len(rows)), (rows, cols)), shape=(self.size, self.size))
+        pattern.sort_indices()
+        self.indices, self.indptr = pattern.indices, pattern.indptr
+        self.slots = _pattern_slots(a, b, self.indptr.astype(np.int64), self.indices.astype(np.int64))
+        self.diag = np.flatnonzero(self.indices == np.repeat(np.arange(self.size), np.diff(self.indptr)))
+        self.order = None
+
+    def assemble(self, sqrt_info, r, trig, w):
+        """Hessian data (in the pattern's slots) and gradient (3(V−1),) with edge weights ``w`` (E,)."""
+        ca, sa, dx, dy = trig
+        return _assemble(self.slots, self.a, self.b, sqrt_info, r, ca, sa, dx, dy, w, len(self.indices), self.size)
+
+    def solve(self, data, grad, lam):
+        """The step δ of the system damped by ``lam`` times its diagonal."""
+        damped = data.copy()
+        damped[self.diag] += lam * data[self.diag] + 1e-9
+        lhs = sp.csc_matrix((damped, self.indices, self.indptr), shape=(self.size, self.size))
+        if self.order is None:
+            lu = spla.splu(lhs, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0)
+            self.order = np.argsort(lu.perm_c)
+            return lu.solve(-grad)
+        q = self.order
+        lu = spla.splu(lhs[q][:, q].tocsc(), permc_spec="NATURAL", diag_pivot_thresh=0.0)
+        step = np.empty_like(grad)
+        step[q] = lu.solve(-grad[q])
+        return step
+
+
 def optimize_pose_graph(poses, a, b, z, sqrt_info, robust, huber: float, max_iterations: int = 20,
                         dcs_phi: float | None = None):
     """Optimise poses (V, 3) given edges; returns the new poses (V, 3), the final cost and the edge weights.
@@ -111,18 +221,12 @@ def optimize_pose_graph(poses, a, b, z, sqrt_info, robust, huber: float, max_ite
     r, trig = _residuals(x, a, b, z, sqrt_info)
     w, cost = _robust_weights(r, robust, huber, dcs_phi)
     lam = 1e-6
+    normal = _NormalEquations(a, b, n)
     for _ in range(max_iterations):
-        jac = _jacobian(x, a, b, sqrt_info, trig, n)
-        sw = np.repeat(np.sqrt(w), 3)
-        jw = sp.diags(sw) @ jac
-        rw = sw * r.ravel()
-        hess = (jw.T @ jw).tocsc()[3:, 3:]
-        grad = (jw.T @ rw)[3:]
-        diag = hess.diagonal()
+        hess, grad = normal.assemble(sqrt_info, r, trig, w)
         improved = False
         for _attempt in range(6):
-            lhs = hess + sp.diags(lam * diag + 1e-9)
-            step = spla.splu(lhs.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0).solve(-grad)
+            step = normal.solve(hess, grad, lam)
             x_new = x.copy()
             x_new[1:] += step.reshape(-1, 3)
             x_new[:, 2] = wrap_angle(x_new[:, 2])

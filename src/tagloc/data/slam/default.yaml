@@ -44,6 +44,9 @@ max_loop_linear_search_window: 8.0    # [m]
 max_loop_angular_search_window: 0.5235988  # [rad] (30 deg)
 branch_and_bound_depth: 7
 min_score: 0.55                       # mean cell probability a match needs
+# ... or less in a submap whose own scans match into it with a lower median score m (sparse far-range
+# scans, cells hit once): the threshold is min(min_score, min_score_ratio * m)
+min_score_ratio: 0.8
 
 # Loop-closure verification (docs/slam.md): a candidate that scores min_score must also pass
 # free space: at most this fraction of its rays may cross a wall of the submap, ignoring the last
@@ -66,8 +69,10 @@ loop_consistency_rotation: 0.0349066  # [rad] (2 deg), plus loop_drift_angular_g
 # Pose graph (sparse Levenberg-Marquardt; loop closures get a Huber loss, then dynamic covariance
 # scaling, which switches off a closure that disagrees with the rest of the graph)
 optimize_every_n_nodes: 90
-intra_translation_sigma: 0.02         # node-submap constraints from local SLAM [m]
-intra_rotation_sigma: 0.0087266       # [rad]
+# node-submap constraints from local SLAM: each submap has 2 x submaps_num_range_data of them from the
+# same scan matcher, so they are not independent; looser sigmas let a verified loop close (docs/slam.md)
+intra_translation_sigma: 0.1          # [m]
+intra_rotation_sigma: 0.0349066       # [rad] (2 deg)
 odometry_translation_sigma: 0.01      # consecutive-node constraints from local SLAM [m]
 odometry_rotation_sigma: 0.0052360    # [rad]
 loop_translation_sigma: 0.02          # [m]
