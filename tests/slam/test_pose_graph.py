@@ -92,3 +92,44 @@ def test_normal_equations_match_the_sparse_jacobian():
     first = normal.solve(data, grad, 1e-3)
     np.testing.assert_allclose(normal.solve(data, grad, 1e-3), first, atol=1e-9)
     np.testing.assert_allclose(first, np.linalg.solve(hess + np.diag(1e-3 * np.diag(hess) + 1e-9), -grad), atol=1e-8)
+
+
+def _drifting_loop(intra_sigmas, n=630, step=0.2, radius=20.0, drift=3e-4, per=60):
+    """The mapper's graph of a circular drive whose local SLAM drifts 3e-4 rad per node (3.65 m open at the end).
+
+    Nodes 0…n-1, then one submap per ``per`` nodes holding 2·per nodes (the overlap of local SLAM),
+    consecutive-node edges (1 cm, 0.3°), and ten exact closures of the last nodes into submap 0.
+    """
+    from tagloc.geometry import compose
+
+    th = np.arange(n) * step / radius
+    truth = np.column_stack([radius * np.sin(th), radius * (1 - np.cos(th)), th])
+    inc = relative(truth[:-1], truth[1:])
+    inc[:, 2] += drift
+    local = [truth[0]]
+    for d in inc:
+        local.append(compose(local[-1], d))
+    local = np.array(local)
+    starts = list(range(0, n, per))
+    t_odom = [100.0, 100.0, 1 / np.radians(0.3)]
+    t_ns = [1 / intra_sigmas[0], 1 / intra_sigmas[0], 1 / intra_sigmas[1]]
+    edges = [(i - 1, i, relative(local[i - 1], local[i]), t_odom, False) for i in range(1, n)]
+    edges += [(n + s, i, relative(local[s0], local[i]), t_ns, False)
+              for s, s0 in enumerate(starts) for i in range(s0, min(s0 + 2 * per, n))]
+    edges += [(n, i, relative(truth[0], truth[i]), [50.0, 50.0, 1 / np.radians(0.5)], True)
+              for i in range(n - 40, n, 4)]
+    a, b, z, info, robust = (np.array(v) for v in zip(*edges, strict=True))
+    return truth, np.concatenate([local, local[starts]]), a, b, z, info, robust
+
+
+def test_loose_node_submap_sigmas_let_dcs_keep_a_verified_loop():
+    """With 2 cm / 0.5° node-submap edges DCS switches a 3.65 m loop's correct closures off; 10 cm / 2° closes it."""
+    ends = {}
+    for sigmas in ((0.02, np.radians(0.5)), (0.1, np.radians(2.0))):
+        truth, x0, a, b, z, info, robust = _drifting_loop(sigmas)
+        assert np.hypot(*(x0[629, :2] - truth[629, :2])) > 3.5
+        x, _, _ = optimize_pose_graph(x0, a, b, z, info, robust, 3.0, 20)
+        x, _, w = optimize_pose_graph(x, a, b, z, info, robust, 3.0, 20, dcs_phi=9.0)
+        ends[sigmas[0]] = (np.hypot(*(x[629, :2] - truth[629, :2])), np.sqrt(w[robust]))
+    assert ends[0.02][0] > 3.0 and ends[0.02][1].max() < 0.01  # all ten switched off, the loop open
+    assert ends[0.1][0] < 0.05 and ends[0.1][1].min() == 1.0  # all on, closed to 2 cm (measured)
