@@ -40,26 +40,29 @@ def test_string_pulling_collapses_a_staircase_onto_its_chord():
 
 
 def test_summary_and_bars_from_records():
-    def rec(people, success, contacts, moving, ratio, t, bump=False):
+    def rec(people, success, contacts, moving, ratio, t, bump=False, by_robot=0):
         return {"people": people, "success": success, "static_collision": bump, "person_contacts": contacts,
-                "person_contacts_moving": moving, "path_ratio": ratio, "time_to_goal_s": t, "recoveries": 1,
+                "person_contacts_moving": moving, "person_contacts_by_robot": by_robot,
+                "path_ratio": ratio, "time_to_goal_s": t, "recoveries": 1,
                 "local_step_ms_median": 2.0, "costmap_update_ms_median": 0.5, "nav_cpu_s": 1.0, "run_cpu_s": 4.0}
 
     runs = [rec(0, True, 0, 0, 1.05, 20.0), rec(0, True, 0, 0, 1.10, 30.0),
-            rec(10, True, 2, 0, 1.20, 40.0), rec(10, False, 1, 1, 2.0, 90.0, bump=True)]
+            rec(10, True, 2, 0, 1.20, 40.0), rec(10, False, 1, 1, 2.0, 90.0, bump=True, by_robot=1),
+            rec(10, True, 0, 0, 1.10, 30.0), rec(10, True, 0, 0, 1.10, 30.0)]
     s0, s10 = summarise(runs, 0), summarise(runs, 10)
     assert s0["success_rate"] == 1.0 and s0["person_contact_rate"] == 0.0
     assert s0["path_ratio_median"] == pytest.approx(1.075)
     assert s0["time_to_goal_median_s"] == pytest.approx(25.0)
     assert s0["cpu_share"] == pytest.approx(0.25)
     # Failed runs count in the rates, not in the path and time medians.
-    assert s10["success_rate"] == 0.5 and s10["path_ratio_median"] == pytest.approx(1.20)
-    assert s10["person_contact_rate"] == 1.0 and s10["person_contact_moving_rate"] == 0.5
-    assert s10["static_collision_rate"] == 0.5 and s10["recoveries"] == 2
+    assert s10["success_rate"] == 0.75 and s10["path_ratio_median"] == pytest.approx(1.10)
+    assert s10["person_contact_rate"] == 0.5 and s10["person_contact_moving_rate"] == 0.25
+    assert s10["person_contact_by_robot_rate"] == 0.25
+    assert s10["static_collision_rate"] == 0.25 and s10["recoveries"] == 4
     bars = check_bars([s0, s10])
     assert bars["success_rate@0"] and not bars["success_rate@10"]
     assert not bars["person_contact_rate"] and not bars["static_collision_rate"]
-    assert not bars["path_ratio_median"] and bars["local_step_ms_median"]
+    assert bars["path_ratio_median"] and bars["local_step_ms_median"]
 
 
 def test_nav_bench_cli_rejects_bad_arguments(tmp_path, capsys):
@@ -68,4 +71,7 @@ def test_nav_bench_cli_rejects_bad_arguments(tmp_path, capsys):
     assert "--pairs must be >= 1" in capsys.readouterr().err
     assert main(["nav", "bench", "--people", "a,b", "--json", str(out)]) == 1
     assert "--people expects" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["nav", "bench", "--pedestrians", "polite", "--json", str(out)])
+    assert "invalid choice" in capsys.readouterr().err
     assert not out.exists()

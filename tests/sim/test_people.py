@@ -70,3 +70,53 @@ def test_standing_people_stand_in_the_corridors_and_move_nobody_else():
     t = np.clip(np.einsum("kij,ij->ki", still[:, None, :2] - seg_a, d) / np.einsum("ij,ij->i", d, d), 0, 1)
     off = np.min(np.linalg.norm(still[:, None, :2] - seg_a - t[..., None] * d, axis=-1), axis=1)
     assert off.min() < 0.15 and off.max() > 0.3
+
+
+def _corridor(width):
+    return world_from_mapping({
+        "name": "corridor", "ceiling_height": 2.5, "outline": [[0, 0], [20, 0], [20, width], [0, width]],
+        "waypoints": {"nodes": [{"id": 0, "pose": [1.0, width / 2, 0.0]}, {"id": 1, "pose": [19.0, width / 2, 0.0]}],
+                      "edges": [[0, 1]]}})
+
+
+def _walk_at_robot(world, reactive, robot_xy, seconds=20.0, dt=0.02):
+    """One walker from x = 3 m towards node 1, a robot (radius 0.25 m) at rest at ``robot_xy``: the gaps
+    (K,) [m] between the two circles, and the walker's x (K,) [m]."""
+    people = People(PeopleConfig(count=1, speed=1.2, speed_sigma=0.0, reactive=reactive), world,
+                    np.random.default_rng(0), avoid_xy=(30.0, 30.0))
+    # Walking east along y = width / 2 - 0.5 (side +1 is to the right of the walking direction).
+    people.a[0], people.b[0], people.s[0], people.side[0] = 0, 1, 2.0, 1.0
+    robot = (*robot_xy, 0.25)
+    gaps, xs = [], []
+    for _ in range(int(seconds / dt)):
+        people.advance(dt, robot)
+        c = people.circles()[0]
+        gaps.append(np.hypot(c[0] - robot[0], c[1] - robot[1]) - c[2] - robot[2])
+        xs.append(c[0])
+    return np.array(gaps), np.array(xs)
+
+
+def test_blind_people_walk_into_a_robot_at_rest():
+    gaps, xs = _walk_at_robot(_corridor(2.5), False, (10.0, 1.25 - 0.5))
+    assert gaps.min() < -0.3 and xs.max() > 15.0
+
+
+def test_reactive_people_step_aside_for_a_robot_at_rest_and_walk_past():
+    cfg = PeopleConfig()
+    # The robot in the walker's lane, and on the corridor's centre line.
+    for lane_y in (1.25 - 0.5, 1.25):
+        gaps, xs = _walk_at_robot(_corridor(2.5), True, (10.0, lane_y))
+        # Never nearer than the passing margin (less one step of walking), and past the robot in the end.
+        assert gaps.min() >= min(cfg.stop_gap, cfg.pass_margin) - 1.2 * 0.02
+        assert gaps.min() < 1.0
+        assert xs.max() > 15.0
+
+
+def test_reactive_people_stop_short_of_a_robot_they_cannot_pass_and_turn_back():
+    cfg = PeopleConfig()
+    gaps, xs = _walk_at_robot(_corridor(1.2), True, (10.0, 0.6), seconds=20.0)
+    assert cfg.stop_gap - 0.03 <= gaps.min() <= cfg.stop_gap + 0.05
+    # Stood, then after `patience` walked back the way they came.
+    stood = np.flatnonzero(np.abs(np.diff(xs)) < 0.1 * 1.2 * 0.02)
+    assert len(stood) * 0.02 >= cfg.patience - 0.1
+    assert xs[-1] < xs.max() - 3.0

@@ -12,7 +12,7 @@ from tagloc.sim.lidar import LidarConfig
 from tagloc.sim.log import load_run, simulate
 from tagloc.sim.people import PeopleConfig
 from tagloc.sim.simulation import GoalReached, Scan, SimConfig, Simulation, WaypointReached
-from tagloc.sim.world import load_world, rasterize
+from tagloc.sim.world import load_world, rasterize, world_from_mapping
 
 COARSE = SimConfig(physics_rate_hz=50.0)
 
@@ -300,3 +300,31 @@ def test_nav_drive_goes_around_a_box_the_map_lacks_and_pursuit_bumps_it(cedri, d
 def test_nav_drive_needs_the_lidar(cedri):
     with pytest.raises(ConfigError, match="LiDAR"):
         Simulation(cedri, cedri.waypoints.route("1"), lidar=None, config=SimConfig(drive="nav"))
+
+
+def test_nav_drive_waits_for_a_person_crossing_in_front():
+    # A hall; the robot drives +x along y = 0 from (3, 0) to (13, 0), a blind person walks +y across
+    # x = 8 at 0.7 m/s, timed to reach the robot's line when the robot would. The stack sees them
+    # only in the scans (tracker, velocities) and lets them pass.
+    hall = world_from_mapping({
+        "name": "hall", "ceiling_height": 2.5, "outline": [[0, -6], [16, -6], [16, 6], [0, 6]],
+        "waypoints": {"nodes": [{"id": 0, "pose": [3.0, 0.0, 0.0]}, {"id": 1, "pose": [13.0, 0.0, 0.0]},
+                                {"id": 2, "pose": [8.0, -5.0, 0.0]}, {"id": 3, "pose": [8.0, 5.0, 0.0]}],
+                      "edges": [[0, 1], [2, 3]]}})
+
+    def drive(predict_people: bool):
+        sim = Simulation(hall, [0, 1], lidar=LidarConfig(angle_increment=math.radians(1.0)),
+                         people=PeopleConfig(count=1, speed=0.7, speed_sigma=0.0, lateral_offset=0.0),
+                         config=SimConfig(physics_rate_hz=50.0, drive="nav", max_duration=40.0))
+        sim.people.a[0], sim.people.b[0], sim.people.s[0] = 2, 3, 1.0
+        if not predict_people:
+            # The stack as move_base has it: the person only in the costmap, as if standing where seen.
+            sim.navigator.tracker.predict = lambda stamp: np.zeros((0, 5))
+        list(sim.run())
+        return sim
+
+    sim = drive(True)
+    assert sim.goal_reached and sim.person_contacts == 0
+    assert sim.min_people_clearance >= sim.navigator.config.dwa.people_margin
+    blind = drive(False)
+    assert blind.person_contacts_by_robot >= 1 and blind.min_people_clearance < -0.3

@@ -4,7 +4,9 @@ Random start/goal pairs over the free space of ``cedri``, each driven by the nav
 (``--drive nav``) on the Localizer's estimate with the ceiling markers (scenario S2+: ``fuse+inject``
 on every frame), among 0, 5 and 10 people, as :func:`tagloc.experiments.runner.run_one` runs a
 scenario. People are ``walking`` per count walking the corridors, and ``standing`` more standing
-still in them (some in the robot's way).
+still in them (some in the robot's way). The walkers are ``pedestrians``: ``reactive`` (default:
+they slow, stop and step aside for a robot ahead of them, ``PeopleConfig.reactive``) or ``blind``
+(they walk their way, into the robot).
 
 Pairs: points drawn uniformly over the building, kept when their clearance to every wall and
 obstacle is at least ``FREE_CLEARANCE``, at least ``MIN_PAIR_DISTANCE`` apart, and connected for the
@@ -17,7 +19,9 @@ shortest path.
 Per run: ``success`` (the stack arrived, ground truth within ``GOAL_TOLERANCE`` of the goal),
 ``static_collision`` (a bump into a wall, door or cabinet), ``person_contact`` (the footprint touched
 a person at any time; also counted when the robot is at rest and a person walks into it, as the
-issue defines a hit), ``path_ratio`` (the driven length over the shortest path, successful runs),
+issue defines a hit), ``person_contacts_by_robot`` (contacts that started with the robot closing
+the gap faster than the person: it drove into them), ``path_ratio`` (the driven length over the
+shortest path, successful runs),
 ``time_to_goal_s``, ``recoveries``, the median local step and costmap update [ms] of the navigator
 (thread CPU time), and ``cpu_share`` (the navigator's CPU time over the whole run's: simulator,
 Localizer and navigator in one thread).
@@ -99,16 +103,19 @@ def run_pair(item: dict) -> tuple[dict, np.ndarray]:
     from tagloc.experiments.scenarios import SCENARIOS
 
     spec = RunSpec(SCENARIOS["S2+"], route=0, seed=item["seed"], drive="nav", start=tuple(item["start"]),
-                   goal=tuple(item["goal"]), people=item["walking"], standing=item["standing"])
+                   goal=tuple(item["goal"]), people=item["walking"], standing=item["standing"],
+                   pedestrians=item["pedestrians"])
     t0 = time.thread_time()
     rec, traces = run_one(spec)
     cpu = time.thread_time() - t0
     out = {
-        "pair": item["pair"], "people": item["people"], "walking": item["walking"], "standing": item["standing"],
+        "pair": item["pair"], "people": item["people"], "pedestrians": item["pedestrians"],
+        "walking": item["walking"], "standing": item["standing"],
         "seed": item["seed"], "start": item["start"], "goal": item["goal"], "shortest_m": item["shortest_m"],
         "success": bool(rec["goal_reached"]), "nav_state": rec["nav_state"],
         "static_collision": bool(rec["collision"]), "min_clearance_m": rec["min_clearance_m"],
         "person_contacts": rec["person_contacts"], "person_contacts_moving": rec["person_contacts_moving"],
+        "person_contacts_by_robot": rec["person_contacts_by_robot"],
         "min_people_clearance_m": rec["min_people_clearance_m"],
         "path_length_m": rec["path_length_m"], "path_ratio": rec["path_length_m"] / item["shortest_m"],
         "time_to_goal_s": rec["duration_s"], "recoveries": rec["recoveries"],
@@ -138,6 +145,7 @@ def summarise(runs: list[dict], people: int) -> dict:
         "static_collision_rate": float(np.mean([r["static_collision"] for r in rs])),
         "person_contact_rate": float(np.mean([r["person_contacts"] > 0 for r in rs])),
         "person_contact_moving_rate": float(np.mean([r["person_contacts_moving"] > 0 for r in rs])),
+        "person_contact_by_robot_rate": float(np.mean([r["person_contacts_by_robot"] > 0 for r in rs])),
         "path_ratio_median": median("path_ratio", ok),
         "time_to_goal_median_s": median("time_to_goal_s", ok),
         "recoveries": int(sum(r["recoveries"] for r in rs)),
@@ -188,16 +196,20 @@ def draw_paths(world, runs: list[dict], paths: list[np.ndarray], out) -> None:
 
 
 def run_nav_bench(pairs: int = 100, seed: int = 0, people=PEOPLE, standing_share: float = 0.2,
-                  workers: int = 1, progress=None) -> tuple[dict, list[np.ndarray]]:
+                  workers: int = 1, progress=None, pedestrians: str = "reactive") -> tuple[dict, list[np.ndarray]]:
     """Run the benchmark; returns the result document and the runs' ground-truth paths (in ``runs`` order).
 
-    ``standing_share`` of each people count stand still (rounded), the rest walk. ``workers`` > 1
-    runs the pairs on a local Dask cluster.
+    ``standing_share`` of each people count stand still (rounded), the rest walk, ``pedestrians``
+    (``"reactive"`` or ``"blind"``, :class:`tagloc.sim.people.PeopleConfig` ``reactive``) to the robot.
+    ``workers`` > 1 runs the pairs on a local Dask cluster. ``progress`` is called with each finished
+    run's record.
     """
-    from tagloc.experiments.runner import cedri_world, load_experiment_map
+    from tagloc.experiments.runner import PEDESTRIANS, cedri_world, load_experiment_map
 
     if pairs < 1:
         raise InputError(f"--pairs must be >= 1, got {pairs}")
+    if pedestrians not in PEDESTRIANS:
+        raise InputError(f"--pedestrians must be one of {', '.join(PEDESTRIANS)}, got {pedestrians!r}")
     world = cedri_world()
     grid = load_experiment_map(None)
     chosen = sample_pairs(world, grid, pairs, np.random.default_rng(seed))
@@ -206,7 +218,7 @@ def run_nav_bench(pairs: int = 100, seed: int = 0, people=PEOPLE, standing_share
         for n in people:
             standing = int(round(standing_share * n))
             items.append({**pair, "pair": k, "people": n, "walking": n - standing, "standing": standing,
-                          "seed": seed * 100000 + k})
+                          "seed": seed * 100000 + k, "pedestrians": pedestrians})
     results = []
     t0 = time.time()
     if workers > 1:
@@ -227,7 +239,8 @@ def run_nav_bench(pairs: int = 100, seed: int = 0, people=PEOPLE, standing_share
     runs = [r for r, _ in results]
     summary = [summarise(runs, n) for n in people]
     doc = {"world": "cedri", "scenario": "S2+", "drive": "nav", "pairs": pairs, "seed": seed,
-           "people": list(people), "standing_share": standing_share, "wall_s": time.time() - t0,
+           "people": list(people), "standing_share": standing_share, "pedestrians": pedestrians,
+           "wall_s": time.time() - t0,
            "bars": {k: ({str(n): b for n, b in v.items()} if isinstance(v, dict) else v) for k, v in BARS.items()},
            "summary": summary, "bars_met": check_bars(summary), "runs": runs}
     return doc, [p for _, p in results]

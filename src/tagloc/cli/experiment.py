@@ -22,6 +22,9 @@ def register(subparsers) -> None:
                    "'nav' (the move_base-like stack: costmaps from the scans, A*, DWA, recoveries)")
     p.add_argument("--steer-from", choices=("estimate", "truth"), default="estimate",
                    help="the pose the robot steers from: its own estimate (closed loop) or ground truth")
+    p.add_argument("--pedestrians", choices=("blind", "reactive"), default="blind",
+                   help="how the simulated people treat the robot: 'blind' (they walk their way, also into it) or "
+                   "'reactive' (they slow, stop and step aside for a robot ahead of them)")
     p.add_argument("--map", default="slam",
                    help="'slam' (build it from a simulated mapping run first, as the dissertation did), "
                    "'gt' (the world's ground-truth map) or a map_server YAML")
@@ -72,7 +75,7 @@ def _run(args, scenarios: str, routes: str, drive: str, steer_from: str, map_arg
 
         amcl = LocalizerConfig.from_yaml(args.config).amcl
     results = run_experiment(scns, rts, args.seeds, args.out, drive=drive, steer_from=steer_from,
-                             map_path=map_path,
+                             pedestrians=getattr(args, "pedestrians", "blind"), map_path=map_path,
                              scheduler=args.scheduler, workers=args.workers, force=args.force, waypoints=waypoints,
                              amcl=amcl, record=getattr(args, "record", False))
     report = write_report(results, args.out)

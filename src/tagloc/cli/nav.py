@@ -20,6 +20,9 @@ def register(subparsers) -> None:
     b.add_argument("--people", default="0,5,10", help="people counts, comma-separated")
     b.add_argument("--standing-share", type=float, default=0.2,
                    help="share of each people count standing still in the corridors (the rest walk)")
+    b.add_argument("--pedestrians", choices=("reactive", "blind"), default="reactive",
+                   help="how the walking people treat the robot: 'reactive' (they slow, stop and step aside for a "
+                   "robot ahead of them) or 'blind' (they walk their way, also into it)")
     b.add_argument("--workers", type=int, default=1, help="local Dask workers (1: run in this process)")
     b.add_argument("--json", required=True, help="write the results JSON here")
     b.add_argument("--figure", help="the figure of all paths (default: the JSON's name with .png)")
@@ -45,7 +48,8 @@ def _people(text: str) -> tuple[int, ...]:
 
 def format_summary(summary: list[dict]) -> str:
     cols = ["people", "runs", "success_rate", "static_collision_rate", "person_contact_rate",
-            "person_contact_moving_rate", "path_ratio_median", "time_to_goal_median_s", "recoveries",
+            "person_contact_moving_rate", "person_contact_by_robot_rate", "path_ratio_median",
+            "time_to_goal_median_s", "recoveries",
             "local_step_ms_median", "costmap_update_ms_median", "cpu_share"]
     rows = [" | ".join(cols)]
     for s in summary:
@@ -58,6 +62,8 @@ def _bench(args) -> int:
     import json
     from pathlib import Path
 
+    from tqdm import tqdm
+
     from tagloc.atomic import write_text_atomic
     from tagloc.bench.nav import draw_paths, run_nav_bench
     from tagloc.experiments.runner import cedri_world
@@ -69,13 +75,20 @@ def _bench(args) -> int:
         raise InputError(f"--standing-share must be in [0, 1], got {args.standing_share}")
     people = _people(args.people)
 
-    def progress(r):
-        print(f"pair {r['pair']:3d} people {r['people']:2d}: {'arrived' if r['success'] else r['nav_state']:8s} "
-              f"{r['time_to_goal_s']:6.1f} s, path/shortest {r['path_ratio']:.2f}, contacts "
-              f"{r['person_contacts']} ({r['person_contacts_moving']} moving), bump {r['static_collision']}",
-              file=sys.stderr)
+    bar = tqdm(total=args.pairs * len(people), desc="nav bench", unit="run", file=sys.stderr)
 
-    doc, paths = run_nav_bench(args.pairs, args.seed, people, args.standing_share, args.workers, progress)
+    def progress(r):
+        bar.write(f"pair {r['pair']:3d} people {r['people']:2d}: {'arrived' if r['success'] else r['nav_state']:8s} "
+                  f"{r['time_to_goal_s']:6.1f} s, path/shortest {r['path_ratio']:.2f}, contacts "
+                  f"{r['person_contacts']} ({r['person_contacts_moving']} moving, {r['person_contacts_by_robot']} "
+                  f"by the robot), bump {r['static_collision']}", file=sys.stderr)
+        bar.update()
+
+    try:
+        doc, paths = run_nav_bench(args.pairs, args.seed, people, args.standing_share, args.workers, progress,
+                                   args.pedestrians)
+    finally:
+        bar.close()
     print(format_summary(doc["summary"]))
     print("bars met: " + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in doc["bars_met"].items()))
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -130,6 +130,7 @@ def run_experiment(
     *,
     drive: str = "graph",
     steer_from: str = "estimate",
+    pedestrians: str = "blind",
     map_path: str | None = None,
     scheduler: str | None = None,
     workers: int | None = None,
@@ -173,7 +174,8 @@ def run_experiment(
     if map_quality is None:
         prepare_out(out, force)
     specs = [
-        RunSpec(s, r, seed, drive=drive, steer_from=steer_from, map_path=map_path, waypoints=waypoints)
+        RunSpec(s, r, seed, drive=drive, steer_from=steer_from, map_path=map_path, waypoints=waypoints,
+                pedestrians=pedestrians)
         for r in routes
         for s in scenarios
         for seed in range(seeds)
@@ -209,6 +211,7 @@ def run_experiment(
             "seeds": seeds,
             "drive": drive,
             "steer_from": steer_from,
+            "pedestrians": pedestrians,
             "map": map_label,
             "map_quality": map_quality,
             "route_waypoints": waypoints,

@@ -48,6 +48,8 @@ TIME_LIMIT_FACTOR = 4.0
 REPLAN_JUMP = 1.0
 #: The goal counts as reached when ground truth ends within this of the goal node [m].
 GOAL_TOLERANCE = 0.5
+#: How simulated pedestrians treat the robot (``RunSpec.pedestrians``).
+PEDESTRIANS = ("blind", "reactive")
 
 
 @dataclass(frozen=True)
@@ -62,7 +64,9 @@ class RunSpec:
     ``start`` and ``goal`` (x, y, yaw) make a point-to-point run with ``drive="nav"`` (``tagloc nav
     bench``): the robot starts at ``start`` and the stack drives it to ``goal``, any free pose; the
     route then only names the waypoint events. ``people`` (walking) and ``standing`` replace the
-    scenario's people. ``record`` is an MCAP file to write the run to as it goes (the channels of
+    scenario's people; ``pedestrians`` is ``"blind"`` (they walk their way, into the robot) or
+    ``"reactive"`` (they slow, stop and step aside for it: ``PeopleConfig.reactive``). ``record`` is
+    an MCAP file to write the run to as it goes (the channels of
     :mod:`tagloc.io.runview`).
     """
 
@@ -79,6 +83,7 @@ class RunSpec:
     goal: tuple | None = None
     people: int | None = None
     standing: int = 0
+    pedestrians: str = "blind"
     record: str | None = None
 
     def __post_init__(self):
@@ -90,6 +95,8 @@ class RunSpec:
             raise ConfigError("a point-to-point run needs both start and goal")
         if self.goal is not None and self.drive != "nav":
             raise ConfigError("a point-to-point run (start, goal) needs drive='nav'")
+        if self.pedestrians not in PEDESTRIANS:
+            raise ConfigError(f"pedestrians={self.pedestrians!r} must be 'blind' or 'reactive'")
 
     @property
     def key(self) -> str:
@@ -268,7 +275,8 @@ class _Run:
         max_duration = (TIME_LIMIT_FACTOR * self.route_length * (1 if spec.goal is None else 2)
                         / (0.5 * self.robot_cfg.max_vel_x) + 30.0)
         steer = "estimate" if spec.steer_from == "estimate" else "ground_truth"
-        people = PeopleConfig(count=scn.people if spec.people is None else spec.people, standing=spec.standing)
+        people = PeopleConfig(count=scn.people if spec.people is None else spec.people, standing=spec.standing,
+                              reactive=spec.pedestrians == "reactive")
         self.sim = Simulation(world, nodes, robot=self.robot_cfg, lidar=lidar_cfg, camera=None,
                               people=people, seed=_seed_for(spec),
                               config=SimConfig(max_duration=max_duration, steer_from=steer, drive=spec.drive),
@@ -389,7 +397,7 @@ class _Run:
         else:
             start_idx = first_converged(np.asarray(s["cov"]).reshape(-1, 3, 3), fixed if scn.uses_markers else None)
         record = {"scenario": scn.name, "route": spec.route, "seed": spec.seed, "drive": spec.drive,
-                  "steer_from": spec.steer_from,
+                  "steer_from": spec.steer_from, "pedestrians": spec.pedestrians,
                   "map": "gt" if spec.map_path is None else spec.map_path,
                   **run_metrics(t, est_arr, gt_arr, start_idx, np.asarray(s["distance"]))}
         goal = self.goal_xy
@@ -410,6 +418,7 @@ class _Run:
             "min_people_clearance_m": float(sim.min_people_clearance) if len(sim.people.circles()) else None,
             "person_contacts": int(sim.person_contacts),
             "person_contacts_moving": int(sim.person_contacts_moving),
+            "person_contacts_by_robot": int(sim.person_contacts_by_robot),
             "laser_updates": int(status.laser_updates),
             "fixes_applied": int(applied),
             "corrections_accepted": int(applied),

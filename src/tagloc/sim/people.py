@@ -8,6 +8,25 @@ walk lazily: :meth:`People.advance` adds time, :meth:`People.circles` catches up
 people stand still on the corridors (on a random edge, anywhere across its free width: some in the
 robot's way), drawn after the walkers so that adding them does not move anyone else. The LiDAR sees
 them all as circles; the map does not have them. Deterministic for the ``rng`` given.
+
+By default (``reactive=False``) people are blind to the robot: they walk their way and walk into
+it. With ``reactive=True`` a walker reacts to a robot ahead of them, a reactive rule in the spirit
+of the social-force model (Helbing & Molnár 1995) and pedsim's, much simplified. The robot is in
+their way when it lies ahead (along their walking direction, within ``look_ahead`` plus both radii)
+and less than both radii plus ``pass_margin`` to either side. Then, with ``g`` the gap between the two
+circles, they
+
+* slow down: speed × clip((g − ``stop_gap``) / (``look_ahead`` − ``stop_gap``), 0, 1), so they
+  stop ``stop_gap`` short of a robot that is not coming at them;
+* step aside, at up to ``sidestep_speed``, to the far side of the corridor from the robot (as far
+  as the corridor's free width allows; eased to the centre line near nodes like the lane offset),
+  keep to that side while the robot is beside them and less than both radii plus twice
+  ``pass_margin`` to the side, and drift back to their lane at the same rate after;
+* turn back after walking at less than a tenth of their speed for ``patience`` seconds (a
+  blocked door).
+
+They do not see what is behind them (a robot catching up with a person must slow down itself), and
+the standing people do not react. The robot is the circle given to :meth:`People.advance`.
 """
 
 from __future__ import annotations
@@ -26,7 +45,12 @@ _RAMP = 1.0
 @dataclass(frozen=True)
 class PeopleConfig:
     """How many people walk, how fast [m/s] (mean and std), how wide [m], how far off-centre [m], how
-    far from the robot's start they start [m], and how many more stand still."""
+    far from the robot's start they start [m], and how many more stand still.
+
+    ``reactive`` turns on the walkers' reaction to the robot (module docstring) with ``look_ahead``
+    [m], ``stop_gap`` [m], ``pass_margin`` [m], ``sidestep_speed`` [m/s] and ``patience`` [s]; off, they
+    are blind to it.
+    """
 
     count: int = 0
     speed: float = 1.0
@@ -35,6 +59,12 @@ class PeopleConfig:
     lateral_offset: float = 0.5
     min_start_distance: float = 3.0
     standing: int = 0
+    reactive: bool = False
+    look_ahead: float = 2.0
+    stop_gap: float = 0.3
+    pass_margin: float = 0.2
+    sidestep_speed: float = 0.5
+    patience: float = 5.0
 
     def __post_init__(self):
         check_range("count", self.count, 0, 1000)
@@ -44,6 +74,11 @@ class PeopleConfig:
         check_range("radius", self.radius, 0.05, 1.0)
         check_range("lateral_offset", self.lateral_offset, 0.0)
         check_range("min_start_distance", self.min_start_distance, 0.0)
+        check_range("stop_gap", self.stop_gap, 0.0)
+        check_range("look_ahead", self.look_ahead, self.stop_gap + 1e-3)
+        check_range("pass_margin", self.pass_margin, 0.0)
+        check_range("sidestep_speed", self.sidestep_speed, 0.0)
+        check_range("patience", self.patience, 0.0)
 
 
 class People:
@@ -83,6 +118,11 @@ class People:
         self.s = np.zeros(n)
         self.speed = np.maximum(0.1, config.speed + config.speed_sigma * rng.standard_normal(n)) if n else np.zeros(0)
         self.side = rng.choice([-1.0, 1.0], size=n) if n else np.zeros(0)
+        # Reactive walkers: lateral step aside [m] (along the walking direction's right-hand normal),
+        # and how long [s] each has stood still for the robot.
+        self.dodge = np.zeros(n)
+        self.waited = np.zeros(n)
+        self._robot = None
         edges = graph.edges if anyone else np.zeros((0, 2), np.int64)
         avoid = np.asarray(avoid_xy, float).reshape(-1, 2)
         for k in range(n):
@@ -120,16 +160,60 @@ class People:
         normal = np.stack([d[:, 1], -d[:, 0]], axis=-1) / length[:, None]
         # Full offset from 1 m into an edge to 1 m before its end, and on the centre line at nodes.
         ramp = np.clip(np.minimum(self.s[idx], length - self.s[idx]) / _RAMP, 0.0, 1.0)
-        offset = self.side[idx] * np.minimum(self.config.lateral_offset, self._room[a, b]) * ramp
+        room = self._room[a, b]
+        lane = self.side[idx] * np.minimum(self.config.lateral_offset, room)
+        offset = np.clip(lane + self.dodge[idx], -room, room) * ramp
         return self._poses[a] + d * (self.s[idx] / length)[:, None] + offset[:, None] * normal
 
-    def advance(self, dt: float) -> None:
-        """Walk everyone forward by ``dt`` [s] (done lazily, when :meth:`circles` is next asked for)."""
+    def advance(self, dt: float, robot=None) -> None:
+        """Walk everyone forward by ``dt`` [s] (done lazily, when :meth:`circles` is next asked for).
+
+        ``robot`` (x, y, radius) [m, map frame] is the robot reactive walkers react to (the latest
+        one given is used for the pending time).
+        """
         self._pending += dt
+        if robot is not None:
+            self._robot = np.asarray(robot, float)
+
+    def _react(self, dt: float) -> np.ndarray:
+        """Speed factors (N,) of the walkers for the robot, and their step aside over ``dt`` [s]."""
+        cfg = self.config
+        n = len(self.s)
+        idx = np.arange(n)
+        pos = self._positions(idx)
+        a, b = self.a, self.b
+        d = self._poses[b] - self._poses[a]
+        d /= np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)[:, None]
+        normal = np.stack([d[:, 1], -d[:, 0]], axis=-1)
+        rel = self._robot[:2] - pos
+        reach = cfg.radius + self._robot[2]
+        ahead = np.einsum("ij,ij->i", rel, d)
+        lateral = np.einsum("ij,ij->i", rel, normal)
+        in_way = (ahead > 0.0) & (ahead < cfg.look_ahead + reach) & (np.abs(lateral) < reach + cfg.pass_margin)
+        gap = np.hypot(rel[:, 0], rel[:, 1]) - reach
+        factor = np.where(in_way, np.clip((gap - cfg.stop_gap) / (cfg.look_ahead - cfg.stop_gap), 0.0, 1.0), 1.0)
+        # Step to the far side of the corridor from the robot (measured from the centre line).
+        room = self._room[a, b]
+        robot_side = np.einsum("ij,ij->i", self._robot[:2] - self._poses[a], normal)
+        away = -np.where(robot_side == 0.0, -self.side, np.sign(robot_side))
+        lane = self.side * np.minimum(cfg.lateral_offset, room)
+        # Keep the step aside while the robot is beside them, and a margin wider than the one that stops them.
+        beside = (ahead > -reach) & (ahead < cfg.look_ahead + reach) & (np.abs(lateral) < reach + 2.0 * cfg.pass_margin)
+        target = np.where(beside, away * room - lane, 0.0)
+        step = cfg.sidestep_speed * dt
+        self.dodge += np.clip(target - self.dodge, -step, step)
+        self.waited = np.where(factor < 0.1, self.waited + dt, 0.0)
+        for k in np.flatnonzero(self.waited > cfg.patience):
+            # Turn back: the same place on the reversed edge (the side and the step aside flip with it).
+            length = self._length(int(self.a[k]), int(self.b[k]))
+            self.a[k], self.b[k], self.s[k] = self.b[k], self.a[k], length - self.s[k]
+            self.side[k], self.dodge[k], self.waited[k] = -self.side[k], -self.dodge[k], 0.0
+        return factor
 
     def _walk(self) -> None:
         dt, self._pending = self._pending, 0.0
-        self.s += self.speed * dt
+        factor = self._react(dt) if self.config.reactive and self._robot is not None else 1.0
+        self.s += self.speed * factor * dt
         self._circles = None
         lengths = np.hypot(*(self._poses[self.b] - self._poses[self.a]).T)
         for k in np.flatnonzero(self.s >= lengths):

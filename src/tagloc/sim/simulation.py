@@ -277,7 +277,9 @@ class Simulation:
         self.min_people_clearance = math.inf
         self.person_contacts = 0
         self.person_contacts_moving = 0
+        self.person_contacts_by_robot = 0
         self._touching = False
+        self._last_circles = None
         self.collision_ticks = 0
 
     @property
@@ -345,18 +347,33 @@ class Simulation:
 
     def _people_clearance(self, xy: np.ndarray) -> None:
         """Closest approach to a person, and contacts: a contact starts when the footprint touches one
-        (``person_contacts``), and counts in ``person_contacts_moving`` too when the robot is moving then
-        (people walk their way and do not avoid the robot, so a person can walk into a robot at rest)."""
+        (``person_contacts``, whoever moved). It counts in ``person_contacts_moving`` too when the robot
+        is moving then, and in ``person_contacts_by_robot`` when the robot closes the gap faster than the
+        person does (its speed towards the person above theirs towards it, from their positions one
+        check apart): the robot drove into them, rather than a person walking into it."""
         circles = self.people.circles()
+        t = self.time
         if len(circles):
             gaps = np.hypot(*(circles[:, :2] - xy).T) - circles[:, 2] - self.robot.config.footprint_radius
-            gap = float(gaps.min())
+            k = int(np.argmin(gaps))
+            gap = float(gaps[k])
             self.min_people_clearance = min(self.min_people_clearance, gap)
             if gap < 0.0 and not self._touching:
+                robot = self.robot
                 self.person_contacts += 1
-                if abs(self.robot.v) > CONTACT_MOVING_SPEED:
+                if abs(robot.v) > CONTACT_MOVING_SPEED:
                     self.person_contacts_moving += 1
+                towards = circles[k, :2] - xy
+                towards /= max(float(np.hypot(*towards)), 1e-9)
+                robot_closing = robot.v * (math.cos(robot.yaw) * towards[0] + math.sin(robot.yaw) * towards[1])
+                person_closing = 0.0
+                if self._last_circles is not None and t > self._last_circles[0]:
+                    person_closing = -float((circles[k, :2] - self._last_circles[1][k, :2]) @ towards) / (
+                        t - self._last_circles[0])
+                if robot_closing > max(person_closing, 0.0):
+                    self.person_contacts_by_robot += 1
             self._touching = gap < 0.0
+            self._last_circles = (t, circles.copy())
 
     def _move(self) -> None:
         """One physics step; a step that would push the robot's circle into a wall is undone (bump)."""
@@ -427,7 +444,7 @@ class Simulation:
             self.done = True
             return events
         self._move()
-        self.people.advance(self.dt)
+        self.people.advance(self.dt, (robot.x, robot.y, robot.config.footprint_radius))
         self.tick += 1
         return events
 
