@@ -203,6 +203,10 @@ def run_nav_bench(pairs: int = 100, seed: int = 0, people=PEOPLE, standing_share
     (``"reactive"`` or ``"blind"``, :class:`tagloc.sim.people.PeopleConfig` ``reactive``) to the robot.
     ``workers`` > 1 runs the pairs on a local Dask cluster. ``progress`` is called with each finished
     run's record.
+
+    Ctrl-C stops the remaining runs: the document then has ``interrupted: true`` and is made of the
+    pairs finished with every people count (``pairs_done``; the runs of unfinished pairs are left out
+    of the summary and the runs, so every count is measured on the same pairs).
     """
     from tagloc.experiments.runner import PEDESTRIANS, cedri_world, load_experiment_map
 
@@ -221,24 +225,30 @@ def run_nav_bench(pairs: int = 100, seed: int = 0, people=PEOPLE, standing_share
                           "seed": seed * 100000 + k, "pedestrians": pedestrians})
     results = []
     t0 = time.time()
-    if workers > 1:
-        from tagloc.experiments.engine import dask_client, run_tasks
+    interrupted = False
+    try:
+        if workers > 1:
+            from tagloc.experiments.engine import dask_client, run_tasks
 
-        with dask_client(workers=workers, progress=False) as client:
-            keys = [f"nav-{i['pair']}-{i['people']}" for i in items]
-            for _, res in run_tasks(client, run_pair, items, keys):
-                results.append(res)
+            with dask_client(workers=workers, progress=False) as client:
+                keys = [f"nav-{i['pair']}-{i['people']}" for i in items]
+                for _, res in run_tasks(client, run_pair, items, keys):
+                    results.append(res)
+                    if progress:
+                        progress(res[0])
+        else:
+            for item in items:
+                results.append(run_pair(item))
                 if progress:
-                    progress(res[0])
-    else:
-        for item in items:
-            results.append(run_pair(item))
-            if progress:
-                progress(results[-1][0])
-    results.sort(key=lambda r: (r[0]["pair"], r[0]["people"]))
+                    progress(results[-1][0])
+    except KeyboardInterrupt:
+        interrupted = True
+    done = [k for k in range(pairs) if sum(r["pair"] == k for r, _ in results) == len(people)]
+    results = sorted((r for r in results if r[0]["pair"] in set(done)), key=lambda r: (r[0]["pair"], r[0]["people"]))
     runs = [r for r, _ in results]
     summary = [summarise(runs, n) for n in people]
-    doc = {"world": "cedri", "scenario": "S2+", "drive": "nav", "pairs": pairs, "seed": seed,
+    doc = {"world": "cedri", "scenario": "S2+", "drive": "nav", "pairs": pairs, "pairs_done": len(done),
+           "interrupted": interrupted, "seed": seed,
            "people": list(people), "standing_share": standing_share, "pedestrians": pedestrians,
            "wall_s": time.time() - t0,
            "bars": {k: ({str(n): b for n, b in v.items()} if isinstance(v, dict) else v) for k, v in BARS.items()},

@@ -89,6 +89,11 @@ def _bench(args) -> int:
                                    args.pedestrians)
     finally:
         bar.close()
+    if doc["interrupted"]:
+        if not doc["pairs_done"]:
+            raise InputError("interrupted before any pair had run with every people count; nothing written")
+        print(f"interrupted: the summary is over the {doc['pairs_done']} of {args.pairs} pairs finished with every "
+              "people count", file=sys.stderr)
     print(format_summary(doc["summary"]))
     print("bars met: " + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in doc["bars_met"].items()))
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -97,4 +102,4 @@ def _bench(args) -> int:
     figure.parent.mkdir(parents=True, exist_ok=True)
     draw_paths(cedri_world(), doc["runs"], paths, figure)
     print(f"wrote {out} and {figure}")
-    return 0
+    return 130 if doc["interrupted"] else 0
