@@ -1,10 +1,11 @@
 """Scenario E1 (8 people walking the hallways) driven by pure pursuit and by the navigation stack.
 
-Runs ``tagloc experiment --scenarios E1 --drive graph`` and ``--drive nav`` on the same routes and
-seeds (ground-truth map, steering from the Localizer's estimate), then writes one JSON with a
-summary per driving mode and a figure of the ground-truth paths.
+Runs ``tagloc experiment --scenarios E1 --drive D --pedestrians P`` for each mode ``D:P`` of
+``--modes`` (default ``graph:blind,nav:blind,nav:reactive``) on the same routes and seeds
+(ground-truth map, steering from the Localizer's estimate), then writes one JSON with a summary per
+mode and a figure of the ground-truth paths of route 2.
 
-    python benchmarks/nav_e1.py [--routes 1,2,3] [--seeds 3] [--workers 2] --work runs/nav_e1 \
+    python benchmarks/nav_e1.py [--routes 1,2,3] [--seeds 3] [--workers 2] [--modes ...] --work runs/nav_e1 \
         --json docs/results/nav_e1.json --figure docs/img/nav_e1.png [--reuse]
 """
 
@@ -36,6 +37,7 @@ def summarise(runs: list[dict]) -> dict:
         "static_collision_rate": float(np.mean([r["collision"] for r in runs])),
         "person_contacts": int(sum(r["person_contacts"] for r in runs)),
         "person_contacts_moving": int(sum(r["person_contacts_moving"] for r in runs)),
+        "person_contacts_by_robot": int(sum(r["person_contacts_by_robot"] for r in runs)),
         # The issue's hit: the footprint touched a person, whatever moved; and those with the robot moving.
         "person_contact_rate": float(np.mean([r["person_contacts"] > 0 for r in runs])),
         "person_contact_moving_rate": float(np.mean([r["person_contacts_moving"] > 0 for r in runs])),
@@ -63,26 +65,33 @@ def main() -> None:
     p.add_argument("--work", required=True, help="directory for the two experiments")
     p.add_argument("--json", required=True)
     p.add_argument("--figure", required=True)
+    p.add_argument("--modes", default="graph:blind,nav:blind,nav:reactive",
+                   help="comma-separated DRIVE:PEDESTRIANS (graph|nav : blind|reactive)")
     p.add_argument("--reuse", action="store_true", help="reuse a mode's results.json already in --work")
     args = p.parse_args()
     routes = parse_routes(args.routes)
+    modes = [tuple(m.split(":")) for m in args.modes.split(",") if m]
+    if any(len(m) != 2 or m[0] not in ("graph", "nav") or m[1] not in ("blind", "reactive") for m in modes):
+        p.error(f"--modes expects DRIVE:PEDESTRIANS pairs, got {args.modes!r}")
     work = Path(args.work)
     results, paths = {}, {}
-    for drive in ("graph", "nav"):
-        out = work / drive
+    for drive, pedestrians in modes:
+        name = f"{drive}:{pedestrians}"
+        out = work / f"{drive}_{pedestrians}"
         if args.reuse and (out / "results.json").exists():
             res = json.loads((out / "results.json").read_text())
         else:
-            res = run_experiment([SCENARIOS["E1"]], routes, args.seeds, out, drive=drive, map_path=None,
-                                 workers=args.workers, force=True, progress=False)
-        results[drive] = res["runs"]
-        paths[drive] = [np.load(out / "traces" / f"E1_r2_s{s}.npz")["gt"][:, :2]
-                        for s in range(args.seeds) if 2 in routes]
+            res = run_experiment([SCENARIOS["E1"]], routes, args.seeds, out, drive=drive, pedestrians=pedestrians,
+                                 map_path=None, workers=args.workers, force=True, progress=False)
+        results[name] = res["runs"]
+        paths[name] = [np.load(out / "traces" / f"E1_r2_s{s}.npz")["gt"][:, :2]
+                       for s in range(args.seeds) if 2 in routes]
     summary = {drive: summarise(runs) for drive, runs in results.items()}
     doc = {"scenario": "E1", "people": SCENARIOS["E1"].people, "routes": routes, "seeds": args.seeds,
            "map": "gt", "steer_from": "estimate", "summary": summary,
            "runs": {d: [{k: r[k] for k in ("route", "seed", "goal_reached", "collision", "person_contacts",
-                                            "person_contacts_moving", "min_clearance_m", "min_people_clearance_m",
+                                            "person_contacts_moving", "person_contacts_by_robot",
+                                            "min_clearance_m", "min_people_clearance_m",
                                             "duration_s", "path_length_m", "err_mean_m")} for r in runs]
                     for d, runs in results.items()}}
     target = Path(args.json)
@@ -90,8 +99,8 @@ def main() -> None:
     with tempfile.NamedTemporaryFile("w", dir=target.parent, delete=False, suffix=".tmp") as f:
         json.dump(doc, f, indent=1, sort_keys=True)
     os.replace(f.name, target)
-    if paths["graph"]:
-        draw_drive_comparison(cedri_world(), paths, "E1 (8 people), route 2: ground-truth paths by driving mode",
+    if any(paths.values()):
+        draw_drive_comparison(cedri_world(), paths, "E1 (8 people), route 2: ground-truth paths by mode",
                               Path(args.figure))
     print(json.dumps(summary, indent=1))
 

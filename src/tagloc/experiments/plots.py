@@ -232,17 +232,19 @@ def draw_error_curves(curves: list[tuple[str, object, object]], title: str, out:
 
 
 def draw_drive_comparison(world, paths: dict[str, list], title: str, out: Path, dpi: int = 110) -> None:
-    """Ground-truth paths (K, 2) of runs per driving mode (``{"graph": [...], "nav": [...]}``) on the
-    floor plan, one colour per mode."""
+    """Ground-truth paths (K, 2) of runs per mode (``{"graph": [...], "nav:reactive": [...]}``: the
+    drive, and optionally how the people treat the robot) on the floor plan, one colour per mode."""
     import matplotlib.pyplot as plt
 
-    colours = {"graph": "#1f77b4", "nav": "#d62728"}
+    colours = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd"]
     fig, ax = _figure_for_world(world)
     draw_floor_plan(ax, world)
-    for drive, runs in paths.items():
+    for m, (mode, runs) in enumerate(paths.items()):
+        drive, _, pedestrians = mode.partition(":")
+        label = f"--drive {drive}" + (f", {pedestrians} people" if pedestrians else "")
         for k, xy in enumerate(runs):
-            ax.plot(xy[:, 0], xy[:, 1], color=colours.get(drive, "black"), lw=1.0, alpha=0.7, zorder=10,
-                    label=f"--drive {drive}" if k == 0 else None)
+            ax.plot(xy[:, 0], xy[:, 1], color=colours[m % len(colours)], lw=1.0, alpha=0.7, zorder=10,
+                    label=label if k == 0 else None)
     ax.set_title(title)
     ax.legend(loc="lower left", fontsize=8)
     fig.tight_layout()
