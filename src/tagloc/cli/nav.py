@@ -60,6 +60,7 @@ def format_summary(summary: list[dict]) -> str:
 
 def _bench(args) -> int:
     import json
+    import signal
     from pathlib import Path
 
     from tqdm import tqdm
@@ -84,10 +85,16 @@ def _bench(args) -> int:
                   f"by the robot), bump {r['static_collision']}", file=sys.stderr)
         bar.update()
 
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+
+    # A TERM stops it as Ctrl-C does (a background job does not get Ctrl-C).
+    previous = signal.signal(signal.SIGTERM, stop)
     try:
         doc, paths = run_nav_bench(args.pairs, args.seed, people, args.standing_share, args.workers, progress,
                                    args.pedestrians)
     finally:
+        signal.signal(signal.SIGTERM, previous)
         bar.close()
     if doc["interrupted"]:
         if not doc["pairs_done"]:
