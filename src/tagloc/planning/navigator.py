@@ -206,11 +206,16 @@ class Navigator:
         lx, ly, lyaw = self.laser_in_base
         c, s = math.cos(b[2]), math.sin(b[2])
         laser = (b[0] + c * lx - s * ly, b[1] + s * lx + c * ly, b[2] + lyaw)
-        ends, returns = self.costmap.update_scan(stamp, laser, angles, ranges, range_min, range_max)
+        self.costmap.update_scan(stamp, laser, angles, ranges, range_min, range_max)
         self.stats.costmap_update_s.append(time.thread_time() - t0)
         t1 = time.thread_time()
-        returns &= self.costmap.static_clearance(ends) > self.config.tracker.static_clearance
-        self.tracker.update(stamp, detect(laser[:2], ends, returns, self.config.tracker))
+        tc = self.config.tracker
+        r = np.asarray(ranges, float)
+        returns = np.isfinite(r) & (r >= range_min) & (r < range_max) & (r <= tc.max_range)
+        a = np.asarray(angles, float) + laser[2]
+        ends = np.asarray(laser[:2]) + np.stack([np.cos(a), np.sin(a)], axis=-1) * np.where(returns, r, 0.0)[:, None]
+        returns &= self.costmap.static_clearance(ends) > tc.static_clearance
+        self.tracker.update(stamp, detect(laser[:2], ends, returns, tc))
         self.stats.tracking_s.append(time.thread_time() - t1)
 
     # --- control ------------------------------------------------------------------------------------

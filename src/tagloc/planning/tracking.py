@@ -5,8 +5,10 @@ the robot closes at twice its speed while DWA believes the way ahead is clear. T
 local planner the people's velocities (as ``spencer_people_tracking`` or Nav2's dynamic obstacle
 layers do, much simplified):
 
-1. **Detect**: the scan's returns farther than ``static_clearance`` from every lethal cell of the
-   static map are foreground. Consecutive foreground beams whose end points lie within
+1. **Detect**: the scan's returns up to ``max_range`` (farther than the costmap's
+   ``obstacle_range``, so that people are tracked, with their velocities, before they are near)
+   farther than ``static_clearance`` from every lethal cell of the static map are foreground.
+   Consecutive foreground beams whose end points lie within
    ``cluster_tolerance`` of each other form a cluster; a cluster no wider than ``max_width`` is a
    detection. The laser sees the near side of a round body of radius ``r`` (half the cluster's
    width, at least ``min_radius``): its centre lies along the bearing of the points' mean, ``r``
@@ -36,6 +38,8 @@ class TrackerConfig:
 
     Attributes
     ----------
+    max_range : float
+        Returns up to this range are searched for people [m].
     static_clearance : float
         Returns nearer than this to the static map's obstacles are the map [m].
     cluster_tolerance : float
@@ -54,6 +58,7 @@ class TrackerConfig:
         A track not seen for this long is dropped [s].
     """
 
+    max_range: float = 6.0
     static_clearance: float = 0.15
     cluster_tolerance: float = 0.2
     max_width: float = 1.0
@@ -65,8 +70,8 @@ class TrackerConfig:
     track_timeout: float = 0.5
 
     def __post_init__(self):
-        for name in ("static_clearance", "cluster_tolerance", "max_width", "min_radius", "gate", "max_speed",
-                     "track_timeout"):
+        for name in ("max_range", "static_clearance", "cluster_tolerance", "max_width", "min_radius", "gate",
+                     "max_speed", "track_timeout"):
             check_range(name, getattr(self, name), 0.0)
         check_range("alpha", self.alpha, 1e-3, 1.0)
         check_range("beta", self.beta, 1e-3, 1.0)
