@@ -86,3 +86,21 @@ def test_dwa_gives_way_to_a_person_crossing_its_path():
         for _ in range(10):
             robot.step(v, w, 0.005, rng)
     assert min(blind) < 0.0
+
+
+def test_navigator_tracks_people_beyond_the_costmaps_obstacle_range():
+    # A room 4 m × 8 m; the laser at (0.5, 2) sees a person walking at 1 m/s along y = 2 from 6 m
+    # away, beyond obstacle_range (2.5 m) but within the tracker's max_range (6 m).
+    from tagloc.planning.navigator import NavConfig, Navigator
+
+    nav = Navigator(_room(), NavConfig())
+    assert nav.config.costmap.obstacle_range < 5.0 <= nav.config.tracker.max_range
+    angles = np.linspace(-math.pi, math.pi, 1081, endpoint=False)
+    base = np.array([0.5, 2.0, 0.0])
+    for k in range(20):  # 0.5 s at 40 Hz
+        person = np.array([6.5 - k / 40.0, 2.0])
+        nav.on_scan(k / 40.0, base, angles, _scan_of_circle(base[:2], person, 0.25, angles), 0.06, 10.0)
+    tracks = nav.tracker.predict(19 / 40.0)
+    assert len(tracks) == 1
+    assert np.hypot(*(tracks[0, :2] - person)) < 0.05
+    assert tracks[0, 2] < -0.5  # walking at the robot, already measured
