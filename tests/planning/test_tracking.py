@@ -63,7 +63,7 @@ def test_dwa_gives_way_to_a_person_crossing_its_path():
     rng = np.random.default_rng(0)
     person_v = np.array([0.0, 1.0])
     gaps, blind = [], []
-    for step in range(100):
+    for step in range(120):
         t = step / 20.0
         person = np.array([3.0, 0.0]) + person_v * t
         gaps.append(math.hypot(robot.x - person[0], robot.y - person[1]) - 0.5)
@@ -73,7 +73,7 @@ def test_dwa_gives_way_to_a_person_crossing_its_path():
             robot.step(v, w, 0.005, rng)
     # It keeps people_margin less the centre's travel in one control period (0.05 s at up to 1 m/s).
     assert min(gaps) > planner.config.people_margin - 0.05
-    assert robot.x > 5.0  # and goes on once they have passed
+    assert robot.x > 5.0  # and goes on once they have passed (by t = 6 s)
     # Without the person's velocity (a person standing where first seen, as the costmap has them) it
     # would drive straight through the crossing point at full speed.
     robot = DiffDriveRobot(RobotConfig(), (1.0, 2.0, 0.0))

@@ -76,7 +76,8 @@ class DWAPlannerConfig:
     controller_frequency : float
         Control rate [Hz] (move_base's).
     people_margin : float
-        A trajectory that comes nearer than this [m] to where a tracked person will be is invalid (ours).
+        A trajectory that comes nearer than this [m] to where a tracked person will be, walking on
+        or stopping where they are, is invalid (ours).
     people_comfort, people_scale : float
         Clearance [m] wanted from the people's predicted positions, and the cost per metre short of it (ours).
     """
@@ -329,11 +330,13 @@ class DWAPlanner:
 
     def _people_clearance(self, traj, times, people) -> np.ndarray | None:
         """Least gap (S,) [m] between the footprint's inscribed circle along each trajectory (S, T, 3)
-        and the tracked ``people`` (N, 5) carried forward at their velocities to ``times`` (T,); None
-        without people."""
+        and the tracked ``people`` (N, 5), each both carried forward at their velocity to ``times``
+        (T,) and standing where they are now (a person may stop, e.g. for the robot); None without
+        people."""
         if people is None or not len(people):
             return None
         p = np.asarray(people, float)
+        p = np.concatenate([p, np.column_stack([p[:, :2], np.zeros((len(p), 2)), p[:, 4:5]])])
         centres = p[:, None, :2] + p[:, None, 2:4] * np.asarray(times)[None, :, None]
         d = np.hypot(traj[:, :, None, 0] - centres[None, :, :, 0].transpose(0, 2, 1),
                      traj[:, :, None, 1] - centres[None, :, :, 1].transpose(0, 2, 1))
