@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from tagloc.errors import ConfigError
-from tagloc.sim.people import People, PeopleConfig
+from tagloc.sim.people import STAND_CLEARANCE, People, PeopleConfig
 from tagloc.sim.world import load_world, world_from_mapping
 
 
@@ -70,6 +70,11 @@ def test_standing_people_stand_in_the_corridors_and_move_nobody_else():
     t = np.clip(np.einsum("kij,ij->ki", still[:, None, :2] - seg_a, d) / np.einsum("ij,ij->i", d, d), 0, 1)
     off = np.min(np.linalg.norm(still[:, None, :2] - seg_a - t[..., None] * d, axis=-1), axis=1)
     assert off.min() < 0.15 and off.max() > 0.3
+    # Not in a door or a narrow passage (they would shut the way): the corridor's centre line next
+    # to each keeps STAND_CLEARANCE from the walls.
+    centre = seg_a[None] + t[..., None] * d[None]
+    nearest = np.argmin(np.linalg.norm(still[:, None, :2] - centre, axis=-1), axis=1)
+    assert world.clearance(centre[np.arange(len(still)), nearest]).min() >= STAND_CLEARANCE - 0.05
 
 
 def _corridor(width):

@@ -6,7 +6,8 @@ line over the last metre before a node, so paths are continuous), and at each no
 picks the next edge at random (from a stream of its own), turning back only at dead ends. They
 walk lazily: :meth:`People.advance` adds time, :meth:`People.circles` catches up. ``standing`` more
 people stand still on the corridors (on a random edge, anywhere across its free width: some in the
-robot's way), drawn after the walkers so that adding them does not move anyone else. The LiDAR sees
+robot's way; not in doors or passages narrower than 2 m, ``STAND_CLEARANCE``, which they would
+shut), drawn after the walkers so that adding them does not move anyone else. The LiDAR sees
 them all as circles; the map does not have them. Deterministic for the ``rng`` given.
 
 By default (``reactive=False``) people are blind to the robot: they walk their way and walk into
@@ -40,6 +41,9 @@ from tagloc.errors import ConfigError
 from tagloc.sim.world import World
 
 _RAMP = 1.0
+#: Nobody stands where the corridor's centre line is nearer than this to a wall [m]: in a door or a
+#: narrow passage a person standing would shut the way.
+STAND_CLEARANCE = 1.0
 
 
 @dataclass(frozen=True)
@@ -142,8 +146,10 @@ class People:
                 d = self._poses[b] - self._poses[a]
                 normal = np.array([d[1], -d[0]]) / max(float(np.hypot(*d)), 1e-9)
                 across = (2.0 * rng.random() - 1.0) * self._room[a, b]
-                self.standing[k] = self._poses[a] + rng.random() * d + across * normal
-                if np.hypot(*(self.standing[k] - avoid).T).min() >= config.min_start_distance:
+                along = self._poses[a] + rng.random() * d
+                self.standing[k] = along + across * normal
+                if (np.hypot(*(self.standing[k] - avoid).T).min() >= config.min_start_distance
+                        and float(world.clearance(along[None])[0]) >= STAND_CLEARANCE):
                     break
 
     def _length(self, a: int, b: int) -> float:
