@@ -20,6 +20,9 @@ def register(subparsers) -> None:
     b.add_argument("--people", default="0,5,10", help="people counts, comma-separated")
     b.add_argument("--standing-share", type=float, default=0.2,
                    help="share of each people count standing still in the corridors (the rest walk)")
+    b.add_argument("--pedestrians", choices=("reactive", "blind"), default="reactive",
+                   help="how the walking people treat the robot: 'reactive' (they slow, stop and step aside for a "
+                   "robot ahead of them) or 'blind' (they walk their way, also into it)")
     b.add_argument("--workers", type=int, default=1, help="local Dask workers (1: run in this process)")
     b.add_argument("--json", required=True, help="write the results JSON here")
     b.add_argument("--figure", help="the figure of all paths (default: the JSON's name with .png)")
@@ -45,7 +48,8 @@ def _people(text: str) -> tuple[int, ...]:
 
 def format_summary(summary: list[dict]) -> str:
     cols = ["people", "runs", "success_rate", "static_collision_rate", "person_contact_rate",
-            "person_contact_moving_rate", "path_ratio_median", "time_to_goal_median_s", "recoveries",
+            "person_contact_moving_rate", "person_contact_by_robot_rate", "path_ratio_median",
+            "time_to_goal_median_s", "recoveries",
             "local_step_ms_median", "costmap_update_ms_median", "cpu_share"]
     rows = [" | ".join(cols)]
     for s in summary:
@@ -56,7 +60,10 @@ def format_summary(summary: list[dict]) -> str:
 
 def _bench(args) -> int:
     import json
+    import signal
     from pathlib import Path
+
+    from tqdm import tqdm
 
     from tagloc.atomic import write_text_atomic
     from tagloc.bench.nav import draw_paths, run_nav_bench
@@ -69,13 +76,31 @@ def _bench(args) -> int:
         raise InputError(f"--standing-share must be in [0, 1], got {args.standing_share}")
     people = _people(args.people)
 
-    def progress(r):
-        print(f"pair {r['pair']:3d} people {r['people']:2d}: {'arrived' if r['success'] else r['nav_state']:8s} "
-              f"{r['time_to_goal_s']:6.1f} s, path/shortest {r['path_ratio']:.2f}, contacts "
-              f"{r['person_contacts']} ({r['person_contacts_moving']} moving), bump {r['static_collision']}",
-              file=sys.stderr)
+    bar = tqdm(total=args.pairs * len(people), desc="nav bench", unit="run", file=sys.stderr)
 
-    doc, paths = run_nav_bench(args.pairs, args.seed, people, args.standing_share, args.workers, progress)
+    def progress(r):
+        bar.write(f"pair {r['pair']:3d} people {r['people']:2d}: {'arrived' if r['success'] else r['nav_state']:8s} "
+                  f"{r['time_to_goal_s']:6.1f} s, path/shortest {r['path_ratio']:.2f}, contacts "
+                  f"{r['person_contacts']} ({r['person_contacts_moving']} moving, {r['person_contacts_by_robot']} "
+                  f"by the robot), bump {r['static_collision']}", file=sys.stderr)
+        bar.update()
+
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+
+    # A TERM stops it as Ctrl-C does (a background job does not get Ctrl-C).
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        doc, paths = run_nav_bench(args.pairs, args.seed, people, args.standing_share, args.workers, progress,
+                                   args.pedestrians)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        bar.close()
+    if doc["interrupted"]:
+        if not doc["pairs_done"]:
+            raise InputError("interrupted before any pair had run with every people count; nothing written")
+        print(f"interrupted: the summary is over the {doc['pairs_done']} of {args.pairs} pairs finished with every "
+              "people count", file=sys.stderr)
     print(format_summary(doc["summary"]))
     print("bars met: " + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in doc["bars_met"].items()))
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -84,4 +109,4 @@ def _bench(args) -> int:
     figure.parent.mkdir(parents=True, exist_ok=True)
     draw_paths(cedri_world(), doc["runs"], paths, figure)
     print(f"wrote {out} and {figure}")
-    return 0
+    return 130 if doc["interrupted"] else 0
