@@ -38,8 +38,9 @@ from tagloc.slam.closures import (
 )
 from tagloc.slam.config import SlamConfig
 from tagloc.slam.grid import ProbabilityGrid
+from tagloc.slam.landmarks import MarkerGraph, MarkerSightings
 from tagloc.slam.matching import branch_and_bound, correlative_search, precompute_grids, refine
-from tagloc.slam.pose_graph import optimize_pose_graph
+from tagloc.slam.pose_graph import marginal_covariances, optimize_pose_graph
 
 SUBMAP_MARGIN = 1.0
 GRID_CACHE_SIZE = 8
@@ -48,7 +49,7 @@ MAP_MISS_PROBABILITY = 0.4
 INTERMEDIATE_ITERATIONS = 5
 #: A closure whose DCS scale s ends below this (information × s² < 1/4) counts as switched off.
 SWITCHED_OFF_SCALE = 0.5
-REJECTION_REASONS = ("score", "free_space", "odometry", "group", "switched_off")
+REJECTION_REASONS = ("score", "free_space", "markers", "odometry", "group", "switched_off")
 
 
 @dataclass
@@ -69,6 +70,9 @@ class SlamResult:
         Counts (nodes, submaps, loop closures, rejected candidates by reason, …) and timings [s].
     closures : dict
         Every loop-closure candidate that passed the score (see :func:`closure_table`).
+    markers : dict
+        With marker sightings: the marker nodes (:meth:`tagloc.slam.landmarks.MarkerGraph.table`,
+        ``cov`` the marginal covariance of each in the graph); else empty.
     """
 
     times: np.ndarray
@@ -77,6 +81,7 @@ class SlamResult:
     grid: OccupancyGrid
     stats: dict = field(default_factory=dict)
     closures: dict = field(default_factory=dict)
+    markers: dict = field(default_factory=dict)
 
 
 class _Submap:
@@ -89,6 +94,8 @@ class _Submap:
                                     cfg.min_probability, cfg.max_probability)
         self.nodes: list[int] = []
         self.finished = False
+        self.local_scores: list[float] = []
+        self.loop_min_score = cfg.min_score
 
     @property
     def pose_local(self) -> np.ndarray:
@@ -128,6 +135,7 @@ class _Graph:
         self.travel_at_closure = 0.0
         self.reach = cfg.max_range
         self.cache: OrderedDict = OrderedDict()
+        self.marks: MarkerGraph | None = None
         self.t_ns = np.array([1 / cfg.intra_translation_sigma] * 2 + [1 / cfg.intra_rotation_sigma])
         self.t_odom = np.array([1 / cfg.odometry_translation_sigma] * 2 + [1 / cfg.odometry_rotation_sigma])
         self.t_loop = np.array([1 / cfg.loop_translation_sigma] * 2 + [1 / cfg.loop_rotation_sigma])
@@ -167,6 +175,13 @@ class _Graph:
                                                  self.cfg.dcs_phi)
         self.node_global = list(x[:n])
         self.submap_global = list(x[n:])
+        self._applied_loops()
+
+    def _applied_loops(self) -> None:
+        """Restart the loop drift budget at the newest loop closure that the optimised graph keeps on."""
+        for c in self.closures:
+            if c.old and c.status == "accepted" and math.sqrt(self.weights[c.edge]) >= SWITCHED_OFF_SCALE:
+                self.travel_at_closure = max(self.travel_at_closure, self.travel[c.node])
 
     def search_loops(self, node: int, points: np.ndarray) -> None:
         """Match ``node`` against nearby finished submaps; verify each match that scores ``min_score``."""
@@ -179,12 +194,11 @@ class _Graph:
                        max(cfg.loop_angular_search_window, cfg.loop_angular_window_growth * since))
         recent_limit = node - 2 * cfg.submaps_num_range_data
         candidates = []
-        for s, sm in enumerate(self.submaps):
-            if not sm.finished or node in sm.nodes:
-                continue
-            old = sm.nodes[-1] < recent_limit
+        finished = [s for s, sm in enumerate(self.submaps) if sm.finished and node not in sm.nodes]
+        centres = self._submap_centres(finished)
+        for s, center in zip(finished, centres, strict=True):
+            old = self.submaps[s].nodes[-1] < recent_limit
             lin = wide_lin if old else cfg.loop_linear_search_window
-            center = compose(self.submap_global[s], sm.center_in_submap)
             d = math.hypot(center[0] - g[0], center[1] - g[1])
             if d <= cfg.max_constraint_distance + lin - cfg.loop_linear_search_window:
                 candidates.append((d, s, old, lin))
@@ -194,8 +208,8 @@ class _Graph:
             guess = relative(self.submap_global[s], g)
             ang = wide_ang if old else cfg.loop_angular_search_window
             best, score = branch_and_bound(self.grids(s), points, guess, cfg.resolution, lin, ang,
-                                           cfg.loop_angular_step, cfg.min_score)
-            if score < cfg.min_score:
+                                           cfg.loop_angular_step, sm.loop_min_score)
+            if score < sm.loop_min_score:
                 self.rejected["score"] += 1
                 continue
             pose, _ = refine(sm.grid.prob, points, best, best, cfg.resolution, cfg.ceres_occupied_space_weight,
@@ -207,6 +221,9 @@ class _Graph:
                                     cfg.loop_see_through_margin) > cfg.loop_max_see_through_fraction:
                 self._reject(closure, "free_space")
                 continue
+            if self.marks is not None and self.marks.contradicts(self, node, s, pose):
+                self._reject(closure, "markers")
+                continue
             drift = since if old else self.travel[node] - self.travel[sm.nodes[-1]]
             if not within_drift(relative(g, self.implied(closure)), drift, cfg.loop_drift_translation,
                                 cfg.loop_drift_rotation, cfg.loop_drift_growth, cfg.loop_drift_angular_growth):
@@ -216,6 +233,13 @@ class _Graph:
                 self.pending.append(closure)
             else:
                 self._accept(closure)
+
+    def _submap_centres(self, submaps: list[int]) -> np.ndarray:
+        """Centres (S, 3) of finished submaps in the map frame (the mean of their nodes' local positions)."""
+        if not submaps:
+            return np.zeros((0, 3))
+        return compose(np.array([self.submap_global[s] for s in submaps]),
+                       np.array([self.submaps[s].center_in_submap for s in submaps]))
 
     def implied(self, c: Closure) -> np.ndarray:
         """The node pose in the map frame that closure ``c`` implies."""
@@ -244,8 +268,6 @@ class _Graph:
                 self._accept(c)
             else:
                 self._reject(c, "group")
-        if keep:
-            self.travel_at_closure = max(self.travel_at_closure, max(self.travel[group[k].node] for k in keep))
 
     def _accept(self, c: Closure) -> None:
         c.status = "accepted"
@@ -266,7 +288,8 @@ class _Graph:
 
 
 def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 0.0),
-             config: SlamConfig | None = None, progress: bool = False) -> SlamResult:
+             config: SlamConfig | None = None, progress: bool = False, markers: MarkerSightings | None = None,
+             anchors=None) -> SlamResult:
     """Map a laser log.
 
     Parameters
@@ -286,6 +309,13 @@ def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 
     config : SlamConfig
     progress : bool
         Show a tqdm bar on stderr.
+    markers : MarkerSightings, optional
+        Ceiling-marker sightings: landmark edges to marker nodes (:mod:`tagloc.slam.landmarks`),
+        and a check of every loop-closure candidate against them. Without them the graph is the
+        laser's alone.
+    anchors : mapping id -> (x, y, yaw), optional
+        Markers with a known pose in the marker frame [m, rad]: the map comes out in that frame.
+        Without anchors (and with ``markers``), the first marker seen is the origin.
     """
     cfg = config or SlamConfig()
     t_start = time.perf_counter()
@@ -297,6 +327,8 @@ def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 
     laser_odom = compose(np.asarray(odom_poses, float), laser_in_base)
     n_scans = len(times)
     graph = _Graph(cfg)
+    if markers is not None and len(markers):
+        graph.marks = MarkerGraph(markers, anchors, laser_in_base, cfg)
     use = valid & (ranges <= cfg.max_range)
     graph.reach = max(float(ranges[use].max()) if use.any() else 0.0, cfg.missing_data_ray_length)
     local = np.zeros((n_scans, 3))
@@ -310,6 +342,8 @@ def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 
 
         iterator = tqdm(iterator, desc="slam", unit="scan", mininterval=1.0)
     for k in iterator:
+        if graph.marks is not None and k > 0:
+            graph.marks.add_until(times[k], graph, local[k - 1], laser_odom[k - 1])
         hits, misses = scan_points(ranges[k], angles[k], valid[k], cfg)
         if k == 0:
             pose = laser_odom[0].copy()
@@ -317,7 +351,8 @@ def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 
             pose = compose(local[k - 1], relative(laser_odom[k - 1], laser_odom[k]))
             if active and len(hits) >= 3:
                 sm = graph.submaps[active[0]]
-                pose = _match_local(sm.grid, hits, pose, cfg)
+                pose, score = _match_local(sm.grid, hits, pose, cfg)
+                sm.local_scores.append(score)
         local[k] = pose
         if graph.node_local:
             d = relative(graph.node_local[-1], pose)
@@ -333,13 +368,16 @@ def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 
         if node % cfg.constraint_sampling == 0 and len(hits) >= 3:
             graph.search_loops(node, hits)
         graph.check_groups(node)
-        if nodes_since_opt >= cfg.optimize_every_n_nodes and graph.loop_closures > loops_at_opt:
-            graph.optimize(INTERMEDIATE_ITERATIONS)
+        new_marks = graph.marks is not None and graph.marks.new_sightings > 0
+        if nodes_since_opt >= cfg.optimize_every_n_nodes and (graph.loop_closures > loops_at_opt or new_marks):
+            _optimize(graph, INTERMEDIATE_ITERATIONS)
             nodes_since_opt = 0
             loops_at_opt = graph.loop_closures
+    if graph.marks is not None:
+        graph.marks.add_until(math.inf, graph, local[-1], laser_odom[-1])
     if graph.node_local:
         graph.check_groups(len(graph.node_local) - 1, final=True)
-    graph.optimize(cfg.optimizer_max_iterations)
+    solution = _optimize(graph, cfg.optimizer_max_iterations)
     graph.switch_off()
     t_graph = time.perf_counter() - t_start
     laser_map = _all_scan_poses(graph, local, times)
@@ -357,8 +395,39 @@ def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 
         "slam_s": t_graph,
         "map_s": time.perf_counter() - t_start - t_graph,
     }
+    table = {}
+    if graph.marks is not None:
+        stats["marker_sightings"] = len(graph.marks.edge_node)
+        table = graph.marks.table(_marker_covariances(graph, solution))
     return SlamResult(times=times, poses=poses, node_scans=np.array(graph.node_scan, int), grid=grid, stats=stats,
-                      closures=closure_table(graph))
+                      closures=closure_table(graph), markers=table)
+
+
+def _optimize(graph: _Graph, max_iterations: int):
+    """Optimise the graph; with markers, with their nodes, landmark edges and anchors (returns that problem)."""
+    marks = graph.marks
+    if marks is None:
+        graph.optimize(max_iterations)
+        return None
+    x0, a, b, z, info, robust, n_edges = marks.problem(graph)
+    if len(a) == 0 or len(x0) < 2:
+        return None
+    cfg = graph.cfg
+    # As _Graph.optimize: Huber first, then DCS from there.
+    x, _, _ = optimize_pose_graph(x0, a, b, z, info, robust, cfg.huber_scale, max_iterations)
+    x, _, w = optimize_pose_graph(x, a, b, z, info, robust, cfg.huber_scale, max_iterations, cfg.dcs_phi)
+    graph.weights = w[:n_edges]
+    marks.set_solution(graph, x)
+    return x, a, b, z, info, w
+
+
+def _marker_covariances(graph: _Graph, solution):
+    """Marginal covariances (M, 3, 3) of the marker nodes at the final solution, or None."""
+    if solution is None or not graph.marks.marker_ids:
+        return None
+    x, a, b, z, info, w = solution
+    first = len(x) - len(graph.marks.marker_ids)
+    return marginal_covariances(x, a, b, z, info, w, np.arange(first, len(x)))
 
 
 def closure_table(graph: _Graph) -> dict:
@@ -386,7 +455,7 @@ def closure_table(graph: _Graph) -> dict:
 def _match_local(grid: ProbabilityGrid, hits, prediction, cfg: SlamConfig):
     o = np.array([grid.origin[0], grid.origin[1], 0.0])
     guess = prediction - o
-    best, _ = correlative_search(grid.prob, hits, guess, cfg.resolution, cfg.csm_linear_search_window,
+    best, score = correlative_search(grid.prob, hits, guess, cfg.resolution, cfg.csm_linear_search_window,
                                  cfg.csm_angular_search_window, cfg.csm_angular_step,
                                  cfg.csm_translation_delta_cost_weight, cfg.csm_rotation_delta_cost_weight)
     prior = np.array([guess[0], guess[1], best[2]])
@@ -395,7 +464,7 @@ def _match_local(grid: ProbabilityGrid, hits, prediction, cfg: SlamConfig):
                      cfg.min_probability)
     pose = pose + o
     pose[2] = wrap_angle(pose[2])
-    return pose
+    return pose, score
 
 
 def _add_node(graph: _Graph, active: list[int], k: int, pose, hits, misses, cfg: SlamConfig) -> list[int]:
@@ -436,12 +505,25 @@ def _finish(graph: _Graph, s: int) -> None:
     sm.grid.freeze()
     shift = sm.pose_local - old
     sm.finished = True
+    sm.loop_min_score = loop_min_score(sm.local_scores, graph.cfg)
     centre = np.mean([graph.node_local[i][:2] for i in sm.nodes], axis=0)
     sm.center_in_submap = np.array([centre[0] - sm.grid.origin[0], centre[1] - sm.grid.origin[1], 0.0])
     graph.submap_global[s] = compose(graph.submap_global[s], shift)
     for idx, e in enumerate(graph.edges):
         if e[0] == 0 and e[1] == s:
             graph.edges[idx] = (0, s, e[2], compose(inverse(shift), e[3]), e[4], e[5])
+
+
+def loop_min_score(local_scores, cfg: SlamConfig) -> float:
+    """The score a loop closure into a submap needs: ``min_score``, or less where the submap itself scores low.
+
+    A submap whose own scans matched into it with a median score m (local SLAM's correlative score) cannot
+    give a true loop match much more than m: sparse far-range scans hit most wall cells once. The threshold
+    is ``min(min_score, min_score_ratio · m)``.
+    """
+    if not local_scores:
+        return cfg.min_score
+    return min(cfg.min_score, cfg.min_score_ratio * float(np.median(local_scores)))
 
 
 def _all_scan_poses(graph: _Graph, local: np.ndarray, times: np.ndarray) -> np.ndarray:
