@@ -15,10 +15,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 import time
 from pathlib import Path
 
+from slam_relations import shared_root  # benchmarks/ is on sys.path when run as a script
 from tagloc.eval import relation_errors
 from tagloc.experiments.mapping import map_log, slam_config
 from tagloc.io import read_relations, read_tum
@@ -26,14 +26,6 @@ from tagloc.io import read_relations, read_tum
 DATASETS = {"fr-clinic": ("fr-clinic", "fr-clinic_robotlaser.sort.bag", "fr-clinic_robotlaser.clf.bz2",
                           "fr-clinic.relations"),
             "intel": ("intel-lab", "intel.sort.bag", "intel.clf.bz2", "intel.relations")}
-
-
-def shared_root() -> Path:
-    here = Path(__file__).resolve().parents[1]
-    for candidate in (os.environ.get("TAGLOC_SHARED"), here.parent / "shared", "/work/shared"):
-        if candidate and (Path(candidate) / "datasets").is_dir():
-            return Path(candidate)
-    sys.exit("shared/datasets not found: set TAGLOC_SHARED")
 
 
 def prefix_errors(path: Path, relations, n: int, cfg):

@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
+from slam_relations import shared_root  # benchmarks/ is on sys.path when run as a script
 from tagloc.experiments.mapping import map_log
 from tagloc.experiments.recordings import cut_recording, localize_recording
 from tagloc.experiments.tune import load_space, tune_log
@@ -36,14 +36,6 @@ laser_z_hit: [0.5, 0.99]
 laser_z_rand: [0.01, 0.5]
 update_min_d: [0.02, 0.3]
 """
-
-
-def shared_root() -> Path:
-    here = Path(__file__).resolve().parents[1]
-    for candidate in (os.environ.get("TAGLOC_SHARED"), here.parent / "shared", "/work/shared"):
-        if candidate and (Path(candidate) / "datasets").is_dir():
-            return Path(candidate)
-    sys.exit("shared/datasets not found: set TAGLOC_SHARED")
 
 
 def main() -> None:
