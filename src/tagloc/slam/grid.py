@@ -21,16 +21,11 @@ def logit(p: float) -> float:
 
 
 @numba.njit(cache=True, nogil=True)
-def _update(lo, prob, stamp, r, c, stamp_id, delta, lo_min, lo_max, lo_floor):
-    # A miss on a cell already at the lower clamp changes nothing, and needs no stamp: the scan's hits
-    # came first, so only misses can follow.
-    v0 = lo[r, c]
-    if delta < 0 and v0 <= lo_floor:
-        return
+def _update(lo, prob, stamp, r, c, stamp_id, delta, lo_min, lo_max):
     if stamp[r, c] == stamp_id:
         return
     stamp[r, c] = stamp_id
-    v = v0 + delta
+    v = lo[r, c] + delta
     if v < lo_min:
         v = lo_min
     elif v > lo_max:
@@ -53,7 +48,7 @@ def insert_rays(lo, prob, stamp, stamp_id, sx, sy, hits, misses, res, l_hit, l_m
         c = int(math.floor(hits[k, 0] / res))
         r = int(math.floor(hits[k, 1] / res))
         if 0 <= r < h and 0 <= c < w:
-            _update(lo, prob, stamp, r, c, stamp_id, l_hit, lo_min, lo_max, lo_floor)
+            _update(lo, prob, stamp, r, c, stamp_id, l_hit, lo_min, lo_max)
     n_hits = hits.shape[0]
     for k in range(n_hits + misses.shape[0]):
         if k < n_hits:
@@ -73,8 +68,11 @@ def insert_rays(lo, prob, stamp, stamp_id, sx, sy, hits, misses, res, l_hit, l_m
         t_r = ((r + 1 - y0) if dy > 0 else (y0 - r)) * t_dr
         n = abs(ce - c) + abs(re - r)
         for _ in range(n):
-            if 0 <= r < h and 0 <= c < w:
-                _update(lo, prob, stamp, r, c, stamp_id, l_miss, lo_min, lo_max, lo_floor)
+            # A miss on a cell already at the lower clamp changes nothing and needs no stamp (the
+            # scan's hits came first, so only misses can follow). Testing that here, before the call,
+            # is what makes the common case cheap.
+            if 0 <= r < h and 0 <= c < w and lo[r, c] > lo_floor:
+                _update(lo, prob, stamp, r, c, stamp_id, l_miss, lo_min, lo_max)
             if t_c < t_r:
                 c += step_c
                 t_c += t_dc

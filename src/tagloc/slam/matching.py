@@ -47,6 +47,27 @@ def _score_cells(grid, cells, dc, dr, off):
 
 
 @numba.njit(cache=True, nogil=True)
+def _score_above(grid, cells, dc, dr, off, limit, top):
+    """Sum of ``grid`` over the shifted cells, or −1 as soon as it cannot exceed ``limit``.
+
+    ``top`` bounds every cell of ``grid`` from above. The sum is that of :func:`_score_cells` (times n).
+    """
+    h, w = grid.shape
+    n = cells.shape[0]
+    total = 0.0
+    need = limit - n * top  # the sum after i points must exceed limit − (n − i)·top
+    for i in range(n):
+        c = cells[i, 0] + dc + off
+        r = cells[i, 1] + dr + off
+        if 0 <= r < h and 0 <= c < w:
+            total += grid[r, c]
+        need += top
+        if total <= need:
+            return -1.0
+    return total
+
+
+@numba.njit(cache=True, nogil=True)
 def correlative_search(prob, points, pose, res, linear_window, angular_window, angular_step,
                        translation_weight, rotation_weight):
     """Best pose (3,) and its score in a window around ``pose``.
@@ -57,6 +78,13 @@ def correlative_search(prob, points, pose, res, linear_window, angular_window, a
     """
     n_lin = int(math.ceil(linear_window / res))
     n_ang = int(math.ceil(angular_window / angular_step))
+    n = points.shape[0]
+    # The best score is at least that of the prediction (Δ = 0) itself. A candidate that can neither
+    # reach it nor beat the best so far is dropped as soon as its partial sum shows it (cells are
+    # probabilities, ≤ 1): the result is that of scoring every candidate.
+    floor = _score_cells(prob, _rotated_cells(points, pose[0], pose[1], pose[2], res), 0, 0, 0)
+    if floor <= 0.0:
+        floor = -1.0
     best = np.array([pose[0], pose[1], pose[2]])
     best_score = -1.0
     raw_best = 0.0
@@ -65,9 +93,14 @@ def correlative_search(prob, points, pose, res, linear_window, angular_window, a
         cells = _rotated_cells(points, pose[0], pose[1], pose[2] + da, res)
         for dr in range(-n_lin, n_lin + 1):
             for dc in range(-n_lin, n_lin + 1):
-                raw = _score_cells(prob, cells, dc, dr, 0)
                 pen = translation_weight * math.hypot(dc * res, dr * res) + rotation_weight * abs(da)
-                score = raw * math.exp(-pen * pen)
+                factor = math.exp(-pen * pen)
+                limit = max(best_score, floor) * (1.0 - 1e-9) / factor * n
+                total = _score_above(prob, cells, dc, dr, 0, limit, 1.0)
+                if total < 0.0:
+                    continue
+                raw = total / n
+                score = raw * factor
                 if score > best_score:
                     best_score = score
                     raw_best = raw
@@ -103,6 +136,79 @@ def precompute_grids(prob: np.ndarray, depth: int) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
+def _weighted_score(grid, cells, count, m, dc, dr, off):
+    h, w = grid.shape
+    total = 0.0
+    for i in range(m):
+        c = cells[i, 0] + dc + off
+        r = cells[i, 1] + dr + off
+        if 0 <= r < h and 0 <= c < w:
+            total += count[i] * grid[r, c]
+    return total
+
+
+@numba.njit(cache=True, nogil=True)
+def _score_children(grids, d, cells, count, m, box, dc, dr, valid, limit, parent_total, out):
+    """Sums (into ``out`` (4,)) of the children of node (dc, dr) at level ``d``; −1 if one cannot exceed ``limit``.
+
+    Child (i, j) ∈ {0, 1}² is (dc + j·h, dr + i·h) at level d − 1, h = 2^(d−1); ``valid`` (4,) marks the
+    children inside the window and ``box`` the cells' (c_min, c_max, r_min, r_max). Each point's cell
+    at level d − 1 is at most its cell at level d, so a child's sum so far plus the node's own sum
+    over the points still to come (``parent_total`` minus what the points so far gave it) bounds the
+    child's sum: the loop stops as soon as that bound is ≤ ``limit`` for every valid child. The sums
+    are those of :func:`_weighted_score`.
+    """
+    grid = grids[d - 1]
+    parent = grids[d]
+    h, w = grid.shape
+    half = 2 ** (d - 1)
+    off = half - 1
+    off_p = 2 * half - 1
+    # A child outside the window starts at −inf and so never keeps the loop going.
+    t00 = 0.0 if valid[0] else -np.inf
+    t01 = 0.0 if valid[1] else -np.inf
+    t10 = 0.0 if valid[2] else -np.inf
+    t11 = 0.0 if valid[3] else -np.inf
+    rest = parent_total
+    inside = (box[0] + dc + off >= 0 and box[1] + dc + off_p < w and box[2] + dr + off >= 0
+              and box[3] + dr + off_p < h)
+    for i in range(m):
+        k = count[i]
+        c0 = cells[i, 0] + dc + off
+        r0 = cells[i, 1] + dr + off
+        c1 = c0 + half
+        r1 = r0 + half
+        if inside:
+            rest -= k * parent[r1, c1]
+            t00 += k * grid[r0, c0]
+            t01 += k * grid[r0, c1]
+            t10 += k * grid[r1, c0]
+            t11 += k * grid[r1, c1]
+        else:
+            in_c0 = 0 <= c0 < w
+            in_c1 = 0 <= c1 < w
+            in_r0 = 0 <= r0 < h
+            in_r1 = 0 <= r1 < h
+            if in_r1 and in_c1:
+                rest -= k * parent[r1, c1]
+            if in_r0 and in_c0:
+                t00 += k * grid[r0, c0]
+            if in_r0 and in_c1:
+                t01 += k * grid[r0, c1]
+            if in_r1 and in_c0:
+                t10 += k * grid[r1, c0]
+            if in_r1 and in_c1:
+                t11 += k * grid[r1, c1]
+        if max(max(t00, t01), max(t10, t11)) <= limit - rest:
+            out[:] = -1.0
+            return
+    out[0] = t00 if t00 > limit else -1.0
+    out[1] = t01 if t01 > limit else -1.0
+    out[2] = t10 if t10 > limit else -1.0
+    out[3] = t11 if t11 > limit else -1.0
+
+
+@numba.njit(cache=True, nogil=True)
 def branch_and_bound(grids, points, pose, res, linear_window, angular_window, angular_step, min_score):
     """Best pose (3,) and score of ``points`` in the window around ``pose``; score −1 if none beats ``min_score``.
 
@@ -114,9 +220,34 @@ def branch_and_bound(grids, points, pose, res, linear_window, angular_window, an
     n_ang = int(math.ceil(angular_window / angular_step))
     n_angles = 2 * n_ang + 1
     n = points.shape[0]
+    if n == 0:
+        return np.array([pose[0], pose[1], pose[2]]), -1.0
+    # Consecutive points in the same cell are scored once, with their count. A score is a sum of float32
+    # probabilities (a float32 ≥ 2^-20 is a multiple of 2^-43), which float64 holds exactly for up to
+    # 2^10 points in any order and grouping: the scores are bit for bit those of :func:`_score_cells`.
     cells = np.empty((n_angles, n, 2), np.int64)
+    counts = np.empty((n_angles, n))
+    sizes = np.zeros(n_angles, np.int64)
+    boxes = np.empty((n_angles, 4), np.int64)
     for a in range(n_angles):
-        cells[a] = _rotated_cells(points, pose[0], pose[1], pose[2] + (a - n_ang) * angular_step, res)
+        yaw = pose[2] + (a - n_ang) * angular_step
+        co, si = math.cos(yaw), math.sin(yaw)
+        m = -1
+        for i in range(n):
+            c = int(math.floor((pose[0] + co * points[i, 0] - si * points[i, 1]) / res))
+            r = int(math.floor((pose[1] + si * points[i, 0] + co * points[i, 1]) / res))
+            if m >= 0 and c == cells[a, m, 0] and r == cells[a, m, 1]:
+                counts[a, m] += 1.0
+                continue
+            m += 1
+            cells[a, m, 0], cells[a, m, 1], counts[a, m] = c, r, 1.0
+            if m == 0:
+                boxes[a, 0] = boxes[a, 1] = c
+                boxes[a, 2] = boxes[a, 3] = r
+            else:
+                boxes[a, 0], boxes[a, 1] = min(boxes[a, 0], c), max(boxes[a, 1], c)
+                boxes[a, 2], boxes[a, 3] = min(boxes[a, 2], r), max(boxes[a, 3], r)
+        sizes[a] = m + 1
     top = depth - 1
     step = 2 ** top
     n_top = (2 * n_lin) // step + 1
@@ -126,6 +257,7 @@ def branch_and_bound(grids, points, pose, res, linear_window, angular_window, an
     st_r = np.empty(cap, np.int64)
     st_d = np.empty(cap, np.int64)
     st_s = np.empty(cap, np.float64)
+    st_t = np.empty(cap, np.float64)
     k = 0
     off = step - 1
     for a in range(n_angles):
@@ -134,16 +266,27 @@ def branch_and_bound(grids, points, pose, res, linear_window, angular_window, an
                 dc = -n_lin + j * step
                 dr = -n_lin + i * step
                 st_a[k], st_c[k], st_r[k], st_d[k] = a, dc, dr, top
-                st_s[k] = _score_cells(grids[top], cells[a], dc, dr, off)
+                st_t[k] = _weighted_score(grids[top], cells[a], counts[a], sizes[a], dc, dr, off)
+                st_s[k] = st_t[k] / n
                 k += 1
     order = np.argsort(st_s[:k])
-    st_a[:k], st_c[:k], st_r[:k], st_d[:k], st_s[:k] = (st_a[:k][order], st_c[:k][order], st_r[:k][order],
-                                                       st_d[:k][order], st_s[:k][order])
+    st_a[:k], st_c[:k], st_r[:k], st_d[:k], st_s[:k], st_t[:k] = (st_a[:k][order], st_c[:k][order], st_r[:k][order],
+                                                                  st_d[:k][order], st_s[:k][order], st_t[:k][order])
+    # Cells are probabilities (≤ 1). Children are scored together and dropped as soon as their partial
+    # sums show that none can beat the best score so far, and the search starts from the score of
+    # the guess itself (a leaf of the window): neither changes the pose found, only how much of the
+    # tree is scored.
     best_score = min_score
+    guess_score = _weighted_score(grids[0], cells[n_ang], counts[n_ang], sizes[n_ang], 0, 0, 0) / n
+    if guess_score > min_score and guess_score > 0.0:
+        best_score = max(min_score, guess_score * (1.0 - 1e-9))
     best_a, best_c, best_r = -1, 0, 0
     ch_c = np.empty(4, np.int64)
     ch_r = np.empty(4, np.int64)
     ch_s = np.empty(4, np.float64)
+    ch_t = np.empty(4, np.float64)
+    sums = np.empty(4, np.float64)
+    valid = np.empty(4, np.bool_)
     while k > 0:
         k -= 1
         s = st_s[k]
@@ -155,22 +298,21 @@ def branch_and_bound(grids, points, pose, res, linear_window, angular_window, an
             continue
         nd = d - 1
         half = 2 ** nd
-        off = half - 1
+        for q in range(4):
+            valid[q] = dc + (q % 2) * half <= n_lin and dr + (q // 2) * half <= n_lin
+        _score_children(grids, d, cells[a], counts[a], sizes[a], boxes[a], dc, dr, valid,
+                        best_score * (1.0 - 1e-9) * n, st_t[k], sums)
         m = 0
-        for ii in range(2):
-            for jj in range(2):
-                cc = dc + jj * half
-                rr = dr + ii * half
-                if cc > n_lin or rr > n_lin:
-                    continue
-                ch_c[m], ch_r[m] = cc, rr
-                ch_s[m] = _score_cells(grids[nd], cells[a], cc, rr, off)
+        for q in range(4):
+            if valid[q]:
+                ch_c[m], ch_r[m], ch_t[m] = dc + (q % 2) * half, dr + (q // 2) * half, sums[q]
+                ch_s[m] = sums[q] / n if sums[q] >= 0.0 else -1.0
                 m += 1
         idx = np.argsort(ch_s[:m])
         for q in range(m):
             p = idx[q]
             if ch_s[p] > best_score:
-                st_a[k], st_c[k], st_r[k], st_d[k], st_s[k] = a, ch_c[p], ch_r[p], nd, ch_s[p]
+                st_a[k], st_c[k], st_r[k], st_d[k], st_s[k], st_t[k] = a, ch_c[p], ch_r[p], nd, ch_s[p], ch_t[p]
                 k += 1
     out = np.array([pose[0], pose[1], pose[2]])
     if best_a < 0:
