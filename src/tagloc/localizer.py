@@ -718,10 +718,14 @@ class Localizer:
         self._tilt.add(odom, fix.base_in_map, noise, np.column_stack(columns), used_tilt)
         tilt = self._tilt.to_apply()
         if tilt is not None and (self._tilt_applied is None or np.abs(tilt - self._tilt_applied).max() > 1e-5):
-            self._tilt_applied = tilt
-            mount = np.r_[self._mount[:3], tilt, self._mount[5]]
-            self._markers.camera_in_base = transform_from_xyzrpy(*mount)
-            self._tilt_probes = self._probes(mount)
+            self._apply_tilt(tilt)
+
+    def _apply_tilt(self, tilt: np.ndarray | None) -> None:
+        """Solve fixes with the roll and pitch ``tilt`` (2,) [rad] from now on (None: the configured mount)."""
+        self._tilt_applied = tilt
+        mount = self._mount if tilt is None else np.r_[self._mount[:3], tilt, self._mount[5]]
+        self._markers.camera_in_base = transform_from_xyzrpy(*mount)
+        self._tilt_probes = self._probes(mount)
 
     # -- commands ------------------------------------------------------------------------
     def on_navigation_start(self) -> None:
@@ -792,11 +796,15 @@ class Localizer:
         if particles:
             state["particles"] = self._amcl.particles.tolist()
             state["weights"] = self._amcl.weights.tolist()
+        if self._tilt is not None:
+            applied = None if self._tilt_applied is None else self._tilt_applied.tolist()
+            state["tilt"] = {**self._tilt.state(), "applied": applied}
         write_text_atomic(path, json.dumps(state, indent=1) + "\n")
 
     @_counted("state")
     def load_state(self, path) -> None:
-        """Restore a :meth:`save_state` file: the particle set when it has one, else N(pose, cov).
+        """Restore a :meth:`save_state` file: the particle set when it has one, else N(pose, cov),
+        and the camera-tilt estimate when the file has one and ``tilt_estimation`` is on.
 
         A malformed file is a FormatError and changes nothing.
         """
@@ -815,6 +823,13 @@ class Localizer:
                 parts = (np.asarray(state["particles"], float), np.asarray(state["weights"], float))
                 if parts[0].ndim == 2 and parts[0].shape[1] == 3 and (np.abs(parts[0][:, :2]) > MAX_COORD).any():
                     raise InputError(f"particles more than {MAX_COORD:g} m from the origin")
+            tilt = state.get("tilt") if self._tilt is not None else None
+            if tilt is not None:
+                applied = None if tilt["applied"] is None else np.asarray(tilt["applied"], float).reshape(2)
+                if applied is not None and not np.isfinite(applied).all():
+                    raise ValueError("tilt applied must be finite")
+                estimator = TiltEstimator(self.config.tilt_estimation, self._mount[3:5])
+                estimator.restore(tilt)
             if parts is not None:
                 self._amcl.set_particles(*parts)
                 odom = self._odom.latest
@@ -823,6 +838,9 @@ class Localizer:
                 self._publish()
             else:
                 self.set_pose(pose, cov)
+            if tilt is not None:
+                self._tilt = estimator
+                self._apply_tilt(applied)
         except (KeyError, TypeError, ValueError) as exc:
             raise FormatError(f"{path}: bad localizer state ({exc})") from None
 

@@ -1,13 +1,14 @@
 """The online camera-tilt estimate: the estimator on synthetic fixes, and the Localizer on projected markers."""
 
 import dataclasses
+import json
 import math
 
 import numpy as np
 import pytest
 
 from tagloc.correction.tilt import TiltConfig, TiltEstimator, adjoint_inverse
-from tagloc.errors import ConfigError
+from tagloc.errors import ConfigError, FormatError
 from tagloc.geometry import compose, invert, relative, transform_from_se2, transform_from_xyzrpy
 from tagloc.localizer import LaserSpec, Localizer, LocalizerConfig
 from tagloc.maps import OccupancyGrid
@@ -173,3 +174,33 @@ def test_tilt_estimation_off_leaves_status_without_it(room, ceiling):
     loc = Localizer(cfg, room, LaserSpec(np.linspace(-2, 2, 90), 0.05, 8.0), markers=ceiling, camera=CAM,
                     camera_in_base=(*MOUNT, 0.0, 0.0, 0.0), rng=np.random.default_rng(0))
     assert loc.status().tilt is None
+
+
+def test_save_state_keeps_the_tilt_estimate_and_what_was_applied(room, ceiling, tmp_path):
+    """A restart from a state file goes on with the estimate, and solves fixes with the applied tilt."""
+    true = (math.radians(0.7), math.radians(-1.2))
+    loc = _run(room, ceiling, true_tilt=true, configured_tilt=(0.0, 0.0), apply=True)
+    before = loc.status().tilt
+    assert before["applied"] is not None
+    loc.save_state(tmp_path / "state.json")
+    tilt = TiltConfig(enabled=True, window=3.0, apply=True, apply_std=math.radians(0.1))
+    fresh = Localizer(LocalizerConfig(tilt_estimation=tilt), room, LaserSpec(np.linspace(-2, 2, 90), 0.05, 8.0),
+                      markers=ceiling, camera=CAM, camera_in_base=(*MOUNT, 0.0, 0.0, 0.0),
+                      rng=np.random.default_rng(1))
+    assert fresh.status().tilt["segments"] == 0
+    fresh.load_state(tmp_path / "state.json")
+    after = fresh.status().tilt
+    assert after["segments"] == before["segments"] and after["fixes"] == before["fixes"]
+    np.testing.assert_allclose([after["roll"], after["pitch"]], [before["roll"], before["pitch"]], atol=1e-12)
+    np.testing.assert_allclose(after["applied"], before["applied"], atol=1e-12)
+    np.testing.assert_allclose(fresh.marker_localizer.camera_in_base, loc.marker_localizer.camera_in_base)
+    # A malformed tilt section is a FormatError and changes nothing.
+    state = json.loads((tmp_path / "state.json").read_text())
+    state["tilt"]["info"] = [[1.0, 2.0]]
+    (tmp_path / "bad.json").write_text(json.dumps(state))
+    other = Localizer(LocalizerConfig(tilt_estimation=tilt), room, LaserSpec(np.linspace(-2, 2, 90), 0.05, 8.0),
+                      markers=ceiling, camera=CAM, camera_in_base=(*MOUNT, 0.0, 0.0, 0.0),
+                      rng=np.random.default_rng(2))
+    with pytest.raises(FormatError, match="bad localizer state"):
+        other.load_state(tmp_path / "bad.json")
+    assert other.status().tilt["segments"] == 0 and other.status().tilt["applied"] is None

@@ -222,6 +222,30 @@ class TiltEstimator:
         self.fixes += len(seg)
         return True
 
+    def state(self) -> dict:
+        """What the closed segments taught, as plain lists (for a state file); the open segment is left out."""
+        return {"info": self._info.tolist(), "vec": self._vec.tolist(), "rss": self._rss, "dof": self._dof,
+                "segments": self.segments, "fixes": self.fixes,
+                "parts": [[info.tolist(), vec.tolist()] for info, vec in self._parts]}
+
+    def restore(self, state: dict) -> None:
+        """Take back a :meth:`state`; ValueError (and nothing changed) when it is malformed."""
+        info = np.asarray(state["info"], float)
+        vec = np.asarray(state["vec"], float)
+        parts = [(np.asarray(i, float), np.asarray(v, float)) for i, v in state["parts"]]
+        rss, dof, segments, fixes = float(state["rss"]), int(state["dof"]), int(state["segments"]), int(state["fixes"])
+        shapes_ok = info.shape == (N_GLOBAL, N_GLOBAL) and vec.shape == (N_GLOBAL,) and all(
+            i.shape == info.shape and v.shape == vec.shape for i, v in parts)
+        if not shapes_ok or not all(np.isfinite(a).all() for a in (info, vec, *(x for p in parts for x in p))):
+            raise ValueError("tilt state: the sums must be finite 4x4 and 4-vectors")
+        if not math.isfinite(rss) or min(dof, segments, fixes) < 0:
+            raise ValueError("tilt state: rss, dof, segments and fixes must be finite and non-negative")
+        self._info, self._vec, self._rss, self._dof = info, vec, rss, dof
+        self._parts = deque(parts, maxlen=SCATTER_SEGMENTS)
+        self.segments, self.fixes = segments, fixes
+        self._segment, self._path, self._turn = [], 0.0, 0.0
+        self._estimate = None
+
     def estimate(self) -> tuple[np.ndarray, np.ndarray] | None:
         """Roll and pitch (2,) [rad] and their covariance (2, 2); None until the segments determine them."""
         if self._estimate is None and self.segments:
