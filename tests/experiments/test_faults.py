@@ -21,7 +21,7 @@ from tagloc.experiments.faults import (
     recovery,
 )
 from tagloc.experiments.report import write_report
-from tagloc.experiments.runner import RunSpec, _rendered_markers, _Run, cedri_world
+from tagloc.experiments.runner import RunSpec, _rendered_markers, _Run, cedri_world, replan
 from tagloc.experiments.scenarios import SCENARIOS, Scenario
 from tagloc.geometry import compose, relative
 from tagloc.sim.lidar import Lidar, lidar_preset
@@ -181,6 +181,21 @@ def test_summary_takes_the_worst_run_and_the_bar():
     assert s["F1-amcl"] == {"fault": "odom_jump", "runs": 1, "max_err_m": 9.0, "recovered_after_s": None,
                             "goal_rate": 0.0}
     assert "S1" not in s
+
+
+def test_a_fault_run_re_plans_through_the_rest_of_its_looped_route():
+    """After a jump of the estimate, E2 (kidnap) plans to the goal; a fault run resumes its route."""
+    graph = cedri_world().waypoints
+    nodes = loop_route(graph.route("3"), 2)
+    reached = len(nodes) // 3
+    xy = graph.poses[graph.index(nodes[reached]), :2] + [0.05, 0.0]  # just past the next node
+    to_goal = replan(graph, xy, nodes, reached, resume=False)
+    assert to_goal == graph.plan(xy, nodes[-1])
+    resumed = replan(graph, xy, nodes, reached, resume=True)
+    assert resumed[0] == nodes[reached] and resumed[1:] == nodes[reached + 1:]
+    assert graph.path_length(resumed) > 2 * graph.path_length(to_goal)
+    # At the end of the route both are the same.
+    assert replan(graph, xy, nodes, len(nodes) - 1, resume=True) == graph.plan(xy, nodes[-1])
 
 
 def test_moved_cabinet_is_1_m_along_its_wall_and_seen_by_the_lidar():

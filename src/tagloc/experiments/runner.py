@@ -253,10 +253,20 @@ def _drive(run, scn) -> None:
                 if run.view is not None:
                     run.record_update(ev, odom)
         elif isinstance(ev, WaypointReached):
+            run.on_waypoint_reached(ev.node_id)
             if scn.uses_markers:
                 loc.on_waypoint()
             else:
                 run.on_frame(ev.stamp, waypoint=True)
+
+
+def replan(graph, xy, nodes: list[int], reached: int, resume: bool) -> list[int]:
+    """The route from the node nearest ``xy`` (2,) [m]: to the goal ``nodes[-1]``, or, with ``resume``,
+    through the first node not yet reached (``nodes[reached]``) and on along the rest of ``nodes``."""
+    rest = nodes[reached:]
+    if not resume or len(rest) < 2:
+        return graph.plan(xy, nodes[-1])
+    return graph.plan(xy, rest[0]) + rest[1:]
 
 
 class _Run:
@@ -280,6 +290,7 @@ class _Run:
         else:
             nodes = [world.waypoints.nearest(np.asarray(spec.goal, float)[:2])]
         self.nodes = nodes
+        self.reached = 0  # how many of ``nodes`` the robot has reached, in order
         grid = load_experiment_map(spec.map_path)
         check_map_covers(grid, world, nodes)
         self.robot_cfg = robot_preset(scn.robot)
@@ -410,9 +421,18 @@ class _Run:
         now = loc.base_in_map()
         sim.set_estimate(now)
         if self.spec.goal is None and float(np.hypot(*(now[:2] - out.estimate_before[:2]))) > REPLAN_JUMP:
-            # The estimate moved far (a kidnap recovered): re-plan from it, as /robot_cedri would (the
-            # navigation stack of a point-to-point run re-plans from its pose by itself).
-            sim.set_route(self.world.waypoints.plan(now[:2], self.nodes[-1]))
+            # The estimate moved far: re-plan from it, as /robot_cedri would (the navigation stack of a
+            # point-to-point run re-plans from its pose by itself). After a kidnap (E2) the route goes
+            # to the goal, as in the dissertation; after a fault it resumes at the first node not yet
+            # reached, so that a looped route is still driven whole.
+            sim.set_route(replan(self.world.waypoints, now[:2], self.nodes, self.reached, scn.fault is not None))
+
+    def on_waypoint_reached(self, node_id: int) -> None:
+        """Advance the route's progress to ``node_id`` when it is one of its next few nodes (a follower
+        may pass a node without reporting it)."""
+        ahead = self.nodes[self.reached:self.reached + 3]
+        if node_id in ahead:
+            self.reached += ahead.index(node_id) + 1
 
     def results(self) -> tuple[dict, dict]:
         spec, scn, sim, loc = self.spec, self.spec.scenario, self.sim, self.loc
