@@ -660,7 +660,7 @@ class Localizer:
                 scan, odom_scan = self._latest_scan
                 to_scan = relative(ref, odom_scan)
                 scan_fit = lambda poses: self._amcl.scan_log_likelihood(compose(poses, to_scan), scan)  # noqa: E731
-            keep = {id(o) for o in self._corrector.screen(self._amcl, moved, scan_fit)}
+            keep = {id(o) for o in self._corrector.screen(self._amcl, moved, scan_fit, stamp=t)}
             kept = [o for o, m in zip(accepted, moved, strict=True) if id(m) in keep]
             if not kept:
                 reason = ",".join(sorted(self._corrector.held - held_before))

@@ -121,3 +121,56 @@ def test_scan_log_likelihood_is_the_log_of_the_weigh_factor():
         f.weigh(scan)  # uniform prior: the normalised weights are the likelihood ratios
         np.testing.assert_allclose(f.weights, np.exp(log_l - log_l.max()) / np.exp(log_l - log_l.max()).sum(),
                                    rtol=1e-9)
+
+
+def corridor():
+    """A 2 m wide, 60 m long corridor: a scan 10 m deep in its middle looks the same 3 m further on."""
+    res = 0.05
+    data = np.zeros((2 * 20 + 2, 60 * 20 + 2), np.int8)
+    data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
+    return OccupancyGrid(data, res, (-res, -res, 0.0))
+
+
+def test_two_markers_with_the_same_offset_blame_a_confidently_wrong_filter():
+    """After a jump along a self-similar corridor the scan fits both places, so the LiDAR cannot
+    back the markers; a second marker with the first one's offset blames the filter."""
+    grid = corridor()
+    truth = np.array([30.0, 1.0, 0.0])
+    believed = truth + [3.0, 0.0, 0.0]
+    f = localized_filter(grid, believed, 8)
+    scan = scan_at(grid, truth)
+    fit = lambda p: f.scan_log_likelihood(p, scan)  # noqa: E731
+    fix3, fix4 = truth + [0.02, 0.10, 0.03], truth + [0.03, 0.09, 0.032]  # the scan fits the filter better
+    at_believed, at_truth, at_fix = fit(np.stack([f.estimate().pose, truth, fix3]))
+    assert abs(at_truth - at_believed) < 1.0  # the scan fits both places ...
+    assert at_fix < math.log(CorrectorConfig().lidar_support) + at_believed  # ... and the filter's best
+    corr = MarkerCorrector(CorrectorConfig(), np.random.default_rng(9))
+    assert corr.screen(f, [observation(3, fix3)], fit, stamp=0.0) == []
+    assert corr.monitor.records[3].disagreements == 1 and corr.held["inconsistent"] == 1
+    kept = corr.screen(f, [observation(4, fix4)], fit, stamp=5.0)
+    assert [o.marker.id for o in kept] == [4]
+    assert corr.monitor.filter_blamed == 1
+    assert corr.monitor.records[3].disagreements == 0 and corr.monitor.records[3].checks == 0
+    assert 4 not in corr.monitor.records  # nothing counted against either marker
+    # Once the pending disagreement is older than PENDING_S, the same second marker is held instead.
+    corr = MarkerCorrector(CorrectorConfig(), np.random.default_rng(9))
+    corr.screen(f, [observation(3, fix3)], fit, stamp=0.0)
+    assert corr.screen(f, [observation(4, fix4)], fit, stamp=31.0) == []
+    assert corr.monitor.filter_blamed == 0
+
+
+def test_markers_with_different_offsets_do_not_blame_the_filter():
+    """A misplaced marker disagrees by its own offset: another disagreement elsewhere does not clear it."""
+    grid = corridor()
+    truth = np.array([30.0, 1.0, 0.0])
+    f = localized_filter(grid, truth, 10)
+    scan = scan_at(grid, truth)
+    fit = lambda p: f.scan_log_likelihood(p, scan)  # noqa: E731
+    corr = MarkerCorrector(CorrectorConfig(), np.random.default_rng(11))
+    for k in range(3):
+        kept = corr.screen(f, [observation(7, truth + [0.3, 0.0, math.radians(10.0)]),
+                               observation(8, truth + [0.0, -0.4, 0.0]),
+                               observation(3, truth + [0.005, 0.0, 0.0])], fit, stamp=float(k))
+        assert [o.marker.id for o in kept] == [3]
+    assert corr.monitor.is_flagged(7) and corr.monitor.is_flagged(8) and not corr.monitor.is_flagged(3)
+    assert corr.monitor.filter_blamed == 0

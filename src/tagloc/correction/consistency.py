@@ -6,6 +6,12 @@ once it has disagreed (squared Mahalanobis distance above the threshold) at leas
 ``min_disagreements`` times and in at least ``min_disagreement_rate`` of its checks. The mean
 residual ``fix - estimate`` of a flagged marker estimates how far it is off (e.g. mounted in the
 wrong place). Flagged markers are not used for corrections.
+
+A filter that is confidently wrong (after a long sensor dropout, in a self-similar hallway)
+disagrees with every marker by the same offset, while a misplaced marker disagrees by its own.
+So a held-back disagreement stays pending for :data:`PENDING_S`; when a *different* marker then
+disagrees by the same residual (:meth:`ConsistencyMonitor.blames_filter`), the filter is the one
+that is off: the pending disagreements that match are taken back and the marker is used.
 """
 
 from __future__ import annotations
@@ -15,7 +21,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tagloc.config import check_range
+from tagloc.geometry import wrap_angle
 from tagloc.models.marker import mahalanobis2, pose_residuals
+
+#: How long [s] a held-back disagreement waits for another marker to say the same.
+PENDING_S = 30.0
 
 
 @dataclass(frozen=True)
@@ -53,6 +63,8 @@ class ConsistencyMonitor:
     def __init__(self, config: ConsistencyConfig = ConsistencyConfig()):
         self.config = config
         self.records: dict[int, MarkerRecord] = {}
+        self._pending: dict[int, list[tuple[float, np.ndarray, np.ndarray]]] = {}  # (stamp, residual, cov)
+        self.filter_blamed = 0
 
     def well_localized(self, estimate_cov) -> bool:
         """True when the filter's position standard deviation (largest axis) is below the limit."""
@@ -81,6 +93,41 @@ class ConsistencyMonitor:
         rec.residual_sum += pose_residuals(np.asarray(fix_pose, float)[None, :], estimate_pose)[0]
         if not agrees:
             rec.disagreements += 1
+
+    def hold(self, marker_id: int, fix_pose, fix_cov, estimate_pose, estimate_cov, stamp: float) -> None:
+        """Count a held-back disagreement of ``marker_id`` at ``stamp`` [s] and keep it pending."""
+        self.record(marker_id, fix_pose, estimate_pose, False)
+        residual = pose_residuals(np.asarray(fix_pose, float)[None, :], estimate_pose)[0]
+        cov = np.asarray(fix_cov, float) + np.asarray(estimate_cov, float)
+        self._pending.setdefault(int(marker_id), []).append((float(stamp), residual, cov))
+
+    def blames_filter(self, marker_id: int, fix_pose, fix_cov, estimate_pose, stamp: float) -> bool:
+        """True when another marker's pending disagreement has the same residual as this fix.
+
+        Then the filter is off, not the markers: every pending disagreement with that residual
+        (of any marker) is taken back. Pending entries older than :data:`PENDING_S` are dropped.
+        """
+        residual = pose_residuals(np.asarray(fix_pose, float)[None, :], estimate_pose)[0]
+        fix_cov = np.asarray(fix_cov, float)
+        same: dict[int, list[int]] = {}
+        for other, items in list(self._pending.items()):
+            items[:] = [it for it in items if stamp - it[0] <= PENDING_S]
+            for k, (_, r, cov) in enumerate(items):
+                d = r - residual
+                d[2] = wrap_angle(d[2])
+                if float(d @ np.linalg.solve(cov + fix_cov, d)) <= self.config.mahalanobis_threshold:
+                    same.setdefault(other, []).append(k)
+        if not any(other != int(marker_id) for other in same):
+            return False
+        for other, ks in same.items():
+            rec, items = self.records[other], self._pending[other]
+            for k in ks:
+                rec.checks -= 1
+                rec.disagreements -= 1
+                rec.residual_sum -= items[k][1]
+            items[:] = [it for k, it in enumerate(items) if k not in ks]
+        self.filter_blamed += 1
+        return True
 
     def is_flagged(self, marker_id: int) -> bool:
         rec = self.records.get(int(marker_id))

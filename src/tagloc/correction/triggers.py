@@ -111,7 +111,7 @@ class MarkerCorrector:
             self._start_pending = False
         return fire
 
-    def screen(self, filt, observations, scan_log_likelihood=None) -> list:
+    def screen(self, filt, observations, scan_log_likelihood=None, stamp: float | None = None) -> list:
         """The accepted observations of one frame that may correct ``filt``; runs the consistency check.
 
         Each accepted :class:`~tagloc.markers.localize.MarkerObservation` is checked on its own
@@ -124,7 +124,10 @@ class MarkerCorrector:
         log space, where ``likelihood_field_prob``'s products would underflow), the filter is
         the one that is wrong (a kidnapped robot) and the marker is kept without counting
         against it; otherwise the disagreement is counted and the marker is held back. Without
-        ``scan_log_likelihood`` a disagreeing marker is counted and kept.
+        ``scan_log_likelihood`` a disagreeing marker is counted and kept. With ``stamp`` [s], a
+        held-back disagreement that another marker then repeats (the same residual) blames the
+        filter: both are taken back and the marker is kept
+        (:meth:`ConsistencyMonitor.blames_filter <tagloc.correction.consistency.ConsistencyMonitor.blames_filter>`).
         """
         est = filt.estimate()
         kept = []
@@ -146,7 +149,13 @@ class MarkerCorrector:
                 if at_marker >= math.log(self.config.lidar_support) + at_estimate:
                     kept.append(obs)
                     continue
-                self.monitor.record(marker_id, obs.base_in_map, est.pose, agrees)
+                if stamp is None:
+                    self.monitor.record(marker_id, obs.base_in_map, est.pose, agrees)
+                elif self.monitor.blames_filter(marker_id, obs.base_in_map, cov, est.pose, stamp):
+                    kept.append(obs)
+                    continue
+                else:
+                    self.monitor.hold(marker_id, obs.base_in_map, cov, est.pose, est.cov, stamp)
                 self.held["inconsistent"] += 1
                 continue
             self.monitor.record(marker_id, obs.base_in_map, est.pose, agrees)
