@@ -83,3 +83,43 @@ def test_precompute_grids_are_window_maxima():
             for c in range(-(w - 1), 17):
                 block = prob[max(r, 0):r + w, max(c, 0):c + w]
                 assert grids[d, r + w - 1, c + w - 1] == block.max()
+
+
+
+def _window_scores(prob, pts, pose, res, n_lin, n_ang, step):
+    """Plain reference: the mean cell value (0 off the grid) of every window pose, as [angle, row shift, col shift]."""
+    out = np.zeros((2 * n_ang + 1, 2 * n_lin + 1, 2 * n_lin + 1))
+    for a in range(-n_ang, n_ang + 1):
+        c, s = math.cos(pose[2] + a * step), math.sin(pose[2] + a * step)
+        cols = np.floor((pose[0] + c * pts[:, 0] - s * pts[:, 1]) / res).astype(int)
+        rows = np.floor((pose[1] + s * pts[:, 0] + c * pts[:, 1]) / res).astype(int)
+        for dr in range(-n_lin, n_lin + 1):
+            for dc in range(-n_lin, n_lin + 1):
+                r, cc = rows + dr, cols + dc
+                ok = (r >= 0) & (r < prob.shape[0]) & (cc >= 0) & (cc < prob.shape[1])
+                out[a + n_ang, dr + n_lin, dc + n_lin] = float(prob[r[ok], cc[ok]].astype(np.float64).sum()) / len(pts)
+    return out
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_searches_equal_plain_exhaustive_search_on_random_grids(seed):
+    """Early stopping, merged points and the children scored together change nothing, ties included."""
+    rng = np.random.default_rng(seed)
+    # Few distinct probabilities (ties are common), points off the grid's edges, runs of points in one cell.
+    prob = rng.choice(np.float32([0.1, 0.1, 0.1, 0.45, 0.65, 0.9]), size=(70, 90))
+    pts = rng.uniform(-2.5, 2.5, (rng.integers(20, 60), 2))
+    pts[: len(pts) // 3] = pts[0] + rng.uniform(0, 0.01, (len(pts) // 3, 2))
+    pose = np.array([rng.uniform(1.0, 3.5), rng.uniform(1.0, 2.5), rng.uniform(-np.pi, np.pi)])
+    step = math.radians(1.0)
+    raw = _window_scores(prob, pts, pose, RES, 4, 4, step)
+    a, dr, dc = np.meshgrid(np.arange(-4, 5) * step, np.arange(-4, 5) * RES, np.arange(-4, 5) * RES, indexing="ij")
+    pen = 3.0 * np.hypot(dc, dr) + 3.0 * np.abs(a)
+    first = np.argmax(raw * np.exp(-pen * pen))  # the first best in the search's order
+    best, score = correlative_search(prob, pts, pose, RES, 0.2, 4 * step, step, 3.0, 3.0)
+    assert score == raw.flat[first]
+    np.testing.assert_array_equal(best, pose + [dc.flat[first], dr.flat[first], a.flat[first]])
+    raw = _window_scores(prob, pts, pose, RES, 12, 5, step)
+    best, score = branch_and_bound(precompute_grids(prob, 4), pts, pose, RES, 0.6, 5 * step, step, 0.2)
+    assert score == raw.max()  # bit for bit; on a tie, any pose that has it
+    k = np.rint([(best[2] - pose[2]) / step + 5, (best[1] - pose[1]) / RES + 12, (best[0] - pose[0]) / RES + 12])
+    assert raw[tuple(k.astype(int))] == score
