@@ -70,11 +70,23 @@ def test_standing_people_stand_in_the_corridors_and_move_nobody_else():
     t = np.clip(np.einsum("kij,ij->ki", still[:, None, :2] - seg_a, d) / np.einsum("ij,ij->i", d, d), 0, 1)
     off = np.min(np.linalg.norm(still[:, None, :2] - seg_a - t[..., None] * d, axis=-1), axis=1)
     assert off.min() < 0.15 and off.max() > 0.3
-    # Not in a door or a narrow passage (they would shut the way): the corridor's centre line next
-    # to each keeps STAND_CLEARANCE from the walls.
-    centre = seg_a[None] + t[..., None] * d[None]
-    nearest = np.argmin(np.linalg.norm(still[:, None, :2] - centre, axis=-1), axis=1)
-    assert world.clearance(centre[np.arange(len(still)), nearest]).min() >= STAND_CLEARANCE - 0.05
+
+
+def test_nobody_stands_in_or_just_in_front_of_a_door():
+    # 200 people standing in cedri; the narrow stretches recomputed here, every <= 5 mm of the edges.
+    world = load_world("cedri")
+    ends = world.waypoints.poses[world.waypoints.edges, :2]
+    pts = (ends[:, None, 0] + np.linspace(0.0, 1.0, 1000)[None, :, None] * (ends[:, None, 1] - ends[:, None, 0]))
+    pts = pts.reshape(-1, 2)
+    narrow = pts[world.clearance(pts) < STAND_CLEARANCE]
+    # Among them the narrow door into the side hallway (its jambs at y = -1.25, x = 19.15 and 20.15).
+    assert np.any((np.abs(narrow[:, 1] + 1.25) < 0.01) & (narrow[:, 0] > 19.15) & (narrow[:, 0] < 20.15))
+    still = People(PeopleConfig(standing=200), world, np.random.default_rng(9), avoid_xy=(5.0, 0.0)).standing
+    gap = np.min(np.hypot(*(still[:, None] - narrow[None]).transpose(2, 0, 1)), axis=1)
+    # At least STAND_CLEARANCE from every narrow stretch, less half the 5 cm spacing of the points the
+    # simulator tests. (Checking only the centre line next to each person, as before, let 65 of these
+    # 200 stand nearer, one 0.03 m from a narrow stretch.)
+    assert gap.min() >= STAND_CLEARANCE - 0.025
 
 
 def _corridor(width):

@@ -6,8 +6,10 @@ line over the last metre before a node, so paths are continuous), and at each no
 picks the next edge at random (from a stream of its own), turning back only at dead ends. They
 walk lazily: :meth:`People.advance` adds time, :meth:`People.circles` catches up. ``standing`` more
 people stand still on the corridors (on a random edge, anywhere across its free width: some in the
-robot's way; not in doors or passages narrower than 2 m, ``STAND_CLEARANCE``, which they would
-shut), drawn after the walkers so that adding them does not move anyone else. The LiDAR sees
+robot's way), drawn after the walkers so that adding them does not move anyone else. Nobody stands
+within ``STAND_CLEARANCE`` of a *narrow stretch*, a point of an edge nearer than ``STAND_CLEARANCE``
+to a wall (a door, an alcove, a passage narrower than 2 m): there, or just in front of it, they
+would shut the way. The LiDAR sees
 them all as circles; the map does not have them. Deterministic for the ``rng`` given.
 
 By default (``reactive=False``) people are blind to the robot: they walk their way and walk into
@@ -41,9 +43,12 @@ from tagloc.errors import ConfigError
 from tagloc.sim.world import World
 
 _RAMP = 1.0
-#: Nobody stands where the corridor's centre line is nearer than this to a wall [m]: in a door or a
-#: narrow passage a person standing would shut the way.
+#: A point of the corridors' centre lines nearer than this to a wall is a narrow stretch (a door, a
+#: narrow passage), and nobody stands nearer than this to one [m]: a person standing in it, or just
+#: in front of it, would shut the way.
 STAND_CLEARANCE = 1.0
+#: Spacing of the centre-line points tested for narrow stretches [m].
+_NARROW_STEP = 0.05
 
 
 @dataclass(frozen=True)
@@ -83,6 +88,19 @@ class PeopleConfig:
         check_range("pass_margin", self.pass_margin, 0.0)
         check_range("sidestep_speed", self.sidestep_speed, 0.0)
         check_range("patience", self.patience, 0.0)
+
+
+def narrow_stretches(world: World) -> np.ndarray:
+    """Points (K, 2) [m, map frame] of the waypoint graph's edges nearer than ``STAND_CLEARANCE`` to a
+    wall (doors, alcoves, narrow passages), every ``_NARROW_STEP`` along each edge."""
+    graph = world.waypoints
+    pts = []
+    for a, b in graph.edges.tolist():
+        p, q = graph.poses[a, :2], graph.poses[b, :2]
+        n = max(2, int(np.ceil(np.hypot(*(q - p)) / _NARROW_STEP)) + 1)
+        pts.append(p + np.linspace(0.0, 1.0, n)[:, None] * (q - p))
+    pts = np.concatenate(pts) if pts else np.zeros((0, 2))
+    return pts[world.clearance(pts) < STAND_CLEARANCE]
 
 
 class People:
@@ -140,6 +158,7 @@ class People:
         # One stream per person for the turns, so that their order in time does not matter.
         self._turn_rngs = [np.random.default_rng(int(s)) for s in rng.integers(0, 2**63 - 1, size=n)]
         self.standing = np.zeros((config.standing, 2))
+        narrow = narrow_stretches(world) if config.standing else np.zeros((0, 2))
         for k in range(config.standing):
             for _ in range(100):
                 a, b = edges[rng.integers(len(edges))]
@@ -149,7 +168,7 @@ class People:
                 along = self._poses[a] + rng.random() * d
                 self.standing[k] = along + across * normal
                 if (np.hypot(*(self.standing[k] - avoid).T).min() >= config.min_start_distance
-                        and float(world.clearance(along[None])[0]) >= STAND_CLEARANCE):
+                        and (not len(narrow) or np.hypot(*(narrow - self.standing[k]).T).min() >= STAND_CLEARANCE)):
                     break
 
     def _length(self, a: int, b: int) -> float:
