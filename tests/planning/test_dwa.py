@@ -10,7 +10,7 @@ import pytest
 from tagloc.maps.grid import OccupancyGrid
 from tagloc.planning.costmap import Costmap, CostmapConfig
 from tagloc.planning.dwa import DWAPlanner, DWAPlannerConfig, point_to_polyline, rollout
-from tagloc.sim.robot import DiffDriveRobot, RobotConfig
+from tagloc.sim.robot import DiffDriveRobot, RobotConfig, robot_preset
 
 
 def test_rollout_is_exact_on_lines_and_circles():
@@ -101,3 +101,27 @@ def test_oscillation_ban_forbids_turning_back_in_place():
     assert planner._osc_ban == 1.0  # only positive turns in place until the robot moves or turns
     planner._update_oscillation((0.1, 0.0, 0.01), 0.3, 0.0)  # moved 0.1 m > oscillation_reset_dist
     assert planner._osc_ban == 0.0
+
+
+def test_turning_to_the_goal_yaw_on_noisy_odometry_takes_the_analytic_time():
+    # At the goal, a quarter turn to go, the twist read from the Magni's odometry, which is noisy
+    # while turning in place (slip std 2 mm·sqrt(d) per wheel, 0.2 mm per 5 ms tick: a few cm/s).
+    cfg = DWAPlannerConfig()
+    planner = DWAPlanner(cfg, inscribed_radius=0.25)
+    cm = Costmap(_room(), CostmapConfig(width=4.0, height=4.0))
+    goal = np.array([2.0, 2.0, math.pi / 2])
+    robot = DiffDriveRobot(robot_preset("magni"), (2.0, 2.0, 0.0))
+    rng = np.random.default_rng(3)
+    t, status = 0.0, ""
+    while status != "arrived" and t < 20.0:
+        local = cm.local(0.0, robot.base_in_world[:2])
+        v, w, status = planner.compute(robot.base_in_world, robot.odom_twist, local, goal[None, :2], goal)
+        for _ in range(10):
+            robot.step(v, w, 0.005, rng)
+        t += 0.05
+    # Up to 1 rad/s at 2 rad/s² and down again: pi/2 / 1 + 1 / 2 = 2.07 s, plus a control period per
+    # phase. (Braking again whenever the odometry's noisy speed exceeded 1 mm/s, as before ROS's
+    # stopped thresholds and rotating latch, took 15.3 s.)
+    assert status == "arrived"
+    assert t <= math.pi / 2 + 0.5 + 0.3
+    assert abs((robot.yaw - goal[2] + math.pi) % (2 * math.pi) - math.pi) <= cfg.yaw_goal_tolerance

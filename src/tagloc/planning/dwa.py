@@ -26,7 +26,10 @@ Deviation: a robot already that close
 back off instead of freezing. No valid trajectory means a zero command: the robot stops.
 
 Within ``xy_goal_tolerance`` of the goal the planner stops, then turns in place to the goal's yaw
-within ``yaw_goal_tolerance`` (LatchedStopRotateController). The oscillation critic of
+within ``yaw_goal_tolerance`` (LatchedStopRotateController). It counts as stopped below
+``trans_stopped_vel`` and ``theta_stopped_vel``, and once stopped it keeps turning (ROS's
+``rotating_to_goal_`` latch): the odometry's twist, noisy while turning in place, does not send it
+back to braking. The oscillation critic of
 base_local_planner forbids turning in place the other way once the robot turned in place one way,
 until it has moved ``oscillation_reset_dist`` or turned ``oscillation_reset_angle``.
 """
@@ -71,6 +74,8 @@ class DWAPlannerConfig:
         Forward point ahead of the end point [m].
     xy_goal_tolerance, yaw_goal_tolerance : float
         Goal tolerances [m], [rad].
+    trans_stopped_vel, theta_stopped_vel : float
+        Below these [m/s], [rad/s] the robot counts as stopped at the goal, and turns to its yaw.
     oscillation_reset_dist, oscillation_reset_angle : float
         Motion that lifts the oscillation ban [m], [rad].
     controller_frequency : float
@@ -100,6 +105,8 @@ class DWAPlannerConfig:
     forward_point_distance: float = 0.325
     xy_goal_tolerance: float = 0.1
     yaw_goal_tolerance: float = 0.05
+    trans_stopped_vel: float = 0.1
+    theta_stopped_vel: float = 0.1
     oscillation_reset_dist: float = 0.05
     oscillation_reset_angle: float = 0.2
     controller_frequency: float = 20.0
@@ -114,7 +121,8 @@ class DWAPlannerConfig:
         check_range("max_vel_theta", self.max_vel_theta, 1e-3)
         check_range("min_vel_theta", self.min_vel_theta, 0.0, self.max_vel_theta)
         for name in ("acc_lim_x", "acc_lim_theta", "sim_time", "sim_granularity", "angular_sim_granularity",
-                     "xy_goal_tolerance", "yaw_goal_tolerance", "controller_frequency"):
+                     "xy_goal_tolerance", "yaw_goal_tolerance", "trans_stopped_vel", "theta_stopped_vel",
+                     "controller_frequency"):
             check_range(name, getattr(self, name), 1e-6)
         check_range("vx_samples", self.vx_samples, 1, 100)
         check_range("vth_samples", self.vth_samples, 1, 200)
@@ -202,10 +210,12 @@ class DWAPlanner:
         self._osc_pose = None
         self._last_turn = 0.0
         self.latched = False
+        self._rotating = False
 
     def reset(self) -> None:
         """Forget the goal latch and the oscillation flags (a new goal)."""
         self._osc_ban, self._osc_pose, self._last_turn, self.latched = 0.0, None, 0.0, False
+        self._rotating = False
 
     def _window(self, v0: float, w0: float):
         cfg = self.config
@@ -346,11 +356,12 @@ class DWAPlanner:
         cfg = self.config
         dt = 1.0 / cfg.controller_frequency
         err = (goal[2] - pose[2] + math.pi) % (2 * math.pi) - math.pi
-        if abs(v0) > 1e-3:
+        if not self._rotating and (abs(v0) > cfg.trans_stopped_vel or abs(w0) > cfg.theta_stopped_vel):
             # Brake first (stopWithAccLimits).
             v = math.copysign(max(0.0, abs(v0) - cfg.acc_lim_x * dt), v0)
             w = math.copysign(max(0.0, abs(w0) - cfg.acc_lim_theta * dt), w0)
             return v, w, "rotating"
+        self._rotating = True
         if abs(err) <= cfg.yaw_goal_tolerance:
             return 0.0, 0.0, "arrived" if abs(w0) < 1e-3 else "rotating"
         # Turn at the rate that can still stop at the goal yaw (rotateToGoal).
