@@ -118,3 +118,26 @@ def test_nav_config_from_yaml_sections_and_unknown_keys():
         nav_config_from_mapping({"costmap": {"inflation_radiuss": 0.8}})
     with pytest.raises(ConfigError, match="unknown section"):
         nav_config_from_mapping({"local_costmap": {}})
+
+
+def test_a_plan_turning_back_through_a_door_is_followed():
+    # A wall across the room at y = 2 with a 1 m door at x in [3.5, 4.5]; the robot just below the
+    # wall west of the door, the goal above it further west: the plan goes east, through the door,
+    # and back west, and its end is nearer the robot through the wall than along the plan.
+    grid = _room()
+    row = int(2.0 / RES)
+    grid.data[row, :int(3.5 / RES)] = 100
+    grid.data[row, int(4.5 / RES):] = 100
+    grid = OccupancyGrid(grid.data, RES)
+    nav = Navigator(grid)
+    goal = np.array([1.0, 3.0, math.pi])
+    nav.set_goal(goal)
+    robot, trace = _run(nav, (3.0, 1.5, 0.0), 40.0)
+    # DWA on the stretch of the plan in line of sight goes through the door: along the plan that is
+    # 1.1 + 1.5 + 3.2 m or so, in 12.4 s. (With the stretch to the window's edge, as before, the
+    # robot turned in place below the wall for the whole 60 s tried, the goal's straight-line
+    # distance pulling it into the wall.)
+    assert nav.state == "arrived"
+    assert len(trace) * 0.05 <= 20.0
+    assert math.hypot(robot.x - goal[0], robot.y - goal[1]) <= nav.config.dwa.xy_goal_tolerance + 0.05
+    assert nav.stats.recoveries == []

@@ -182,6 +182,24 @@ def _update_marks(marks, stamp, ox, oy, ends, marking):
                 marks[y, x] = stamp
 
 
+@numba.njit(cache=True, nogil=True)
+def _first_hidden(cost, x0, y0, points, res, ox, oy, row0, col0):
+    """Index of the first of ``points`` (K, 2) [m] whose straight segment from (x0, y0) crosses a
+    lethal or unknown cell of the window ``cost`` (or leaves it); K when none does. Samples every
+    half cell, the start cell excluded."""
+    h, w = cost.shape
+    for k in range(points.shape[0]):
+        dx, dy = points[k, 0] - x0, points[k, 1] - y0
+        n = int(math.ceil(math.hypot(dx, dy) / (0.5 * res))) + 1
+        for i in range(1, n + 1):
+            t = i / n
+            c = int(math.floor((x0 + t * dx - ox) / res)) - col0
+            r = int(math.floor((y0 + t * dy - oy) / res)) - row0
+            if r < 0 or r >= h or c < 0 or c >= w or cost[r, c] >= LETHAL_OBSTACLE:
+                return k
+    return points.shape[0]
+
+
 @dataclass(frozen=True)
 class LocalCostmap:
     """A window of the costmap: ``cost`` (h, w) uint8 and ``distance`` (h, w) [m] to the
@@ -206,6 +224,15 @@ class LocalCostmap:
         r, c = np.where(ok, rows, 0), np.where(ok, cols, 0)
         return (np.where(ok, self.cost[r, c], NO_INFORMATION).astype(np.uint8),
                 np.where(ok, self.distance[r, c], 0.0))
+
+    def first_hidden(self, from_xy, points) -> int:
+        """Index of the first of ``points`` (K, 2) [m, map frame] not in line of sight from
+        ``from_xy`` (2,): its straight segment crosses a lethal or unknown cell, or leaves the
+        window; K when all are in sight."""
+        pts = np.ascontiguousarray(points, dtype=float).reshape(-1, 2)
+        ox, oy, _ = self.origin
+        return int(_first_hidden(self.cost, float(from_xy[0]), float(from_xy[1]), pts, self.resolution,
+                                 ox, oy, self.row0, self.col0))
 
 
 class Costmap:

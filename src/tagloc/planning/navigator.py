@@ -313,6 +313,9 @@ class Navigator:
             self.stats.blocked_replans += 1
             if self._make_plan(stamp, pose):
                 plan = self._local_plan(self._prune(pose[:2]), local)
+        # DWA follows the stretch in line of sight: its distances to the plan and to the local goal
+        # are straight lines, which a wall in between (a plan turning back through a door) makes wrong.
+        plan = plan[:max(local.first_hidden(pose[:2], plan), 1)]
         self.state = "controlling"
         v, w, status = self.local_planner.compute(pose, twist, local, plan, self.goal,
                                                   people=self.tracker.predict(stamp))
