@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from tagloc.errors import InputError
-from tagloc.geometry import invert, se2_from_transform, transform_from_se2, transform_from_xyzrpy, wrap_angle
+from tagloc.geometry import invert, relative, se2_from_transform, transform_from_se2, transform_from_xyzrpy, wrap_angle
 from tagloc.markers.camera import camera_preset
 from tagloc.markers.database import Marker, MarkerDatabase, load_marker_db
 from tagloc.markers.detection import Detection, DetectorConfig, MarkerDetector
 from tagloc.markers.localize import MarkerLocalizer, MarkerLocalizerConfig, viewing_geometry
-from tagloc.markers.pose import base_from_marker, solve_ippe, solve_planar
+from tagloc.markers.pose import base_from_marker, marker_in_base_covariance, solve_ippe, solve_planar
 from tagloc.sim.camera import CeilingCamera, CeilingCameraConfig
 
 CAM = camera_preset("d435i_480")
@@ -53,6 +53,30 @@ def test_planar_solver_fuses_several_markers():
     single = solve_planar(CAM, CAMERA_IN_BASE, corners[:4], pixels[:4])
     assert np.linalg.norm(joint.base_in_map[:2] - base[:2]) < 0.01
     assert np.linalg.norm(joint.base_in_map[:2] - base[:2]) <= np.linalg.norm(single.base_in_map[:2] - base[:2])
+
+
+def test_marker_in_base_covariance_holds_the_scatter_of_noisy_fits():
+    """The first-order covariance of the marker in base_link from one planar fit against 2000 fits
+    to corners with 0.3 px of noise: every variance within 10 % (its sampling error is 3 %), and
+    the correlations within 0.05; a tilt uncertainty adds (h σ)² to the position."""
+    marker = Marker(2, 6.0, 1.5, 2.5, yaw=0.4)
+    base = np.array([5.3, 1.1, 2.1])
+    truth = relative(base, np.array([marker.x, marker.y, marker.yaw]))
+    clean = _project(marker, base)
+    rng = np.random.default_rng(2024)
+    fits = []
+    for _ in range(2000):
+        sol = solve_planar(CAM, CAMERA_IN_BASE, marker.corners_in_map(), clean + rng.normal(0, 0.3, (4, 2)))
+        e = relative(sol.base_in_map, np.array([marker.x, marker.y, marker.yaw])) - truth
+        fits.append([e[0], e[1], wrap_angle(e[2])])
+    sample = np.cov(np.array(fits).T)
+    sol = solve_planar(CAM, CAMERA_IN_BASE, marker.corners_in_map(), clean)
+    cov = marker_in_base_covariance(sol.jtj, sol.base_in_map, truth, 0.3**2)
+    assert np.diag(sample) == pytest.approx(np.diag(cov), rel=0.1)
+    corr = lambda c: c / np.sqrt(np.outer(np.diag(c), np.diag(c)))  # noqa: E731
+    assert np.abs(corr(sample) - corr(cov)).max() < 0.05
+    tilted = marker_in_base_covariance(sol.jtj, sol.base_in_map, truth, 0.3**2, math.radians(0.05), 2.2)
+    assert np.diag(tilted - cov) == pytest.approx([(2.2 * math.radians(0.05)) ** 2] * 2 + [0.0], abs=1e-12)
 
 
 def test_planar_solver_starts_on_a_slightly_tilted_marker():

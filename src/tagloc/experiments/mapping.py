@@ -13,6 +13,7 @@ the world's walls) is used only to report errors, never by SLAM.
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import dataclass
 from importlib import resources
@@ -113,18 +114,31 @@ class RunSightings:
     summary: dict
 
 
+#: Frames taken while the robot accelerates more than this [m/s²] give no sightings: the body pitches on its
+#: suspension then (the survey's gate, :func:`tagloc.experiments.survey.accelerations`).
+MAX_ACCEL = 0.05
+#: Standard deviation [rad] of the camera tilt left in a surveyed mount (``tagloc markers survey`` from LiDAR
+#: poses: 0.05° and 0.02° off on the two CeDRI drives, docs/survey.md); a bias shared by all sightings.
+MOUNT_TILT_STD = math.radians(0.05)
+
+
 def detect_markers(run, progress: bool = False, camera_in_base=None) -> RunSightings:
     """Detect and solve the markers in every camera frame of a :class:`tagloc.sim.log.RunLog`.
 
     Uses the run's camera model, dictionary and marker table (``MarkerDetector`` and
     ``MarkerLocalizer``), and its mount unless ``camera_in_base`` (6,) (x, y, z [m], roll, pitch,
-    yaw [rad]) is given. Each accepted marker gives its planar pose in base_link with the
-    solver's standard deviations (the square roots of the fix covariance's diagonal).
+    yaw [rad]) is given. Frames taken while the robot accelerates (above :data:`MAX_ACCEL`, from the
+    wheel odometry) are skipped. Each accepted marker gives its planar pose in base_link with the
+    standard deviations of the planar fit (:func:`tagloc.markers.pose.marker_in_base_covariance`):
+    the corner variance pooled over all the run's sightings (residual sum of squares over the
+    degrees of freedom, 8 − 3 per marker) and :data:`MOUNT_TILT_STD` of mount tilt.
     """
+    from tagloc.experiments.survey import accelerations
     from tagloc.geometry import transform_from_xyzrpy
     from tagloc.markers.camera import load_camera
     from tagloc.markers.detection import DetectorConfig, MarkerDetector
     from tagloc.markers.localize import MarkerLocalizer, MarkerLocalizerConfig
+    from tagloc.markers.pose import marker_in_base_covariance, solve_planar
 
     empty = MarkerSightings(np.zeros(0), np.zeros((0, 3)), np.zeros(0, int), np.zeros((0, 3)), np.ones((0, 3)))
     if run.camera is None or not run.meta.get("camera"):
@@ -138,7 +152,8 @@ def detect_markers(run, progress: bool = False, camera_in_base=None) -> RunSight
     camera_in_base = transform_from_xyzrpy(*mount)
     stamps = np.asarray(run.camera["stamp"], float)
     frame_odom = np.asarray(run.camera["base_in_odom"], float)
-    frames = range(len(stamps))
+    steady = accelerations(stamps, frame_odom) <= MAX_ACCEL
+    frames = np.flatnonzero(steady)
     if progress:
         from tqdm import tqdm
 
@@ -150,14 +165,24 @@ def detect_markers(run, progress: bool = False, camera_in_base=None) -> RunSight
         seen += bool(accepted)
         for o in accepted:
             m = o.marker
-            rows.append((k, m.id, relative(o.base_in_map, np.array([m.x, m.y, m.yaw])), np.sqrt(np.diag(o.cov))))
+            sol = solve_planar(camera, camera_in_base, m.corners_in_map(), o.detection.corners, initial=o.base_in_map)
+            if sol is None:
+                continue
+            rows.append((k, m.id, relative(o.base_in_map, np.array([m.x, m.y, m.yaw])), o, sol))
             full.append(camera_in_base @ o.marker_in_camera)
-    summary = {"frames": len(stamps), "frames_with_markers": seen, **loc.rejection_summary()}
+    summary = {"frames": len(stamps), "frames_steady": int(steady.sum()), "frames_with_markers": seen,
+               **loc.rejection_summary()}
     if not rows:
         return RunSightings(empty, np.zeros(0, int), np.zeros((0, 4, 4)), summary)
+    # 4 corners: sum of squared residuals = 4 e² (e the RMS corner distance), 8 - 3 degrees of freedom.
+    corner_var = sum(4.0 * r[3].reprojection_error ** 2 for r in rows) / (5.0 * len(rows))
+    summary["corner_std_px"] = math.sqrt(corner_var)
+    sigmas = np.array([np.sqrt(np.diag(marker_in_base_covariance(
+        sol.jtj, o.base_in_map, z, corner_var, MOUNT_TILT_STD, abs(o.marker_in_camera[2, 3]))))
+        for _, _, z, o, sol in rows])
     idx = np.array([r[0] for r in rows], int)
     sightings = MarkerSightings(times=stamps[idx], base_in_odom=frame_odom[idx], ids=np.array([r[1] for r in rows]),
-                                marker_in_base=np.array([r[2] for r in rows]), sigmas=np.array([r[3] for r in rows]))
+                                marker_in_base=np.array([r[2] for r in rows]), sigmas=sigmas)
     return RunSightings(sightings, idx, np.array(full), summary)
 
 

@@ -211,6 +211,42 @@ def solve_planar(camera: CameraModel, camera_in_base, corners_in_map, pixels, in
     return PlanarSolution(pose, float(np.sqrt(np.mean(r.reshape(-1, 2) ** 2) * 2.0)), jac.T @ jac)
 
 
+def marker_in_base_covariance(jtj, base_in_map, marker_in_base, corner_variance: float, tilt_std: float = 0.0,
+                              height: float = 0.0) -> np.ndarray:
+    """Covariance (3, 3) of a marker's planar pose in base_link from one planar fit (:func:`solve_planar`).
+
+    The fit's pose covariance is ``corner_variance · (JᵀJ)⁻¹`` (Gauss-Newton, independent corner
+    noise), plus ``(height · tilt_std)²`` on x and y for an uncertain camera tilt; it is carried to
+    ``marker_in_base = base_in_map⁻¹ ∘ marker_in_map`` to first order:
+    ``δp = −Rᵀδt − δθ · J p``, ``δφ = −δθ`` (``J`` the 90° rotation, ``p`` the marker in base).
+
+    Parameters
+    ----------
+    jtj : ndarray (3, 3)
+        ``PlanarSolution.jtj`` of a fit to this marker's corners [px²/m², px²/(m·rad), px²/rad²].
+    base_in_map : ndarray (3,)
+        The fitted robot pose [m, m, rad].
+    marker_in_base : ndarray (3,)
+        The marker's planar pose in base_link [m, m, rad] (database yaw convention).
+    corner_variance : float
+        Variance of one corner coordinate [px²].
+    tilt_std : float
+        Standard deviation of the camera's tilt [rad] not in ``camera_in_base``.
+    height : float
+        Vertical distance camera to marker [m].
+    """
+    cov_base = corner_variance * np.linalg.inv(np.asarray(jtj, float))
+    cov_base[:2, :2] += np.eye(2) * (height * tilt_std) ** 2
+    px, py = np.asarray(marker_in_base, float)[:2]
+    yaw = float(np.asarray(base_in_map, float)[2])
+    c, s = np.cos(yaw), np.sin(yaw)
+    a = np.zeros((3, 3))
+    a[:2, :2] = -np.array([[c, s], [-s, c]])
+    a[:2, 2] = [py, -px]
+    a[2, 2] = -1.0
+    return a @ cov_base @ a.T
+
+
 def base_from_marker(marker_in_map, marker_in_camera, camera_in_base) -> np.ndarray:
     """Algorithm 1: ``base_in_map = marker_in_map ∘ marker_in_camera⁻¹ ∘ camera_in_base⁻¹`` (4, 4)."""
     return np.asarray(marker_in_map, float) @ invert(marker_in_camera) @ invert(camera_in_base)
