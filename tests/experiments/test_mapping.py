@@ -96,3 +96,30 @@ def test_survey_takes_the_graph_frame_from_a_map_folder(route1_run, route1_map, 
     assert max(errors) < 0.01
     # The first marker seen is not moved onto the origin: its error is the graph's, not zero.
     assert 0 < errors[0]
+
+
+def test_landmark_sightings_are_whitened_by_their_own_scatter(tmp_path):
+    """The sightings that go into the graph, against the simulator's truth (route 1, the realistic
+    camera with body tilt under acceleration): the yaw errors normalised by the planar fit's
+    standard deviation have a standard deviation near 1 (0.6-1.5), and every position error is
+    within 3 σ (σ: the fit plus 0.05° of mount tilt, about 2 mm, where the Localizer's model has
+    2 cm). Frames taken while accelerating, whose body tilt moves a sighting by up to 2 cm, are
+    left out."""
+    from tagloc.experiments.mapping import detect_markers
+    from tagloc.geometry import relative, wrap_angle
+    from tagloc.sim.log import load_run
+
+    simulate(tmp_path / "run", route="1", seed=5, camera=CeilingCameraConfig.realistic(camera="d435i_480"))
+    run = load_run(tmp_path / "run")
+    found = detect_markers(run)
+    s = found.sightings
+    truth = np.asarray(run.camera["base_in_map"])[found.frames]
+    table = {m["id"]: m for m in run.meta["markers"]}
+    true_in_base = relative(truth, np.array([[table[i]["x"], table[i]["y"], table[i]["yaw"]] for i in s.ids]))
+    err = s.marker_in_base - true_in_base
+    err[:, 2] = wrap_angle(err[:, 2])
+    z = err / s.sigmas
+    assert len(z) > 30 and found.summary["frames_steady"] < found.summary["frames"]
+    assert 0.6 < np.std(z[:, 2]) < 1.5, np.std(z, axis=0)
+    assert np.abs(z[:, :2]).max() < 3.0
+    assert np.all(s.sigmas[:, :2] < 0.003)

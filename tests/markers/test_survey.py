@@ -247,3 +247,26 @@ def test_covariance_holds_the_pose_errors():
     assert 1.0 < nees.mean() < 6.0, nees
     assert np.mean(nees < 11.34) >= 0.9, nees  # χ²₃ 99 %
     assert np.mean(far) > np.mean(near)
+
+
+def test_pose_covariances_from_elsewhere_hold_an_error_common_to_every_pass():
+    """A trajectory off by the same (6, -4) mm on both passes (what a SLAM graph that ties the passes
+    together at the markers leaves): the sightings' spread does not show it, so the survey's own
+    covariance is far too small (d² over x, y above 20 for every marker); given the graph's marginal
+    covariance (5 mm per axis) as the poses' share, every d² is below χ²₂ 95 % (5.99) and that share
+    is in the output as given."""
+    db = _markers()
+    camera, poses, sightings = _drive(db, CONFIGURED, np.random.default_rng(7))
+    shifted = poses + [0.006, -0.004, 0.0]
+    sizes = {m.id: m.size for m in db}
+    share = np.diag([0.005**2, 0.005**2, math.radians(0.05) ** 2])
+    own = survey(camera, CONFIGURED, shifted, sightings, sizes, db.dictionaries[0], origin="poses")
+    given = survey(camera, CONFIGURED, shifted, sightings, sizes, db.dictionaries[0], origin="poses",
+                   pose_covariances={m.id: share for m in db})
+    for a, b in zip(own.markers, given.markers, strict=True):
+        t = db[a.marker.id]
+        e = np.array([a.marker.x - t.x, a.marker.y - t.y])
+        assert e @ np.linalg.solve(a.cov[:2, :2], e) > 20.0
+        assert e @ np.linalg.solve(b.cov[:2, :2], e) < 5.99
+        # The pixels' share is under 1 mm² here: the output is the given share plus that.
+        assert np.abs(b.cov[np.ix_([0, 1, 5], [0, 1, 5])] - share).max() < 1e-6

@@ -432,6 +432,7 @@ def _report_sim_run(run, scans, result: SlamResult, found: RunSightings, mode: s
             "errors_m": [float(v) for v in np.hypot(err[:, 0], err[:, 1])],
             "yaw_errors_deg": [float(v) for v in np.degrees(dyaw)],
             "sigma_xy_m": [float(v) for v in np.sqrt(np.maximum(t["cov"][:, 0, 0] + t["cov"][:, 1, 1], 0.0))],
+            "cov": [[[float(v) for v in row] for row in c] for c in t["cov"]],
         }
     elif len(set(ids.tolist())) >= 2:
         xy = sightings_in_frame(sightings, result.times, result.poses, scans.odom_poses)

@@ -43,6 +43,19 @@ def graph_frame(poses: str) -> bool:
         return False
 
 
+def graph_covariances(poses: str) -> dict | None:
+    """The marker nodes' marginal covariances (id -> (3, 3) over x, y, yaw [m², rad²]) of a ``tagloc map``
+    output folder whose graph held the markers, or None (another pose source, or no covariances)."""
+    import json
+
+    if not graph_frame(poses):
+        return None
+    nodes = json.loads((Path(poses) / "stats.json").read_text()).get("marker_nodes") or {}
+    if "cov" not in nodes:
+        return None
+    return {int(i): np.asarray(c, float) for i, c in zip(nodes["marker_ids"], nodes["cov"], strict=True)}
+
+
 def frame_poses(run, poses: str) -> np.ndarray:
     """Robot pose (F, 3) ``[x, y, yaw]`` of each camera frame of ``run`` (a RunLog).
 
@@ -198,10 +211,12 @@ def survey_run(
     steady = accelerations(stamps, run.camera["base_in_odom"]) <= max_accel
     frames = (lambda k=k: run.camera_frame(k) for k in range(len(stamps)))
     sightings = detect_sightings(frames, camera, dictionary, steady)
-    return _finish(camera, cam6, base, sightings, sizes, dictionary, anchors, origin, config, poses, len(stamps))
+    return _finish(camera, cam6, base, sightings, sizes, dictionary, anchors, origin, config, poses, len(stamps),
+                   graph_covariances(poses))
 
 
-def _finish(camera, cam6, base, sightings, sizes, dictionary, anchors, origin, config, poses, frames) -> RunSurvey:
+def _finish(camera, cam6, base, sightings, sizes, dictionary, anchors, origin, config, poses, frames,
+            pose_covariances=None) -> RunSurvey:
     """Survey the sightings (or chain them, without poses ``base``) with the sizes of ``sizes``."""
     if isinstance(sizes, MarkerDatabase):
         size_of = {m.id: m.size for m in sizes}
@@ -211,7 +226,8 @@ def _finish(camera, cam6, base, sightings, sizes, dictionary, anchors, origin, c
     if base is None:
         result = chain_markers(camera, sightings, size_of, dictionary, anchors or {})
     else:
-        result = survey(camera, cam6, base, sightings, size_of, dictionary, config or SurveyConfig(), anchors, origin)
+        result = survey(camera, cam6, base, sightings, size_of, dictionary, config or SurveyConfig(), anchors, origin,
+                        pose_covariances)
     return RunSurvey(result, camera, poses, len(sightings), frames)
 
 

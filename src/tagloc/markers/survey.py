@@ -413,6 +413,7 @@ def survey(
     config: SurveyConfig = SurveyConfig(),
     anchors: dict | None = None,
     origin: str = "first",
+    pose_covariances: dict | None = None,
 ) -> SurveyResult:
     """Survey the markers of a drive (module docstring).
 
@@ -435,6 +436,11 @@ def survey(
         Marker id -> Marker with the given pose; fixes the frame (module docstring).
     origin : str
         ``first`` or ``poses``, used without anchors.
+    pose_covariances : dict, optional
+        Marker id -> (3, 3) covariance over (x, y, yaw) [m², rad²] of the robot poses' share, known
+        from elsewhere: the marginals of a SLAM graph that held the markers. Used instead of the
+        estimate from the sightings' spread (:func:`_pose_uncertainty`), which sees no error the graph
+        made common to every pass.
 
     Returns
     -------
@@ -502,8 +508,12 @@ def survey(
     frame = _planar_frame(params, order, anchors, origin)
     total = cov.copy()
     pose_cov = _pose_uncertainty(problem, jac, r, w)
-    for j in range(problem.n_markers):
-        total[6 * j : 6 * j + 6, 6 * j : 6 * j + 6] += pose_cov
+    for j, mid in enumerate(problem.ids):
+        share = pose_cov
+        if pose_covariances is not None and mid in pose_covariances:
+            share = np.zeros((6, 6))
+            share[np.ix_(_PLANAR, _PLANAR)] = pose_covariances[mid]
+        total[6 * j : 6 * j + 6, 6 * j : 6 * j + 6] += share
     out = []
     for j, mid in enumerate(problem.ids):
         sel = problem.marker_of == j
