@@ -5,15 +5,17 @@
     python benchmarks/survey_cedri.py RUN --slam SLAM/trajectory.tum --out survey/ \
         [--anchors 0 19] [--routes 1 2 3] [--localize truth slam_anchored]
     # with the markers in the SLAM graph (tagloc map --markers first, or anchored on --anchor markers):
-    python benchmarks/survey_cedri.py RUN --graph GRAPH/trajectory.tum --graph-anchored GRAPH_A/trajectory.tum \
-        --out survey/ --localize graph graph_anchored
+    python benchmarks/survey_cedri.py RUN --graph GRAPH --graph-anchored GRAPH_A --out survey/ \
+        --localize graph graph_anchored
 
 Surveys: robot poses from the simulator's truth and, with ``--slam``, from the SLAM trajectory,
 with the first marker seen as the origin; with ``--anchors``, also from the SLAM trajectory with
 those markers' true poses (Table 4.1, as if measured by hand) as anchors. ``--graph`` and
-``--graph-anchored`` are trajectories of SLAM with the markers in its graph, already in the marker
-frame (the first marker seen as the origin, or anchored on hand-measured markers): surveyed in the
-poses' frame, with no rigid move afterwards (``graph``, ``graph_anchored``). For each it prints per
+``--graph-anchored`` are ``tagloc map`` folders (or their trajectories) of SLAM with the markers in
+its graph, already in the marker frame (the first marker seen as the origin, or anchored on
+hand-measured markers): surveyed in the poses' frame, with no rigid move afterwards (``graph``,
+``graph_anchored``); from a folder, the graph's marginal covariances are the poses' share of the
+survey's covariance. For each it prints per
 marker the position and yaw error against the markers the simulator placed, and the fitted camera
 tilt against the run's true one. Then it runs scenario S2+ on each route with the true database
 and with each surveyed database named in ``--localize``, and compares the mean errors. Writes
@@ -97,8 +99,10 @@ def main() -> None:
     p.add_argument("--slam", help="SLAM trajectory (TUM) of the run")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--anchors", type=int, nargs="*", default=[], help="anchor marker ids for the SLAM survey")
-    p.add_argument("--graph", help="trajectory (TUM) of SLAM with the markers in the graph, first marker = origin")
-    p.add_argument("--graph-anchored", help="trajectory (TUM) of SLAM with the markers in the graph, anchored")
+    p.add_argument("--graph", help="tagloc map folder (or its TUM trajectory) of SLAM with the markers in the graph, "
+                   "first marker = origin")
+    p.add_argument("--graph-anchored", help="tagloc map folder (or its TUM trajectory) of SLAM with the markers in "
+                   "the graph, anchored")
     p.add_argument("--routes", type=int, nargs="*", default=[1, 2, 3])
     p.add_argument("--localize", nargs="*", default=["truth"], help="surveys to run S2+ with")
     p.add_argument("--seed", type=int, default=0)
