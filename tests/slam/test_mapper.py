@@ -126,3 +126,31 @@ def test_loop_threshold_follows_a_weak_submaps_own_score():
     assert loop_min_score([0.78, 0.80, 0.83], cfg) == 0.55  # a strong submap (Intel): the absolute threshold
     assert loop_min_score([0.40, 0.44, 0.60], cfg) == pytest.approx(0.8 * 0.44)  # a weak one (hospital)
     assert loop_min_score([], cfg) == 0.55
+
+
+def test_drift_distance_is_the_travel_through_the_graph_with_kept_closures_as_shortcuts():
+    """Drift to a submap builds up along the travel, unless a kept loop closure ties the two ends nearer."""
+    from types import SimpleNamespace
+
+    from tagloc.slam.config import SlamConfig
+    from tagloc.slam.mapper import _Graph
+
+    graph = _Graph(SlamConfig())
+    # ten submaps of 10 nodes each, 1 m per node, consecutive submaps sharing no nodes
+    graph.travel = [float(k) for k in range(100)]
+    graph.submaps = [SimpleNamespace(nodes=list(range(10 * s, 10 * s + 10))) for s in range(10)]
+    graph.node_submaps = [[k // 10] for k in range(100)]
+    node = 95
+    np.testing.assert_allclose(graph.drift_distances(node), [95 - 10 * s for s in range(10)])
+    # a kept closure from a node of submap 8 into submap 1: back to submap 8's first node (15 m), then
+    # the shortcut; submaps 0 and 2 are one submap (10 m) beyond submap 1
+    graph.shortcuts = [(1, 8)]
+    d = graph.drift_distances(node)
+    assert d[1] == pytest.approx(15)
+    assert d[0] == pytest.approx(25)
+    assert d[2] == pytest.approx(25)  # through the shortcut, not back along the travel (75 m)
+    assert d[9] == pytest.approx(5)
+    # the windows grow with that distance, up to their limits
+    lin, ang = graph.windows(1000.0)
+    assert lin == graph.cfg.max_loop_linear_search_window and ang == graph.cfg.max_loop_angular_search_window
+    assert graph.windows(0.0) == (graph.cfg.loop_linear_search_window, graph.cfg.loop_angular_search_window)

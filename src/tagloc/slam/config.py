@@ -48,8 +48,8 @@ class SlamConfig:
     loop_linear_search_window: float = 3.0
     loop_angular_search_window: float = math.radians(20.0)
     loop_angular_step: float = math.radians(0.3)
-    # Windows for old submaps grow with the distance travelled since the last closure to an old
-    # submap (one whose newest node is more than 2 × submaps_num_range_data nodes back).
+    # Windows for old submaps (newest node more than 2 × submaps_num_range_data nodes back) grow with
+    # the drift distance to the submap: the travel through the graph, kept loop closures as shortcuts.
     loop_window_growth: float = 0.03
     loop_angular_window_growth: float = math.radians(0.1)
     max_loop_linear_search_window: float = 8.0

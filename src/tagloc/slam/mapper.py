@@ -25,6 +25,8 @@ from collections import Counter, OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
 
 from tagloc.geometry import compose, inverse, relative, wrap_angle
 from tagloc.maps import OccupancyGrid
@@ -132,7 +134,8 @@ class _Graph:
         self.rejected: Counter = Counter({k: 0 for k in REJECTION_REASONS})
         self.weights = np.ones(0)
         self.travel: list[float] = []
-        self.travel_at_closure = 0.0
+        self.shortcuts: list[tuple[int, int]] = []
+        self.node_submaps: list[list[int]] = []
         self.reach = cfg.max_range
         self.cache: OrderedDict = OrderedDict()
         self.marks: MarkerGraph | None = None
@@ -178,35 +181,33 @@ class _Graph:
         self._applied_loops()
 
     def _applied_loops(self) -> None:
-        """Restart the loop drift budget at the newest loop closure that the optimised graph keeps on."""
-        for c in self.closures:
-            if c.old and c.status == "accepted" and math.sqrt(self.weights[c.edge]) >= SWITCHED_OFF_SCALE:
-                self.travel_at_closure = max(self.travel_at_closure, self.travel[c.node])
+        """Take the loop closures that the optimised graph keeps on as shortcuts of the drift distances."""
+        self.shortcuts = sorted({(c.submap, s) for c in self.closures
+                                 if c.old and c.status == "accepted"
+                                 and math.sqrt(self.weights[c.edge]) >= SWITCHED_OFF_SCALE
+                                 for s in self.node_submaps[c.node]})
 
     def search_loops(self, node: int, points: np.ndarray) -> None:
         """Match ``node`` against nearby finished submaps; verify each match that scores ``min_score``."""
         cfg = self.cfg
         g = self.node_global[node]
-        since = self.travel[node] - self.travel_at_closure
-        wide_lin = min(cfg.max_loop_linear_search_window,
-                       max(cfg.loop_linear_search_window, cfg.loop_window_growth * since))
-        wide_ang = min(cfg.max_loop_angular_search_window,
-                       max(cfg.loop_angular_search_window, cfg.loop_angular_window_growth * since))
         recent_limit = node - 2 * cfg.submaps_num_range_data
         candidates = []
         finished = [s for s, sm in enumerate(self.submaps) if sm.finished and node not in sm.nodes]
         centres = self._submap_centres(finished)
+        drift = self.drift_distances(node)
         for s, center in zip(finished, centres, strict=True):
             old = self.submaps[s].nodes[-1] < recent_limit
-            lin = wide_lin if old else cfg.loop_linear_search_window
-            d = math.hypot(center[0] - g[0], center[1] - g[1])
-            if d <= cfg.max_constraint_distance + lin - cfg.loop_linear_search_window:
-                candidates.append((d, s, old, lin))
+            lin, ang = self.windows(drift[s]) if old else (cfg.loop_linear_search_window,
+                                                            cfg.loop_angular_search_window)
+            # how far the submap lies beyond the drift it can have: the nearest in that sense are searched
+            beyond = math.hypot(center[0] - g[0], center[1] - g[1]) - (lin - cfg.loop_linear_search_window)
+            if beyond <= cfg.max_constraint_distance:
+                candidates.append((beyond, s, old, lin, ang))
         candidates.sort()
-        for _, s, old, lin in candidates[: cfg.max_submaps_per_node]:
+        for _, s, old, lin, ang in candidates[: cfg.max_submaps_per_node]:
             sm = self.submaps[s]
             guess = relative(self.submap_global[s], g)
-            ang = wide_ang if old else cfg.loop_angular_search_window
             best, score = branch_and_bound(self.grids(s), points, guess, cfg.resolution, lin, ang,
                                            cfg.loop_angular_step, sm.loop_min_score)
             if score < sm.loop_min_score:
@@ -224,8 +225,8 @@ class _Graph:
             if self.marks is not None and self.marks.contradicts(self, node, s, pose):
                 self._reject(closure, "markers")
                 continue
-            drift = since if old else self.travel[node] - self.travel[sm.nodes[-1]]
-            if not within_drift(relative(g, self.implied(closure)), drift, cfg.loop_drift_translation,
+            travelled = drift[s] if old else self.travel[node] - self.travel[sm.nodes[-1]]
+            if not within_drift(relative(g, self.implied(closure)), travelled, cfg.loop_drift_translation,
                                 cfg.loop_drift_rotation, cfg.loop_drift_growth, cfg.loop_drift_angular_growth):
                 self._reject(closure, "odometry")
                 continue
@@ -233,6 +234,33 @@ class _Graph:
                 self.pending.append(closure)
             else:
                 self._accept(closure)
+
+    def windows(self, distance: float) -> tuple[float, float]:
+        """Loop search windows (linear [m], angular [rad]) against an old submap ``distance`` metres of drift away."""
+        cfg = self.cfg
+        lin = min(cfg.max_loop_linear_search_window,
+                  max(cfg.loop_linear_search_window, cfg.loop_window_growth * distance))
+        ang = min(cfg.max_loop_angular_search_window,
+                  max(cfg.loop_angular_search_window, cfg.loop_angular_window_growth * distance))
+        return lin, ang
+
+    def drift_distances(self, node: int) -> np.ndarray:
+        """Travel [m] over which drift builds up between ``node`` and each submap (S,).
+
+        The shortest path through the graph: along the travel from submap to submap, with the loop
+        closures that the optimised graph keeps as shortcuts of length zero. Without closures this is
+        the travel from the submap's first node to ``node``; a closure to a submap near ``s`` shortens it.
+        """
+        n_sub = len(self.submaps)
+        first = np.array([self.travel[sm.nodes[0]] for sm in self.submaps])
+        rows = list(range(n_sub - 1)) + [a for a, _ in self.shortcuts]
+        cols = list(range(1, n_sub)) + [b for _, b in self.shortcuts]
+        # a zero-length edge would vanish from the sparse matrix: shortcuts get a tiny length
+        vals = list(np.maximum(np.diff(first), 1e-9)) + [1e-9] * len(self.shortcuts)
+        adjacency = csr_matrix((vals, (rows, cols)), shape=(n_sub, n_sub))
+        here = self.node_submaps[node][0]
+        dist = dijkstra(adjacency, directed=False, indices=here)
+        return dist + (self.travel[node] - first[here])
 
     def _submap_centres(self, submaps: list[int]) -> np.ndarray:
         """Centres (S, 3) of finished submaps in the map frame (the mean of their nodes' local positions)."""
@@ -486,6 +514,7 @@ def _add_node(graph: _Graph, active: list[int], k: int, pose, hits, misses, cfg:
     rot = np.array([[c, -s], [s, c]])
     hits_l = hits @ rot.T + pose[:2]
     misses_l = misses @ rot.T + pose[:2]
+    graph.node_submaps.append(list(active))
     for s_id in active:
         sm = graph.submaps[s_id]
         sm.grid.insert(pose[:2], hits_l, misses_l)

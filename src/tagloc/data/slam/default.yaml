@@ -37,7 +37,9 @@ max_submaps_per_node: 6
 loop_linear_search_window: 3.0        # [m]
 loop_angular_search_window: 0.3490659 # [rad] (20 deg)
 loop_angular_step: 0.0052360          # [rad] (0.3 deg)
-# windows against old submaps grow with the distance travelled since the last closure to one
+# windows against an old submap grow with the drift distance to it: the travel through the graph, with
+# the loop closures the optimised graph keeps as shortcuts; submaps are searched nearest first, measured
+# from the edge of their window
 loop_window_growth: 0.03              # [m per m travelled]
 loop_angular_window_growth: 0.0017453 # [rad per m travelled] (0.1 deg)
 max_loop_linear_search_window: 8.0    # [m]
@@ -54,7 +56,7 @@ min_score_ratio: 0.8
 loop_max_see_through_fraction: 0.1
 loop_see_through_margin: 0.3          # [m]
 # odometry: its correction of the node must fit the drift bound translation + growth * distance
-# travelled since the last closure (to an old submap; for a recent one, since the submap)
+# (to an old submap: the drift distance above; to a recent one: the travel since the submap)
 loop_drift_translation: 1.0           # [m]
 loop_drift_rotation: 0.0872665        # [rad] (5 deg)
 loop_drift_growth: 0.05               # [m per m]
