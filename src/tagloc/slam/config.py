@@ -52,7 +52,7 @@ class SlamConfig:
     # the drift distance to the submap: the travel through the graph, kept loop closures as shortcuts.
     loop_window_growth: float = 0.03
     loop_angular_window_growth: float = math.radians(0.1)
-    max_loop_linear_search_window: float = 8.0
+    max_loop_linear_search_window: float = 40.0
     max_loop_angular_search_window: float = math.radians(30.0)
     branch_and_bound_depth: int = 7
     min_score: float = 0.55
