@@ -151,6 +151,6 @@ def test_drift_distance_is_the_travel_through_the_graph_with_kept_closures_as_sh
     assert d[2] == pytest.approx(25)  # through the shortcut, not back along the travel (75 m)
     assert d[9] == pytest.approx(5)
     # the windows grow with that distance, up to their limits
-    lin, ang = graph.windows(1000.0)
+    lin, ang = graph.windows(1e4)
     assert lin == graph.cfg.max_loop_linear_search_window and ang == graph.cfg.max_loop_angular_search_window
     assert graph.windows(0.0) == (graph.cfg.loop_linear_search_window, graph.cfg.loop_angular_search_window)
