@@ -139,8 +139,9 @@ def test_closed_loop_route_1_within_experiment_error(nodes, rospy_node, cedri_ma
     if markers:
         assert status["navigation_requests"] >= 5 and status["fixes"].get("applied", 0) >= 1
     clouds = rec.get("/particlecloud")
-    if markers:  # gui_publish_rate -1 (ROS's default): a cloud with every estimate
-        assert len(clouds) == len(poses)
+    if markers:  # gui_publish_rate -1 (ROS's default): a cloud with every estimate (the recorder may
+        # stop between the two messages of the last update, so one may be missing)
+        assert abs(len(clouds) - len(poses)) <= 1
     else:  # at most 2 Hz (stamps are the scans', up to a scan's latency from the publish instant)
         span = poses[-1].header.stamp.to_sec() - poses[0].header.stamp.to_sec()
         assert np.diff(clouds).min() >= 0.5 - 0.1 and len(clouds) <= 2.0 * span + 2
