@@ -86,18 +86,19 @@ class ConsistencyMonitor:
         """True when the fix and the estimate are within the Mahalanobis threshold of each other."""
         return mahalanobis2(estimate_pose, estimate_cov, fix_pose, fix_cov) <= self.config.mahalanobis_threshold
 
-    def record(self, marker_id: int, fix_pose, estimate_pose, agrees: bool) -> None:
-        """Count one check of ``marker_id`` and its residual ``fix - estimate``."""
+    def record(self, marker_id: int, fix_pose, estimate_pose, agrees: bool) -> np.ndarray:
+        """Count one check of ``marker_id``; returns its residual ``fix - estimate`` (3,)."""
         rec = self.records.setdefault(int(marker_id), MarkerRecord())
         rec.checks += 1
-        rec.residual_sum += pose_residuals(np.asarray(fix_pose, float)[None, :], estimate_pose)[0]
+        residual = pose_residuals(np.asarray(fix_pose, float)[None, :], estimate_pose)[0]
+        rec.residual_sum += residual
         if not agrees:
             rec.disagreements += 1
+        return residual
 
     def hold(self, marker_id: int, fix_pose, fix_cov, estimate_pose, estimate_cov, stamp: float) -> None:
         """Count a held-back disagreement of ``marker_id`` at ``stamp`` [s] and keep it pending."""
-        self.record(marker_id, fix_pose, estimate_pose, False)
-        residual = pose_residuals(np.asarray(fix_pose, float)[None, :], estimate_pose)[0]
+        residual = self.record(marker_id, fix_pose, estimate_pose, False)
         cov = np.asarray(fix_cov, float) + np.asarray(estimate_cov, float)
         self._pending.setdefault(int(marker_id), []).append((float(stamp), residual, cov))
 
