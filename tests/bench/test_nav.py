@@ -71,6 +71,10 @@ def test_nav_bench_cli_rejects_bad_arguments(tmp_path, capsys):
     assert "--pairs must be >= 1" in capsys.readouterr().err
     assert main(["nav", "bench", "--people", "a,b", "--json", str(out)]) == 1
     assert "--people expects" in capsys.readouterr().err
+    assert main(["nav", "bench", "--pairs", "3", "--only", "1,3", "--json", str(out)]) == 1
+    assert "--only must name pairs in 0..2" in capsys.readouterr().err
+    assert main(["nav", "bench", "--only", "x", "--json", str(out)]) == 1
+    assert "--only expects" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["nav", "bench", "--pedestrians", "polite", "--json", str(out)])
     assert "invalid choice" in capsys.readouterr().err

@@ -49,20 +49,23 @@ def _room(wall_x=None, size=(4.0, 8.0), res=0.05):
     return OccupancyGrid(data, res)
 
 
-def _drive(planner, costmap, plan, goal, pose, seconds):
+def _drive(planner, costmap, plan, goal, pose, seconds, bias=(0.0, 0.0, 0.0)):
+    """Drive for ``seconds``, steering from the true pose plus ``bias`` (3,) (a localization error);
+    returns the robot, the statuses and the true positions (N, 2) at every physics step."""
     robot = DiffDriveRobot(RobotConfig(), pose)
     rng = np.random.default_rng(0)
-    statuses, xs = [], []
+    statuses, xy = [], []
     for _ in range(int(seconds * 20)):
-        local = costmap.local(0.0, robot.base_in_world[:2])
-        v, w, status = planner.compute(robot.base_in_world, (robot.v, robot.w), local, plan, goal)
+        believed = robot.base_in_world + np.asarray(bias)
+        local = costmap.local(0.0, believed[:2])
+        v, w, status = planner.compute(believed, (robot.v, robot.w), local, plan, goal)
         statuses.append(status)
         for _ in range(10):
             robot.step(v, w, 0.005, rng)
-            xs.append(robot.x)
+            xy.append((robot.x, robot.y))
         if status == "arrived":
             break
-    return robot, statuses, np.array(xs)
+    return robot, statuses, np.array(xy)
 
 
 def test_dwa_stops_before_a_wall_across_the_path():
@@ -70,15 +73,37 @@ def test_dwa_stops_before_a_wall_across_the_path():
     cm = Costmap(grid, CostmapConfig(width=4.0, height=4.0))
     plan = np.stack([np.linspace(0.5, 7.5, 141), np.full(141, 2.0)], axis=-1)
     planner = DWAPlanner(DWAPlannerConfig(), inscribed_radius=0.25)
-    robot, statuses, xs = _drive(planner, cm, plan, np.array([7.5, 2.0, 0.0]), (0.5, 2.0, 0.0), 12.0)
-    # The wall's cells span x in [4.0, 4.05): the centre's cell keeps its centre 0.25 m off the wall
-    # cell's centre (4.025), so the robot's centre stays below 4.025 − 0.25 + half a cell, all along.
-    assert xs.max() < 4.025 - 0.25 + 0.025
+    robot, statuses, xy = _drive(planner, cm, plan, np.array([7.5, 2.0, 0.0]), (0.5, 2.0, 0.0), 12.0)
+    xs = xy[:, 0]
+    # The wall's cells span x in [4.0, 4.05): no point of a trajectory comes within the inscribed
+    # radius of them, wherever in its cell the point lies.
+    assert xs.max() <= 4.0 - 0.25
     assert xs.max() > 3.0
     # Blocked head-on, it ends creeping (at most min_vel_trans) along the wall, never toward it.
     assert "blocked" in statuses or abs(robot.v) <= planner.config.min_vel_trans + 1e-9
     assert abs(robot.v * math.cos(robot.yaw)) <= planner.config.min_vel_trans + 1e-9
     assert cm.local(0.0, robot.base_in_world[:2]).lookup(robot.base_in_world[:2])[1] >= 0.25
+
+
+@pytest.mark.parametrize("error", [0.0, 0.04])
+def test_padded_footprint_keeps_the_padding_from_a_wall_less_the_localization_error(error):
+    # A wall's cells span y in [2.0, 2.05); the plan runs along it 0.28 m below its face, nearer than
+    # the padded footprint may go. Steering from an estimate `error` below the truth (the robot
+    # believes itself farther from the wall), the true footprint (0.25 m) keeps at least
+    # footprint_padding − error from the face, and no more than a cell's diagonal more at each end.
+    padding, res = 0.05, 0.05
+    data = np.zeros((80, 160), np.int8)
+    data[[0, -1], :] = data[:, [0, -1]] = 100
+    data[int(2.0 / res), :] = 100
+    cm = Costmap(OccupancyGrid(data, res),
+                 CostmapConfig(robot_radius=0.25, footprint_padding=padding, width=4.0, height=4.0))
+    plan = np.stack([np.linspace(0.5, 7.5, 141), np.full(141, 2.0 - 0.28)], axis=-1)
+    planner = DWAPlanner(DWAPlannerConfig(), inscribed_radius=cm.config.inscribed_radius)
+    _, _, xy = _drive(planner, cm, plan, np.array([7.5, 1.72, 0.0]), (0.5, 1.5, 0.0), 8.0, bias=(0.0, -error, 0.0))
+    clearance = 2.0 - xy[:, 1].max() - 0.25
+    assert clearance >= padding - error
+    assert clearance <= padding - error + 2 * res * math.sqrt(2.0)
+    assert xy[:, 0].max() > 6.0
 
 
 def test_dwa_reaches_a_goal_pose_within_both_tolerances():

@@ -327,4 +327,5 @@ def test_nav_drive_waits_for_a_person_crossing_in_front():
     assert sim.goal_reached and sim.person_contacts == 0
     assert sim.min_people_clearance >= sim.navigator.config.dwa.people_margin
     blind = drive(False)
-    assert blind.person_contacts_by_robot >= 1 and blind.min_people_clearance < -0.3
+    # Without the velocities it drives on into them: a contact while it moves, 0.3 m deep or more.
+    assert blind.person_contacts_moving >= 1 and blind.min_people_clearance < -0.3

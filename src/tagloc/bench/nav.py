@@ -124,7 +124,7 @@ def run_pair(item: dict) -> tuple[dict, np.ndarray]:
         "costmap_update_ms_median": rec["costmap_update_ms_median"],
         "tracking_ms_median": rec["tracking_ms_median"],
         "nav_cpu_s": rec["nav_cpu_s"], "run_cpu_s": cpu, "cpu_share": rec["nav_cpu_s"] / max(cpu, 1e-9),
-        "err_mean_m": rec["err_mean_m"],
+        "err_mean_m": rec["err_mean_m"], "err_p95_m": rec["err_p95_m"], "err_max_m": rec["err_max_m"],
     }
     return out, traces["gt"][:, :2]
 
@@ -196,8 +196,13 @@ def draw_paths(world, runs: list[dict], paths: list[np.ndarray], out) -> None:
 
 
 def run_nav_bench(pairs: int = 100, seed: int = 0, people=PEOPLE, standing_share: float = 0.2,
-                  workers: int = 1, progress=None, pedestrians: str = "reactive") -> tuple[dict, list[np.ndarray]]:
+                  workers: int = 1, progress=None, pedestrians: str = "reactive",
+                  only=None) -> tuple[dict, list[np.ndarray]]:
     """Run the benchmark; returns the result document and the runs' ground-truth paths (in ``runs`` order).
+
+    ``only`` (pair indices, optional) runs just those of the ``pairs`` drawn, with the same start,
+    goal and seed as in the full benchmark (to look at one run alone); the document lists them in
+    ``only`` and its summary is over them.
 
     ``standing_share`` of each people count stand still (rounded), the rest walk, ``pedestrians``
     (``"reactive"`` or ``"blind"``, :class:`tagloc.sim.people.PeopleConfig` ``reactive``) to the robot.
@@ -214,11 +219,15 @@ def run_nav_bench(pairs: int = 100, seed: int = 0, people=PEOPLE, standing_share
         raise InputError(f"--pairs must be >= 1, got {pairs}")
     if pedestrians not in PEDESTRIANS:
         raise InputError(f"--pedestrians must be one of {', '.join(PEDESTRIANS)}, got {pedestrians!r}")
+    selected = list(range(pairs)) if only is None else sorted(set(int(k) for k in only))
+    if not selected or selected[0] < 0 or selected[-1] >= pairs:
+        raise InputError(f"--only must name pairs in 0..{pairs - 1}, got {only}")
     world = cedri_world()
     grid = load_experiment_map(None)
     chosen = sample_pairs(world, grid, pairs, np.random.default_rng(seed))
     items = []
-    for k, pair in enumerate(chosen):
+    for k in selected:
+        pair = chosen[k]
         for n in people:
             standing = int(round(standing_share * n))
             items.append({**pair, "pair": k, "people": n, "walking": n - standing, "standing": standing,
@@ -243,12 +252,12 @@ def run_nav_bench(pairs: int = 100, seed: int = 0, people=PEOPLE, standing_share
                     progress(results[-1][0])
     except KeyboardInterrupt:
         interrupted = True
-    done = [k for k in range(pairs) if sum(r["pair"] == k for r, _ in results) == len(people)]
+    done = [k for k in selected if sum(r["pair"] == k for r, _ in results) == len(people)]
     results = sorted((r for r in results if r[0]["pair"] in set(done)), key=lambda r: (r[0]["pair"], r[0]["people"]))
     runs = [r for r, _ in results]
     summary = [summarise(runs, n) for n in people]
     doc = {"world": "cedri", "scenario": "S2+", "drive": "nav", "pairs": pairs, "pairs_done": len(done),
-           "interrupted": interrupted, "seed": seed,
+           "only": None if only is None else selected, "interrupted": interrupted, "seed": seed,
            "people": list(people), "standing_share": standing_share, "pedestrians": pedestrians,
            "wall_s": time.time() - t0,
            "bars": {k: ({str(n): b for n, b in v.items()} if isinstance(v, dict) else v) for k, v in BARS.items()},

@@ -23,6 +23,8 @@ def register(subparsers) -> None:
     b.add_argument("--pedestrians", choices=("reactive", "blind"), default="reactive",
                    help="how the walking people treat the robot: 'reactive' (they slow, stop and step aside for a "
                    "robot ahead of them) or 'blind' (they walk their way, also into it)")
+    b.add_argument("--only", help="run only these pairs of the --pairs drawn (comma-separated indices, as in the "
+                   "JSON's 'pair'), with the same starts, goals and seeds")
     b.add_argument("--workers", type=int, default=1, help="local Dask workers (1: run in this process)")
     b.add_argument("--json", required=True, help="write the results JSON here")
     b.add_argument("--figure", help="the figure of all paths (default: the JSON's name with .png)")
@@ -36,13 +38,14 @@ def register(subparsers) -> None:
     p.set_defaults(func=usage)
 
 
-def _people(text: str) -> tuple[int, ...]:
+def _counts(text: str, flag: str) -> tuple[int, ...]:
+    """Comma-separated integers >= 0 of the option ``flag``, at least one."""
     try:
         values = tuple(int(v) for v in text.split(",") if v.strip())
     except ValueError:
-        raise InputError(f"--people expects comma-separated integers, got {text!r}") from None
+        raise InputError(f"{flag} expects comma-separated integers, got {text!r}") from None
     if not values or min(values) < 0:
-        raise InputError(f"--people expects counts >= 0, got {text!r}")
+        raise InputError(f"{flag} expects integers >= 0, got {text!r}")
     return values
 
 
@@ -74,9 +77,11 @@ def _bench(args) -> int:
         raise InputError(f"{out} exists; pass --force to overwrite it")
     if not 0.0 <= args.standing_share <= 1.0:
         raise InputError(f"--standing-share must be in [0, 1], got {args.standing_share}")
-    people = _people(args.people)
+    people = _counts(args.people, "--people")
+    only = None if args.only is None else _counts(args.only, "--only")
 
-    bar = tqdm(total=args.pairs * len(people), desc="nav bench", unit="run", file=sys.stderr)
+    runs = (args.pairs if only is None else len(set(only))) * len(people)
+    bar = tqdm(total=runs, desc="nav bench", unit="run", file=sys.stderr)
 
     def progress(r):
         bar.write(f"pair {r['pair']:3d} people {r['people']:2d}: {'arrived' if r['success'] else r['nav_state']:8s} "
@@ -92,7 +97,7 @@ def _bench(args) -> int:
     previous = signal.signal(signal.SIGTERM, stop)
     try:
         doc, paths = run_nav_bench(args.pairs, args.seed, people, args.standing_share, args.workers, progress,
-                                   args.pedestrians)
+                                   args.pedestrians, only)
     finally:
         signal.signal(signal.SIGTERM, previous)
         bar.close()

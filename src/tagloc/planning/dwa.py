@@ -19,9 +19,14 @@ last point inside the local costmap) and ``d_front`` to that goal pushed ``forwa
 further along the line from the robot to it (so the nose is drawn past it). dwa_local_planner
 measures these by a wavefront over the costmap, which equals ours where no obstacle is in between.
 
-A trajectory is invalid where the robot's centre comes within the inscribed radius (plus half a
-cell's diagonal, the error of a cell-centre distance) of a lethal cell, or on an unknown cell.
-Deviation: a robot already that close
+A trajectory is invalid where the robot's centre comes within the inscribed radius of an obstacle,
+or onto an unknown cell. The costmap's distances are between cell centres; a point lies up to half a
+cell's diagonal from its cell's centre, and an obstacle anywhere in its lethal cell (a wall touches
+the cell, a return falls in it) up to as far from that cell's centre, so the check keeps a cell-centre
+distance of the inscribed radius plus a whole cell's diagonal: then no point of any trajectory comes
+nearer than the inscribed radius to an obstacle, wherever it lies in its cell. Deviation:
+base_local_planner only checks the cost of the centre's cell (inscribed or not), which lets the
+footprint touch a wall by up to that diagonal. Deviation: a robot already that close
 (a person walked up to it) may take trajectories that never get closer than it is, so it can
 back off instead of freezing. No valid trajectory means a zero command: the robot stops.
 
@@ -297,8 +302,9 @@ class DWAPlanner:
         traj = rollout(pose, v, w, times, twist=(v0, w0), acc=(cfg.acc_lim_x, cfg.acc_lim_theta))
         cost, dist = costmap.lookup(traj[..., :2])
         _, start_dist = costmap.lookup(pose[:2])
-        # Cell-centre distances overstate a point's by up to half a cell's diagonal: keep that too.
-        floor = min(self.inscribed_radius + costmap.resolution / math.sqrt(2.0), float(start_dist) - 1e-6)
+        # Cell-centre distances overstate a point's distance to an obstacle by up to half a cell's
+        # diagonal at each end (module docstring): keep both.
+        floor = min(self.inscribed_radius + costmap.resolution * math.sqrt(2.0), float(start_dist) - 1e-6)
         valid = ~np.any((cost == NO_INFORMATION) | (dist < floor), axis=1)
         if self.footprint is not None and valid.any():
             c, s = np.cos(traj[..., 2:3]), np.sin(traj[..., 2:3])

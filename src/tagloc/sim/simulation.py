@@ -74,11 +74,19 @@ class SimConfig:
             raise ValueError(f"drive={self.drive!r} is not one of {', '.join(DRIVES)}")
 
 
+#: ``footprint_padding`` of the navigation stack in the simulator [m]: ROS's default (0.01) plus the
+#: Localizer's worst position error with the markers (S2+: 0.034 m over the demo's runs,
+#: docs/experiments.md), rounded up to the centimetre. The robot steers from its estimate, so its true
+#: footprint can be that much nearer a wall than the one the planners keep clear (docs/navigation.md).
+NAV_FOOTPRINT_PADDING = 0.05
+
+
 def nav_config_for(robot: RobotConfig) -> NavConfig:
-    """The navigation stack's config for ``robot``: its footprint radius and its velocity and
-    acceleration limits; everything else at the defaults of :mod:`tagloc.planning`."""
+    """The navigation stack's config for ``robot``: its footprint radius padded by
+    :data:`NAV_FOOTPRINT_PADDING`, and its velocity and acceleration limits; everything else at the
+    defaults of :mod:`tagloc.planning`."""
     return NavConfig(
-        costmap=CostmapConfig(robot_radius=robot.footprint_radius),
+        costmap=CostmapConfig(robot_radius=robot.footprint_radius, footprint_padding=NAV_FOOTPRINT_PADDING),
         dwa=DWAPlannerConfig(max_vel_x=robot.max_vel_x, max_vel_theta=robot.max_vel_theta,
                              acc_lim_x=robot.acc_lim_x, acc_lim_theta=robot.acc_lim_theta),
     )
