@@ -9,7 +9,7 @@ import pytest
 
 from tagloc.maps.grid import OccupancyGrid
 from tagloc.planning.costmap import Costmap, CostmapConfig
-from tagloc.planning.dwa import DWAPlanner, DWAPlannerConfig, point_to_polyline, rollout
+from tagloc.planning.dwa import DWAPlanner, DWAPlannerConfig, clearance_floor, point_to_polyline, rollout
 from tagloc.sim.robot import DiffDriveRobot, RobotConfig, robot_preset
 
 
@@ -85,25 +85,64 @@ def test_dwa_stops_before_a_wall_across_the_path():
     assert cm.local(0.0, robot.base_in_world[:2]).lookup(robot.base_in_world[:2])[1] >= 0.25
 
 
+def test_clearance_floor_keeps_the_inscribed_radius_from_an_obstacle_anywhere_in_its_cell():
+    # One lethal cell (a post) spanning [1.0, 1.05)²; points on a 1 cm lattice around it. Every point
+    # whose cell-centre distance passes the floor is at least the inscribed radius from the cell's
+    # square; half the diagonal (the check before) lets points 2.5 cm nearer through.
+    res = 0.05
+    data = np.zeros((40, 40), np.int8)
+    data[20, 20] = 100
+    cm = Costmap(OccupancyGrid(data, res), CostmapConfig(robot_radius=0.25, footprint_padding=0.05,
+                                                         width=2.0, height=2.0))
+    r = cm.config.inscribed_radius
+    assert clearance_floor(r, res) == pytest.approx(0.30 + 0.05 * math.sqrt(2.0))
+    g = np.arange(0.1055, 1.9, 0.01)
+    xy = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
+    _, dist = cm.local(0.0, (1.0, 1.0)).lookup(xy)
+    exact = _clearance_to_cells(xy, np.array([(20, 20)]), res)
+    assert exact[dist >= clearance_floor(r, res)].min() == pytest.approx(0.3219, abs=1e-3)
+    assert exact[dist >= r + res / math.sqrt(2.0)].min() == pytest.approx(0.2751, abs=1e-3)
+
+
+def _clearance_to_cells(xy, cells, res):
+    """Distance (N,) [m] from each of the points ``xy`` (N, 2) to the nearest square of the grid cells
+    ``cells`` (M, 2) (row, col)."""
+    centres = (cells[:, ::-1] + 0.5) * res
+    gap = np.maximum(np.abs(xy[:, None, :] - centres[None, :, :]) - res / 2, 0.0)
+    return np.hypot(gap[..., 0], gap[..., 1]).min(axis=1)
+
+
+@pytest.mark.parametrize("wall", ["straight", "diagonal"])
 @pytest.mark.parametrize("error", [0.0, 0.04])
-def test_padded_footprint_keeps_the_padding_from_a_wall_less_the_localization_error(error):
-    # A wall's cells span y in [2.0, 2.05); the plan runs along it 0.28 m below its face, nearer than
-    # the padded footprint may go. Steering from an estimate `error` below the truth (the robot
-    # believes itself farther from the wall), the true footprint (0.25 m) keeps at least
-    # footprint_padding − error from the face, and no more than a cell's diagonal more at each end.
+def test_padded_footprint_keeps_the_padding_from_a_wall_less_the_localization_error(wall, error):
+    # A wall of cells (along y = 2 m, or a staircase along y = x), and a plan along it 0.28 m off its
+    # face, nearer than the padded footprint may go. Steering from an estimate `error` off the truth
+    # away from the wall (it believes itself farther), the true footprint (0.25 m) keeps at least
+    # footprint_padding − error from every wall cell, and no more than a cell's diagonal more at each end.
     padding, res = 0.05, 0.05
-    data = np.zeros((80, 160), np.int8)
+    data = np.zeros((160, 160), np.int8)
     data[[0, -1], :] = data[:, [0, -1]] = 100
-    data[int(2.0 / res), :] = 100
+    if wall == "straight":
+        cells = np.array([(40, c) for c in range(1, 159)])
+        normal = np.array([0.0, -1.0])  # from the wall towards the robot
+        start, end = np.array([0.5, 2.0 - 0.28]), np.array([7.5, 2.0 - 0.28])
+    else:
+        cells = np.array([(k, k) for k in range(1, 159)])
+        normal = np.array([1.0, -1.0]) / math.sqrt(2.0)
+        face = res / math.sqrt(2.0)  # the staircase's corners, off the line through its cell centres
+        start, end = np.array([1.0, 1.0]) + (face + 0.28) * normal, np.array([7.0, 7.0]) + (face + 0.28) * normal
+    data[cells[:, 0], cells[:, 1]] = 100
     cm = Costmap(OccupancyGrid(data, res),
                  CostmapConfig(robot_radius=0.25, footprint_padding=padding, width=4.0, height=4.0))
-    plan = np.stack([np.linspace(0.5, 7.5, 141), np.full(141, 2.0 - 0.28)], axis=-1)
+    plan = start + np.linspace(0.0, 1.0, 141)[:, None] * (end - start)
+    heading = math.atan2(*(end - start)[::-1])
     planner = DWAPlanner(DWAPlannerConfig(), inscribed_radius=cm.config.inscribed_radius)
-    _, _, xy = _drive(planner, cm, plan, np.array([7.5, 1.72, 0.0]), (0.5, 1.5, 0.0), 8.0, bias=(0.0, -error, 0.0))
-    clearance = 2.0 - xy[:, 1].max() - 0.25
+    pose = (*(start + 0.3 * normal), heading)
+    _, _, xy = _drive(planner, cm, plan, np.array([*end, heading]), pose, 8.0, bias=(*(error * normal), 0.0))
+    clearance = float(_clearance_to_cells(xy[::5], cells, res).min()) - 0.25
     assert clearance >= padding - error
     assert clearance <= padding - error + 2 * res * math.sqrt(2.0)
-    assert xy[:, 0].max() > 6.0
+    assert np.hypot(*(xy[-1] - start)) > 5.0
 
 
 def test_dwa_reaches_a_goal_pose_within_both_tolerances():

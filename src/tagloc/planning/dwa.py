@@ -187,6 +187,13 @@ def _point_to_polyline(points, path, out):
         out[i] = math.sqrt(best)
 
 
+def clearance_floor(inscribed_radius: float, resolution: float) -> float:
+    """Least cell-centre distance [m] to a lethal cell at which a point keeps ``inscribed_radius``
+    from the obstacle in that cell, wherever the point and the obstacle lie in their cells (of
+    ``resolution`` [m]): each is up to half a cell's diagonal from its cell's centre."""
+    return inscribed_radius + resolution * math.sqrt(2.0)
+
+
 def point_to_polyline(points, path) -> np.ndarray:
     """Distance [m] from each of ``points`` (N, 2) to the polyline ``path`` (K, 2) (a point when K = 1)."""
     out = np.empty(len(points))
@@ -302,9 +309,7 @@ class DWAPlanner:
         traj = rollout(pose, v, w, times, twist=(v0, w0), acc=(cfg.acc_lim_x, cfg.acc_lim_theta))
         cost, dist = costmap.lookup(traj[..., :2])
         _, start_dist = costmap.lookup(pose[:2])
-        # Cell-centre distances overstate a point's distance to an obstacle by up to half a cell's
-        # diagonal at each end (module docstring): keep both.
-        floor = min(self.inscribed_radius + costmap.resolution * math.sqrt(2.0), float(start_dist) - 1e-6)
+        floor = min(clearance_floor(self.inscribed_radius, costmap.resolution), float(start_dist) - 1e-6)
         valid = ~np.any((cost == NO_INFORMATION) | (dist < floor), axis=1)
         if self.footprint is not None and valid.any():
             c, s = np.cos(traj[..., 2:3]), np.sin(traj[..., 2:3])
