@@ -158,6 +158,22 @@ def test_dwa_reaches_a_goal_pose_within_both_tolerances():
     assert abs((robot.yaw - goal[2] + math.pi) % (2 * math.pi) - math.pi) <= cfg.yaw_goal_tolerance
 
 
+def test_dwa_creeps_to_a_goal_just_beyond_the_tolerance_before_a_wall():
+    # At rest 0.15 m short of the goal (xy_goal_tolerance 0.1 m), facing it, a wall 0.45 m beyond it
+    # (the bench's goals keep 0.45 m from walls). The next sample above rest, 0.2 m/s for sim_time,
+    # ends 0.32 m ahead, within the padded footprint's floor of the wall; the creeping one at
+    # min_vel_trans (0.1 m/s) ends 0.165 m ahead. Without it the robot turned in place for good.
+    cfg = DWAPlannerConfig()
+    grid = _room(wall_x=2.45)
+    cm = Costmap(grid, CostmapConfig(robot_radius=0.25, footprint_padding=0.05, width=4.0, height=4.0))
+    planner = DWAPlanner(cfg, inscribed_radius=cm.config.inscribed_radius)
+    goal = np.array([2.0, 2.0, 0.0])
+    plan = np.stack([np.linspace(1.85, 2.0, 4), np.full(4, 2.0)], axis=-1)
+    robot, statuses, _ = _drive(planner, cm, plan, goal, (1.85, 2.0, 0.0), 5.0)
+    assert statuses[-1] == "arrived" and len(statuses) <= 2.0 * 20
+    assert math.hypot(robot.x - 2.0, robot.y - 2.0) <= cfg.xy_goal_tolerance
+
+
 def test_oscillation_ban_forbids_turning_back_in_place():
     planner = DWAPlanner(DWAPlannerConfig(), 0.25)
     planner._update_oscillation((0.0, 0.0, 0.0), 0.0, 0.5)

@@ -237,6 +237,10 @@ class DWAPlanner:
         wlo = max(-cfg.max_vel_theta, w0 - cfg.acc_lim_theta * dt)
         whi = min(cfg.max_vel_theta, w0 + cfg.acc_lim_theta * dt)
         vs = np.linspace(vlo, max(vlo, vhi), cfg.vx_samples)
+        if vlo < cfg.min_vel_trans < vhi:
+            # A creeping sample: the window spans sim_time, so its next sample up is 0.2 m/s, which
+            # from rest overshoots a goal 0.1-0.2 m ahead by more than the goal tolerance.
+            vs = np.append(vs, cfg.min_vel_trans)
         ws = np.linspace(wlo, max(wlo, whi), cfg.vth_samples)
         if wlo < 0.0 < whi:
             ws = np.append(ws, 0.0)
