@@ -1,0 +1,128 @@
+"""The issue-13 survey pipeline of docs/markers.md on several mapping drives, then S2+ on each surveyed database.
+
+    python benchmarks/survey_seeds.py --out survey_seeds/ [--seeds 0 1 2] [--anchors 0 19] [--routes 1 2 3]
+
+Per seed, as docs/markers.md runs it by hand (the commands are printed): ``tagloc simulate`` the
+mapping route with the realistic camera and its 1° pitch (docs/survey.md's ``cam.yaml``), ``tagloc
+map --markers off`` (LiDAR only), ``tagloc markers survey`` on that trajectory for the camera tilt,
+``tagloc map`` with the markers in the graph, the sightings solved with that tilt and anchored on
+``--anchors`` at their Table 4.1 poses (the world's marker table, as if measured by hand), and
+``tagloc markers survey --poses GRAPH``. Each surveyed database is scored against the markers the
+simulator placed (worst position and yaw of the 20, RMS position of the markers that are not
+anchors; the issue's bar is 2 cm and 0.5°), then S2+ (seed 0, tracking) runs on ``--routes`` with
+it and with the true database (the bar: within 10 %). Steps whose outputs exist are not redone, so
+a second call with other ``--anchors`` reuses the drives and the tilt surveys. Writes
+``results_<anchors>.json`` into ``--out`` and prints a markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from tagloc.atomic import write_text_atomic
+from tagloc.experiments.runner import RunSpec, run_one
+from tagloc.experiments.scenarios import SCENARIOS
+from tagloc.experiments.survey import run_truth
+from tagloc.markers.database import load_marker_db
+from tagloc.sim.world import load_world
+
+#: The realistic camera of docs/survey.md, with a 1° pitch the survey is not told about.
+CAMERA = {
+    "camera": "d435i_480", "camera_in_base": [0.0, 0.0, 0.30, 0.0, math.radians(1.0), 0.0],
+    "ceiling_tile_size": 0.6, "noise_std": 3.0, "blur_sigma": 0.8, "vignetting": 0.3, "lighting_gradient": 0.15,
+    "exposure_std": 0.1, "exposure_time": 0.01, "tilt_per_accel": 0.01,
+}
+
+
+def tagloc(*args, done: Path) -> None:
+    """Run one ``tagloc`` command unless ``done`` exists."""
+    if done.exists():
+        return
+    cmd = [sys.executable, "-m", "tagloc", *map(str, args)]
+    print("$ tagloc " + " ".join(map(str, args)), flush=True)
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+
+
+def survey_seed(out: Path, seed: int, anchors: list[int]) -> Path:
+    """The pipeline on one drive; returns the surveyed database."""
+    run, off, tilt_db = out / f"run{seed}", out / f"off{seed}", out / f"tilt{seed}.yaml"
+    tag = "_".join(map(str, anchors))
+    graph, db = out / f"graph{seed}_{tag}", out / f"survey{seed}_{tag}.yaml"
+    tagloc("simulate", "--world", "cedri", "--route", "mapping", "--camera-config", out / "cam.yaml",
+           "--seed", seed, "--out", run, "--no-progress", done=run / "meta.json")
+    tagloc("map", run, "--out", off, "--markers", "off", "--quiet", done=off / "stats.json")
+    tagloc("markers", "survey", run, "--poses", off, "--out", tilt_db, done=tilt_db)
+    cam = yaml.safe_load(tilt_db.read_text())["survey"]["camera_in_base"]
+    mount = [*cam[:3], *np.degrees(cam[3:]).tolist()]
+    table = {m.id: m for m in load_world("cedri").marker_database()}
+    anchor_args = []
+    for i in anchors:
+        m = table[i]
+        pose = [m.x, m.y, m.z, *np.degrees([m.roll, m.pitch, m.yaw]).tolist()]
+        anchor_args += ["--anchor", f"{i}=" + ",".join(f"{v:g}" for v in pose)]
+    tagloc("map", run, "--out", graph, "--camera-in-base", *(f"{v:.6f}" for v in mount), *anchor_args, "--quiet",
+           done=graph / "stats.json")
+    tagloc("markers", "survey", run, "--poses", graph, "--out", db, done=db)
+    return db
+
+
+def score(db: Path, run: Path, anchors: list[int]) -> dict:
+    """Worst position and yaw error of the surveyed markers against the run's truth, RMS of the non-anchors."""
+    truth = {m.id: m for m in run_truth(run)}
+    err = {m.id: (math.hypot(m.x - truth[m.id].x, m.y - truth[m.id].y),
+                  abs(math.remainder(m.yaw - truth[m.id].yaw, 2 * math.pi))) for m in load_marker_db(db)}
+    worst, worst_yaw = max(err, key=lambda i: err[i][0]), max(err, key=lambda i: err[i][1])
+    free = [e[0] for i, e in err.items() if i not in anchors]
+    return {"worst_m": err[worst][0], "worst_id": worst, "worst_yaw_deg": math.degrees(err[worst_yaw][1]),
+            "worst_yaw_id": worst_yaw, "rms_free_m": math.sqrt(float(np.mean(np.square(free)))),
+            "bar": bool(err[worst][0] <= 0.02 and err[worst_yaw][1] <= math.radians(0.5))}
+
+
+def s2_plus(markers: str | None, routes) -> list[float]:
+    """S2+ (seed 0, tracking) mean position error [m] per route with a database (None: the true one)."""
+    return [float(run_one(RunSpec(SCENARIOS["S2+"], r, 0, markers_path=markers))[0]["err_mean_m"]) for r in routes]
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--anchors", type=int, nargs="+", default=[0, 19], help="anchor marker ids (Table 4.1 poses)")
+    p.add_argument("--routes", type=int, nargs="*", default=[1, 2, 3])
+    args = p.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    if not (args.out / "cam.yaml").exists():
+        write_text_atomic(args.out / "cam.yaml", yaml.safe_dump(CAMERA))
+    true = s2_plus(None, args.routes)
+    rows = []
+    for seed in args.seeds:
+        db = survey_seed(args.out, seed, args.anchors)
+        row = {"seed": seed, **score(db, args.out / f"run{seed}", args.anchors),
+               "s2_plus_m": s2_plus(str(db), args.routes)}
+        rows.append(row)
+        print(json.dumps(row, default=float), flush=True)
+    anchors = ", ".join(map(str, args.anchors))
+    print(f"\nS2+ with the true database: {' / '.join(f'{1000 * v:.1f}' for v in true)} mm (routes {args.routes})")
+    print("| seed | anchors | worst position | worst yaw | RMS, not anchors | bar | S2+ per route (vs true) |")
+    print("|---|---|---|---|---|---|---|")
+    for r in rows:
+        pairs = zip(r["s2_plus_m"], true, strict=True)
+        s2 = ", ".join(f"{1000 * v:.1f} mm ({100 * (v / t - 1):+.0f} %)" for v, t in pairs)
+        print(f"| {r['seed']} | {anchors} | {1000 * r['worst_m']:.1f} mm (marker {r['worst_id']}) | "
+              f"{r['worst_yaw_deg']:.3f}° (marker {r['worst_yaw_id']}) | {1000 * r['rms_free_m']:.1f} mm | "
+              f"{'met' if r['bar'] else 'missed'} | {s2} |")
+    result = {"anchors": args.anchors, "routes": args.routes, "s2_plus_true_m": true, "seeds": rows}
+    name = "results_" + "_".join(map(str, args.anchors)) + ".json"
+    write_text_atomic(args.out / name, json.dumps(result, indent=1, default=float) + "\n")
+
+
+if __name__ == "__main__":
+    main()
