@@ -17,12 +17,22 @@ seconds of robot time it records:
 - ``err_mean_m`` / ``err_max_m``: the distance from the estimate to ground truth at each scan;
 - the laser updates, applied fixes and drops of the window;
 - ``loadavg``: the machine's 1, 5 and 15 minute load averages at the window's end (the cores
-  may be shared, which shows in the latency).
+  may be shared, which shows in the latency);
+- ``probe_cpu_ms``: the median CPU time of a fixed piece of work, :meth:`Localizer.detect
+  <tagloc.localizer.Localizer.detect>` on the same frame (the run's first frame with a marker),
+  timed every :data:`PROBE_EVERY_S` of robot time. It changes nothing, and it only slows down when
+  the machine does (other jobs on the cores, their caches and memory bus), so ``cpu_p99_rel``,
+  ``cpu_p99_ms`` over it, is the Localizer's CPU p99 in units of the machine's speed of the moment:
+  the figure to judge flat latency by on a shared machine;
+- ``state_items``: the size of the Localizer's state at the window's end (:func:`state_items`), a
+  count that does not depend on the machine at all: a list or history that grows with the time run
+  shows in it.
 
 ``summary`` has ``rss_growth`` (RSS at the end of the last window over that at the end of the
-first, minus 1), ``p99_ms``, ``cpu_p99_ms``, ``load_1min`` and ``err_mean_m`` (one value per
-window), the flatness of both p99 series (:func:`flatness`: ``p99_flatness`` and
-``cpu_p99_flatness``), and the totals.
+first, minus 1), ``p99_ms``, ``cpu_p99_ms``, ``probe_cpu_ms``, ``cpu_p99_rel``, ``load_1min``,
+``state_items`` and ``err_mean_m`` (one value per window), the flatness of the three p99 series
+(:func:`flatness`: ``p99_flatness``, ``cpu_p99_flatness`` and ``cpu_p99_rel_flatness``), and the
+totals.
 """
 
 from __future__ import annotations
@@ -31,7 +41,7 @@ import math
 import os
 import sys
 import time
-from collections import Counter
+from collections import Counter, deque
 
 import numpy as np
 
@@ -40,6 +50,8 @@ from tagloc.experiments.faults import loop_route
 
 #: The issue's bar on memory growth after the first window.
 RSS_GROWTH_BAR = 0.05
+#: Robot time [s] between two timings of the probe (``probe_cpu_ms``).
+PROBE_EVERY_S = 5.0
 
 
 def current_rss_mb() -> float:
@@ -47,6 +59,36 @@ def current_rss_mb() -> float:
     with open("/proc/self/statm") as f:
         pages = int(f.read().split()[1])
     return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def state_items(obj) -> int:
+    """How much state ``obj`` holds: the lengths of all containers reachable from it, summed.
+
+    Walks the attributes of tagloc objects and the items of lists, tuples, sets, dicts and deques
+    (each object once); a numpy array counts its size, a container its length. Objects of other
+    packages (OpenCV's detector, numpy's generator) are not entered.
+    """
+    seen: set[int] = set()
+    stack = [obj]
+    total = 0
+    while stack:
+        o = stack.pop()
+        if id(o) in seen:
+            continue
+        seen.add(id(o))
+        if isinstance(o, np.ndarray):
+            total += o.size
+        elif isinstance(o, (list, tuple, set, frozenset, deque)):
+            total += len(o)
+            stack.extend(o)
+        elif isinstance(o, dict):
+            total += len(o)
+            stack.extend(o.keys())
+            stack.extend(o.values())
+        elif type(o).__module__.startswith("tagloc."):
+            stack.extend(getattr(o, "__dict__", {}).values())
+            stack.extend(getattr(o, s) for s in getattr(type(o), "__slots__", ()) if hasattr(o, s))
+    return total
 
 
 def flatness(p99_ms: list[float], window_s: float) -> dict:
@@ -79,10 +121,14 @@ def _percentiles(prefix: str, v: np.ndarray) -> dict:
             f"{prefix}max_ms": float(v.max()) if v.size else None}
 
 
-def _window_record(t_end, rss, lat, cpu, errors, updates, fixes, drops) -> dict:
+def _window_record(t_end, rss, lat, cpu, probe, state, errors, updates, fixes, drops) -> dict:
     v = np.asarray(lat, float)
+    cpu_p = _percentiles("cpu_", np.asarray(cpu, float))
+    probe_ms = float(np.median(probe)) if probe else None
+    rel = cpu_p["cpu_p99_ms"] / probe_ms if probe_ms and cpu_p["cpu_p99_ms"] is not None else None
     return {"t_end_s": float(t_end), "rss_mb": rss, "loadavg": list(os.getloadavg()), "events": int(v.size),
-            **_percentiles("", v), **_percentiles("cpu_", np.asarray(cpu, float)),
+            **_percentiles("", v), **cpu_p, "probe_cpu_ms": probe_ms, "probes": len(probe), "cpu_p99_rel": rel,
+            "state_items": int(state),
             "err_mean_m": float(np.mean(errors)) if errors else None,
             "err_max_m": float(np.max(errors)) if errors else None,
             "laser_updates": int(updates), "fixes": dict(fixes), "drops": dict(drops)}
@@ -125,6 +171,9 @@ def run_soak(hours: float = 2.0, route: int = 1, particles: int = 1000, people: 
     windows = []
     lat: list[float] = []
     cpu: list[float] = []
+    probe: list[float] = []
+    probe_image = None
+    next_probe = 0.0
     errors: list[float] = []
     base = loc.status()
     next_window = window_s
@@ -135,22 +184,23 @@ def run_soak(hours: float = 2.0, route: int = 1, particles: int = 1000, people: 
                 "windows": windows}
 
     def close(t_end):
-        nonlocal lat, cpu, errors, base
+        nonlocal lat, cpu, probe, errors, base
         s = loc.status()
         fixes = Counter(s.fixes)
         fixes.subtract(base.fixes)
         drops = Counter(s.drops)
         drops.subtract(base.drops)
-        windows.append(_window_record(t_end, current_rss_mb(), lat, cpu, errors, s.laser_updates - base.laser_updates,
-                                      +fixes, +drops))
-        lat, cpu, errors, base = [], [], [], s
+        windows.append(_window_record(t_end, current_rss_mb(), lat, cpu, probe, state_items(loc), errors,
+                                      s.laser_updates - base.laser_updates, +fixes, +drops))
+        lat, cpu, probe, errors, base = [], [], [], [], s
         if json_path is not None:
             write_atomic(json_path, json.dumps(result(), indent=1) + "\n")
         if progress:
             w = windows[-1]
             print(f"bench soak: {t_end:6.0f} s robot time, {time.perf_counter() - wall0:6.0f} s wall, "
-                  f"RSS {w['rss_mb']:.0f} MB, p99 {w['p99_ms']:.2f} ms (CPU {w['cpu_p99_ms']:.2f} ms), "
-                  f"load {w['loadavg'][0]:.1f}, error {w['err_mean_m']:.3f} m",
+                  f"RSS {w['rss_mb']:.0f} MB, p99 {w['p99_ms']:.2f} ms (CPU {w['cpu_p99_ms']:.2f} ms = "
+                  f"{w['cpu_p99_rel'] or math.nan:.2f} probes), load {w['loadavg'][0]:.1f}, "
+                  f"error {w['err_mean_m']:.3f} m",
                   file=sys.stderr)
 
     for ev in sim.run():
@@ -168,10 +218,17 @@ def run_soak(hours: float = 2.0, route: int = 1, particles: int = 1000, people: 
         else:
             continue
         c0, t0 = time.process_time_ns(), time.perf_counter_ns()
-        call(*args)
+        out = call(*args)
         t1, c1 = time.perf_counter_ns(), time.process_time_ns()
         lat.append(1e-6 * (t1 - t0))
         cpu.append(1e-6 * (c1 - c0))
+        if probe_image is None and isinstance(ev, CameraFrame) and out is not None:
+            probe_image = ev.image.copy()  # on_image returned a FixOutcome: a marker was detected
+        if probe_image is not None and ev.stamp >= next_probe:
+            next_probe = ev.stamp + PROBE_EVERY_S
+            c0 = time.process_time_ns()
+            loc.detect(probe_image)
+            probe.append(1e-6 * (time.process_time_ns() - c0))
         if isinstance(ev, Scan):
             errors.append(float(np.hypot(*(loc.base_in_map()[:2] - ev.base_in_map[:2]))))
     if next_window <= duration + 1e-9 and (float(sim.time) - (next_window - window_s) >= 0.5 * window_s
@@ -186,13 +243,16 @@ def _summary(windows, loc, sim, wall, window_s) -> dict:
     status = loc.status()
     events = sum(w["events"] for w in windows)
     robot_time = windows[-1]["t_end_s"]
+    rel = [w["cpu_p99_rel"] for w in windows]
     return {
         "robot_time_s": robot_time, "wall_s": wall, "windows": len(windows),
         "rss_first_mb": first, "rss_last_mb": last, "rss_growth": last / first - 1.0,
         "p99_ms": [w["p99_ms"] for w in windows], "cpu_p99_ms": [w["cpu_p99_ms"] for w in windows],
-        "load_1min": [w["loadavg"][0] for w in windows],
+        "probe_cpu_ms": [w["probe_cpu_ms"] for w in windows], "cpu_p99_rel": rel,
+        "load_1min": [w["loadavg"][0] for w in windows], "state_items": [w["state_items"] for w in windows],
         "p99_flatness": flatness([w["p99_ms"] for w in windows], window_s),
         "cpu_p99_flatness": flatness([w["cpu_p99_ms"] for w in windows], window_s),
+        "cpu_p99_rel_flatness": flatness(rel, window_s) if None not in rel else None,
         "err_mean_m": [w["err_mean_m"] for w in windows],
         "err_max_m": max(w["err_max_m"] for w in windows if w["err_max_m"] is not None),
         "events": events, "events_per_robot_s": events / robot_time, "events_per_wall_s": events / wall,

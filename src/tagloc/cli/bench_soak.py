@@ -13,8 +13,10 @@ def register_bench(bench_subparsers) -> None:
     p = bench_subparsers.add_parser(
         "soak", help="memory, latency and error over hours of simulated robot time",
         description="Drive a CeDRI route back and forth with people and markers through one Localizer, and record "
-                    "RSS, p99 wall and CPU time of the calls, load and error per window (JSON: "
-                    "summary.rss_growth, summary.p99_ms, summary.cpu_p99_ms, summary.err_mean_m).")
+                    "RSS, p99 wall and CPU time of the calls, the CPU p99 over a fixed probe's CPU time, the "
+                    "Localizer's state size, load and error per window (JSON: summary.rss_growth, "
+                    "summary.p99_ms, summary.cpu_p99_ms, summary.cpu_p99_rel, summary.state_items, "
+                    "summary.err_mean_m).")
     p.add_argument("--hours", type=float, default=2.0, help="robot time [h] (default 2)")
     p.add_argument("--route", type=int, default=1, choices=(1, 2, 3), help="route (default 1)")
     p.add_argument("--particles", type=int, default=1000, help="fixed particle count (default 1000)")
@@ -41,10 +43,15 @@ def _soak(args) -> int:
     print(f"robot time {s['robot_time_s']:.0f} s in {s['wall_s']:.0f} s wall, {s['events']} events "
           f"({s['events_per_wall_s']:.0f}/s wall), RSS {s['rss_first_mb']:.1f} -> {s['rss_last_mb']:.1f} MB "
           f"(growth {100 * s['rss_growth']:+.2f} %, bar < {100 * s['bar_rss_growth']:.0f} %)")
-    for name, key in (("wall", "p99"), ("CPU", "cpu_p99")):
+    for name, key, unit in (("wall", "p99", "ms"), ("CPU", "cpu_p99", "ms"), ("CPU p99 over probe", "cpu_p99_rel", "")):
         f = s[f"{key}_flatness"]
-        print(f"{name} p99 ms per window: " + " ".join(f"{v:.2f}" for v in s[f"{key}_ms"])
-              + f" (last/first {f['last_over_first']:.2f}, slope {100 * f['slope_per_h']:+.1f} %/h)")
+        values = s[f"{key}_ms" if unit else key]
+        print(f"{name} {unit + ' ' if unit else ''}per window: "
+              + " ".join("-" if v is None else f"{v:.2f}" for v in values)
+              + ("" if f is None else
+                 f" (last/first {f['last_over_first']:.2f}, slope {100 * f['slope_per_h']:+.1f} %/h)"))
+    print("probe CPU ms per window: " + " ".join("-" if v is None else f"{v:.2f}" for v in s["probe_cpu_ms"]))
+    print("Localizer state items per window: " + " ".join(str(v) for v in s["state_items"]))
     print("load (1 min) per window: " + " ".join(f"{v:.1f}" for v in s["load_1min"]))
     print("error mean m per window: " + " ".join(f"{v:.3f}" for v in s["err_mean_m"]))
     print(f"laser updates {s['laser_updates']}, fixes {s['fixes']}, drops {s['drops']}")
