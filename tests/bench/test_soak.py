@@ -2,9 +2,8 @@
 
 import json
 
-import pytest
-
 import numpy as np
+import pytest
 
 from tagloc.bench.soak import PROBE_EVERY_S, flatness, run_soak, state_items
 from tagloc.errors import InputError
@@ -35,7 +34,7 @@ def test_a_short_soak_meets_the_bars(tmp_path):
     assert s["cpu_p99_flatness"]["last_over_first"] == pytest.approx(s["cpu_p99_ms"][-1] / s["cpu_p99_ms"][0])
     # the probe: one detection every PROBE_EVERY_S from the first frame with a marker; the p99 in its units
     assert sum(w["probes"] for w in r["windows"]) >= 18 / PROBE_EVERY_S - 1 and min(s["probe_cpu_ms"]) > 0
-    assert s["cpu_p99_rel"] == pytest.approx([c / p for c, p in zip(s["cpu_p99_ms"], s["probe_cpu_ms"])])
+    assert s["cpu_p99_rel"] == pytest.approx([c / p for c, p in zip(s["cpu_p99_ms"], s["probe_cpu_ms"], strict=True)])
     assert s["cpu_p99_rel_flatness"]["last_over_first"] == pytest.approx(s["cpu_p99_rel"][-1] / s["cpu_p99_rel"][0])
     # No history that grows with the time run: 600 events a window, and the state changes by a few
     # items at most (a marker seen for the first time adds its record; the last fix has 1 or 2 ids).
