@@ -453,3 +453,36 @@ def test_fix_outcome_carries_the_covariance_the_corrector_used(corridor, markers
     sample = np.cov(loc.particles.T)
     tolerance = 5.0 * math.sqrt(2.0 / n)
     np.testing.assert_allclose(np.diag(sample), np.diag(out.cov), rtol=tolerance)
+
+
+def _dropout_fixes(loc, corridor, markers):
+    """A scan at x = 1, then 2 m on odometry alone that drifts: the robot ends 0.3 m to +y of where it says."""
+    loc.set_pose([1.0, 0.0, 0.0], np.diag([0.05**2, 0.05**2, 0.03**2]))
+    loc.on_odom(0.0, [0.0, 0.0, 0.0])
+    assert loc.on_scan(0.0, scan_at(corridor, [1.0, 0.0, 0.0]))
+    outcomes = []
+    for k in range(1, 41):
+        t = 0.1 * k
+        loc.on_odom(t, [0.05 * k, 0.0, 0.0])
+        if k >= 37:  # frames only at the end, 1.85-2.0 m from the particles' instant
+            truth = np.array([1.0 + 0.05 * k, 0.0075 * k, 0.0])
+            outcomes.append(loc.on_fix(t, [(3, marker_seen(markers, 3, truth))]))
+    return outcomes
+
+
+def test_stale_particles_skip_the_screen(corridor, markers, monkeypatch):
+    """F2's case: fixes seen after a LiDAR dropout are off the stale particles by the odometry's drift."""
+    import tagloc.localizer as localizer_module
+
+    loc = make(corridor, markers)
+    outcomes = _dropout_fixes(loc, corridor, markers)
+    assert [o.fate for o in outcomes] == ["applied"] * 4
+    assert loc.status().unscreened == 4 and not loc.corrector.monitor.is_flagged(3)
+    # four fused fixes take the estimate most of the way from the odometry's y = 0 to the true 0.3 m
+    assert 0.18 < loc.base_in_map()[1] < 0.32
+    # without the rule the screen holds the same fixes back and flags the good marker
+    monkeypatch.setattr(localizer_module, "STALE_UPDATES", math.inf)
+    loc = make(corridor, markers)
+    outcomes = _dropout_fixes(loc, corridor, markers)
+    assert "applied" not in {o.fate for o in outcomes} and loc.status().unscreened == 0
+    assert loc.corrector.monitor.is_flagged(3)

@@ -75,6 +75,11 @@ MAX_COORD = 1e9
 TILT_PROBE = 1e-3
 #: A marker fix farther than this [m] outside the map's rectangle is rejected (``off_map``).
 OFF_MAP_MARGIN = 1.0
+#: The particles are stale when the odometry since their instant exceeds this many update gates
+#: (``update_min_d``, ``update_min_a``): no scan has been weighed for that long (a LiDAR dropout,
+#: rejected scans), so a disagreement with a marker says nothing about the marker, and the
+#: consistency screen is skipped. A running filter is never more than one gate and a scan behind.
+STALE_UPDATES = 2.0
 
 
 @dataclass(frozen=True)
@@ -243,6 +248,8 @@ class LocalizerStatus:
 
     ``tilt`` is the online camera-tilt estimate (:meth:`TiltEstimator.status
     <tagloc.correction.tilt.TiltEstimator.status>`, radians) when ``tilt_estimation`` is enabled.
+    ``unscreened`` counts the frames whose fixes skipped the consistency screen because the
+    particles were stale (:data:`STALE_UPDATES`).
     """
 
     converged: bool
@@ -254,6 +261,7 @@ class LocalizerStatus:
     drops: dict
     last_fix: FixOutcome | None
     tilt: dict | None = None
+    unscreened: int = 0
 
     @property
     def fixes_applied(self) -> int:
@@ -429,6 +437,7 @@ class Localizer:
         self._updates = 0
         self._frames = 0
         self._fates: Counter[str] = Counter()
+        self._unscreened = 0
         self._drops: Counter[str] = Counter()
         self._last_fix: FixOutcome | None = None
         self._stamp = math.nan
@@ -477,7 +486,7 @@ class Localizer:
         return LocalizerStatus(
             converged=bool(self._amcl.converged), clusters=int(est.n_clusters), laser_scans=self._scans,
             laser_updates=self._updates, frames=self._frames, fixes=dict(self._fates), drops=dict(self._drops),
-            last_fix=self._last_fix,
+            last_fix=self._last_fix, unscreened=self._unscreened,
             tilt=None if self._tilt is None else self._tilt.status(self._tilt_applied))
 
     @property
@@ -648,7 +657,12 @@ class Localizer:
         ref = self._amcl.odom_ref if self._amcl.odom_ref is not None else odom_f
         delta = relative(odom_f, ref)
         kept = accepted
-        if self.config.corrector.screen and self._corrector.wants_fix():
+        a = self.config.amcl
+        stale = (math.hypot(delta[0], delta[1]) > STALE_UPDATES * a.update_min_d
+                 or abs(delta[2]) > STALE_UPDATES * a.update_min_a)
+        if stale and self.config.corrector.screen:
+            self._unscreened += 1
+        if self.config.corrector.screen and self._corrector.wants_fix() and not stale:
             held_before = Counter(self._corrector.held)
             moved = []
             for o in accepted:
