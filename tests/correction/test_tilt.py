@@ -204,3 +204,18 @@ def test_save_state_keeps_the_tilt_estimate_and_what_was_applied(room, ceiling, 
     with pytest.raises(FormatError, match="bad localizer state"):
         other.load_state(tmp_path / "bad.json")
     assert other.status().tilt["segments"] == 0 and other.status().tilt["applied"] is None
+
+
+def test_a_parked_robot_closes_its_segment_at_the_cap(monkeypatch):
+    """Parked under a marker, fix after fix at one odometry: the open segment stays at MAX_SEGMENT_FIXES."""
+    import tagloc.correction.tilt as tilt
+
+    monkeypatch.setattr(tilt, "MAX_SEGMENT_FIXES", 50)
+    est = TiltEstimator(TiltConfig(enabled=True), [0.0, 0.0])
+    p = np.array([1.0, 2.0, 0.5])
+    sens = np.array([[0.0, 2.2], [-2.2, 0.0], [0.0, 0.0]])
+    for _ in range(175):
+        est.add(p, p, np.eye(3) * 1e-6, sens, [0, 0])
+        assert len(est._segment) <= 50
+    assert len(est._segment) == 175 - 3 * 50  # three segments closed (none counted: no turn), 25 open
+    assert est.segments == 0

@@ -48,6 +48,9 @@ N_GLOBAL = 4
 ODOM_PROBE = 1e-3
 #: The scatter between segments is taken over the last this many (each costs a 2×2 solve per estimate).
 SCATTER_SEGMENTS = 1000
+#: A segment closes at this many fixes even short of ``window`` metres: a robot parked under a marker
+#: would otherwise grow it without bound (10 minutes at 10 Hz; a drive fills ``window`` long before).
+MAX_SEGMENT_FIXES = 6000
 #: Segments before the estimate may be flagged or applied (their scatter enters the covariance from 3).
 MIN_SEGMENTS = 3
 #: χ²₂ at 99.9 %: a departure from the configured tilt this significant (and over the threshold) is flagged.
@@ -166,7 +169,7 @@ class TiltEstimator:
             last = self._segment[-1][0]
             self._path += float(np.hypot(*(odom[:2] - last[:2])))
             self._turn += abs(float(wrap_angle(odom[2] - last[2])))
-            if self._path > self.config.window:
+            if self._path > self.config.window or len(self._segment) >= MAX_SEGMENT_FIXES:
                 self.close_segment()
         c, s = math.cos(fix[2]), math.sin(fix[2])
         rot = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])  # map -> the fix's own frame
