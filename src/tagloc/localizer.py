@@ -660,9 +660,10 @@ class Localizer:
         a = self.config.amcl
         stale = (math.hypot(delta[0], delta[1]) > STALE_UPDATES * a.update_min_d
                  or abs(delta[2]) > STALE_UPDATES * a.update_min_a)
-        if stale and self.config.corrector.screen:
+        screen = self.config.corrector.screen and self._corrector.wants_fix()
+        if screen and stale:
             self._unscreened += 1
-        if self.config.corrector.screen and self._corrector.wants_fix() and not stale:
+        if screen and not stale:
             held_before = Counter(self._corrector.held)
             moved = []
             for o in accepted:

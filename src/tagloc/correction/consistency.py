@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tagloc.config import check_range
-from tagloc.geometry import wrap_angle
 from tagloc.models.marker import mahalanobis2, pose_residuals
 
 #: How long [s] a held-back disagreement waits for another marker to say the same.
@@ -114,9 +113,7 @@ class ConsistencyMonitor:
         for other, items in list(self._pending.items()):
             items[:] = [it for it in items if stamp - it[0] <= PENDING_S]
             for k, (_, r, cov) in enumerate(items):
-                d = r - residual
-                d[2] = wrap_angle(d[2])
-                if float(d @ np.linalg.solve(cov + fix_cov, d)) <= self.config.mahalanobis_threshold:
+                if mahalanobis2(r, cov, residual, fix_cov) <= self.config.mahalanobis_threshold:
                     same.setdefault(other, []).append(k)
         if not any(other != int(marker_id) for other in same):
             return False
