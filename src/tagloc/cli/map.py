@@ -10,8 +10,8 @@ from pathlib import Path
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser("map", help="build a map from a laser log (graph SLAM)")
-    parser.add_argument("log", type=Path, help="CARMEN log (.clf, .clf.bz2, .clf.gz), simulator run directory, "
-                        "or a recording (ROS 1 .bag, ROS 2 bag folder, .db3, .mcap)")
+    parser.add_argument("log", type=Path, help="CARMEN log (.clf, .clf.bz2, .clf.gz), BreezySLAM Mines log (.dat), "
+                        "simulator run directory, or a recording (ROS 1 .bag, ROS 2 bag folder, .db3, .mcap)")
     parser.add_argument("--out", type=Path, required=True,
                         help="output folder: map.yaml/.pgm, trajectory.tum, stats.json")
     parser.add_argument("--resolution", type=float, default=None, help="grid cell size [m] (overrides the preset)")
@@ -20,6 +20,9 @@ def register(subparsers) -> None:
     parser.add_argument("--config", type=Path, default=None, help="YAML of SLAM parameters overriding the preset")
     parser.add_argument("--scan-topic", help="recordings: LaserScan topic (default: found by type)")
     parser.add_argument("--odom-topic", help="recordings: Odometry topic (default: found by type, else /tf)")
+    parser.add_argument("--robot", default=None, metavar="NAME|YAML",
+                        help="Mines logs: the robot's wheel and laser geometry, a description from tagloc/data/robots "
+                        "or a YAML whose keys override mines-rover's [mines-rover]")
     parser.add_argument("--force", action="store_true", help="overwrite existing outputs in --out")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("--markers", choices=("anchored", "first", "off"), default="anchored",
@@ -51,7 +54,8 @@ def _map(args: argparse.Namespace) -> int:
         mount = [*args.camera_in_base[:3], *(math.radians(v) for v in args.camera_in_base[3:])]
     topics = {k: v for k, v in (("scan", args.scan_topic), ("odom", args.odom_topic)) if v}
     _, stats = map_log(args.log, args.out, cfg, force=args.force, progress=not args.quiet, debug_png=args.debug_png,
-                       topics=topics, markers=args.markers, camera_in_base=mount, anchors=anchors)
+                       topics=topics, markers=args.markers, camera_in_base=mount, anchors=anchors,
+                       robot=args.robot)
     print(f"{stats['scans']} scans, {stats['nodes']} nodes, {stats['submaps']} submaps, "
           f"{stats['loop_closures']} loop closures; rejected candidates: "
           + ", ".join(f"{k} {v}" for k, v in stats["loop_rejected"].items()), file=sys.stderr)

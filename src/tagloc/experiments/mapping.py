@@ -289,7 +289,8 @@ def slam_config(preset: str = "default", config_path: str | Path | None = None,
 def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None = None, force: bool = False,
             progress: bool = False, debug_png: str | Path | None = None,
             topics: Mapping[str, str] | None = None, markers: str = "anchored",
-            camera_in_base=None, anchors: Mapping[int, Any] | None = None) -> tuple[SlamResult, dict]:
+            camera_in_base=None, anchors: Mapping[int, Any] | None = None,
+            robot=None) -> tuple[SlamResult, dict]:
     """Run SLAM on a log and write ``map.yaml``/``map.pgm``, ``trajectory.tum`` and ``stats.json``.
 
     ``log_path`` is a CARMEN log (``.clf``, ``.clf.bz2``, ``.clf.gz``), a simulator run directory
@@ -306,6 +307,8 @@ def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None
     markers); ``camera_in_base`` (6,) [m, rad] replaces the run's camera mount (:func:`detect_markers`),
     and ``anchors`` (id -> (x, y, yaw) [m, rad]) the run's marker table as the anchors.
     ``stats.json`` then reports the marker frame and the errors against the run's ground truth.
+    A BreezySLAM Mines log is read with ``robot`` (:func:`tagloc.io.mines.read_mines`; default the
+    ``mines-rover`` description), which ``stats.json`` then holds under ``robot``.
     Existing outputs are an error unless ``force``. ``debug_png`` draws the map with the accepted and
     rejected loop closures (:func:`tagloc.experiments.plots.draw_slam_debug`).
     """
@@ -343,14 +346,23 @@ def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None
         odom, laser_in_base, duration = log.odom_poses, log.laser_in_base, log.duration
         header = f"base_link in map from {log_path.name}; stamps = LaserScan header stamps"
         extra["reader"] = log.stats.as_dict()
+    elif is_mines_log(log_path):
+        from tagloc.io.mines import read_mines
+
+        run = None
+        log = read_mines(log_path, robot)
+        if len(log) < 2:
+            raise FormatError(f"{log_path}: needs at least 2 scans, got {len(log)}")
+        times, ranges, angles, valid = log.scan_times, log.ranges, log.angles, log.valid
+        odom, laser_in_base, duration = log.odom_poses, log.laser_in_base, log.duration
+        header = f"base_link in map from {log_path.name}; stamps = the log's timestamps; odometry from wheel ticks"
+        extra["robot"] = dict(log.robot.__dict__)
     else:
         name = log_path.name
         if not (name.endswith(".clf") or name.endswith(".clf.bz2") or name.endswith(".clf.gz")):
-            if is_mines_log(log_path):
-                raise FormatError(f"{log_path}: a BreezySLAM Mines log (wheel ticks and URG-04LX scans); not supported "
-                                  "yet: its odometry needs the robot's wheel geometry, which the log does not carry")
-            raise FormatError(f"{log_path}: unsupported log format (expected a CARMEN .clf, .clf.bz2 or .clf.gz, "
-                              "or a simulator run directory)")
+            raise FormatError(f"{log_path}: unsupported log format; tagloc map reads CARMEN logs (.clf, .clf.bz2, "
+                              ".clf.gz), BreezySLAM Mines logs (lines of 707 numbers), recordings (ROS 1 .bag, "
+                              "ROS 2 bag folder, .db3, .mcap) and simulator run directories")
         run = None
         log = read_carmen(log_path)
         if len(log) < 2:
