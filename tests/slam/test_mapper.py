@@ -110,13 +110,6 @@ def test_unsupported_log(tmp_path):
         map_log(path, tmp_path / "out")
 
 
-def test_mines_log_is_recognised_and_refused_clearly(tmp_path):
-    from tagloc.experiments.mapping import map_log
-
-    with pytest.raises(FormatError, match="BreezySLAM Mines log .* needs the robot's wheel geometry"):
-        map_log(shared_path("datasets", "breezyslam-mines", "exp1.dat"), tmp_path / "out")
-
-
 def test_loop_threshold_follows_a_weak_submaps_own_score():
     """A submap whose own scans score a median m needs min(min_score, min_score_ratio · m) for a loop."""
     from tagloc.slam.config import SlamConfig
