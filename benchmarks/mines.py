@@ -11,10 +11,10 @@ on each log, then measures what can be measured without ground truth:
   its alternatives (beams clockwise, BreezySLAM's evenly spread ±120°, laser on the axle or behind it,
   no detection margin).
 
-Prints a table and writes ``OUT/summary.json`` and each run's folder (with ``closures.png``).
-``--png`` draws exp2's map with its trajectory.
+Prints a table and writes ``OUT/summary.json`` and each run's folder, with ``closures.png`` (the map with
+the accepted and rejected loop closures, ``tagloc map --debug-png``; docs/img/mines_exp2_closures.png is exp2's).
 
-    python benchmarks/mines.py --out /tmp/mines_bench --png docs/img/mines_exp2.png
+    python benchmarks/mines.py --out /tmp/mines_bench
 """
 
 from __future__ import annotations
@@ -30,12 +30,11 @@ from pathlib import Path
 import numpy as np
 
 from slam_relations import shared_root  # benchmarks/ is on sys.path when run as a script
-from tagloc.atomic import save_figure_atomic, write_text_atomic
+from tagloc.atomic import write_text_atomic
 from tagloc.experiments.mapping import map_log, slam_config
 from tagloc.experiments.scanfit import scan_fit
 from tagloc.geometry import relative
-from tagloc.io import load_robot, read_mines, read_tum
-from tagloc.maps import load_map
+from tagloc.io import load_robot, read_mines
 
 LOGS = ("exp1", "exp2")
 URG_FIRST = math.radians((44 - 384) * 360 / 1024)
@@ -60,31 +59,9 @@ def window_ratios(odom, slam) -> dict:
             "distance": float(np.median(dist_o[straight] / dist_s[straight])), "distance_windows": int(straight.sum())}
 
 
-def draw(run_dir: Path, png: Path, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    grid = load_map(run_dir / "map.yaml")
-    _, poses = read_tum(run_dir / "trajectory.tum")
-    img = np.where(grid.data < 0, 0.8, 1.0 - grid.data / 100.0)
-    fig, ax = plt.subplots(figsize=(4.2, 4.2), dpi=100)
-    ax.imshow(img, cmap="gray", origin="lower", extent=grid.extent, vmin=0, vmax=1, interpolation="nearest")
-    ax.plot(poses[:, 0], poses[:, 1], "-", color="tab:red", lw=0.6, alpha=0.7)
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_title(title, fontsize=9)
-    fig.tight_layout()
-    png.parent.mkdir(parents=True, exist_ok=True)
-    save_figure_atomic(fig, png)
-    plt.close(fig)
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--png", type=Path, default=None, help="draw exp2's map here")
     args = parser.parse_args()
     root = shared_root() / "datasets" / "breezyslam-mines"
     cfg = slam_config("default")
@@ -125,9 +102,6 @@ def main() -> int:
     summary["load_average_at_end"] = os.getloadavg()
     args.out.mkdir(parents=True, exist_ok=True)
     write_text_atomic(args.out / "summary.json", json.dumps(summary, indent=2) + "\n")
-    if args.png is not None:
-        closures = summary["exp2"]["loop_closures"]
-        draw(args.out / "exp2", args.png, f"BreezySLAM Mines exp2: tagloc graph SLAM, {closures} loop closures")
     print(f"peak RSS {summary['peak_rss_mb']:.0f} MB; wrote {args.out}/summary.json")
     return 0
 
