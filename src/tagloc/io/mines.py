@@ -15,8 +15,8 @@ logs). The ticks become base_link poses by differential-drive odometry, each ste
 arc: with wheel angles φ = 2π·ticks/ticks_per_revolution, the centre moves d = r(Δφ_l + Δφ_r)/2 and
 turns Δθ = r(Δφ_r − Δφ_l)/(2·half_axle) (counter-clockwise when the right wheel runs ahead).
 Beam ``i`` lies at ``first_beam_angle + i·beam_increment`` in the laser frame; the first and last
-``detection_margin`` beams are dropped (they see the robot's own body, whose no-returns would
-otherwise clear free space).
+``detection_margin`` beams are dropped (on the Mines rover the outermost beams never return, presumably
+masked by its body or mount; read as no-returns they would clear free space).
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ max_wheel_speed: 10.0            # [m/s] a tick step faster than this is a corru
 beams: 682                       # ranges per line (fields 24..705, millimetres)
 first_beam_angle: -2.0862138     # [rad] (-119.53 deg) beam 0 = step 44: (44 - 384) * 2 pi / 1024
 beam_increment: 0.0061359232     # [rad] (0.3515625 deg) 2 pi / 1024, positive = counter-clockwise seen from above
-detection_margin: 70             # beams not used at each end of the scan (the rover's own body; upstream's margin)
+detection_margin: 70             # beams not used at each end (upstream's margin; beams 0-52 never return, masked)
 min_range: 0.02                  # [m] DMIN: readings 1..19 mm are the sensor's error codes; 0 is no return
 max_range: 5.6                   # [m] DMAX
 laser_x: 0.145                   # [m] laser ahead of the wheel axle's centre (base_link)
