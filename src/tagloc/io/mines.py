@@ -36,6 +36,8 @@ from tagloc.yamlio import parse_yaml
 
 FIELDS = 707
 HEADER = 24
+#: Largest timestamp or tick count read: integers up to 2^53 are exact as floats.
+MAX_COUNT = 2**53
 #: The robot description used when none is given.
 DEFAULT_ROBOT = "mines-rover"
 
@@ -228,6 +230,8 @@ def _parse_line(tok: list[str], where: str, beams: int):
     for name, i in (("timestamp [us]", 0), ("left ticks", 2), ("right ticks", 3)):
         if not tok[i].lstrip("-").isdigit():
             raise FormatError(f"{where}: field {i} ({name}) {tok[i]!r} is not an integer")
+        if abs(int(tok[i])) > MAX_COUNT:
+            raise FormatError(f"{where}: field {i} ({name}) {tok[i]!r} is out of range (more than 2^53)")
     ranges = tok[HEADER:HEADER + beams]
     bad = next((t for t in ranges if not t.isdigit()), None)
     if bad is not None:
