@@ -136,3 +136,10 @@ def test_tum_header_with_line_breaks(tmp_path):
     assert path.read_text().splitlines()[:2] == ["# run 7", "# seed 3"]
     times, poses = read_tum(path)
     assert times.tolist() == [1.0] and poses[0, :2].tolist() == [2.0, 3.0] and poses[0, 2] == pytest.approx(0.5)
+
+
+def test_tum_huge_or_unnormalised_quaternions_give_their_yaw(tmp_path):
+    path = tmp_path / "q.tum"
+    path.write_text("0 0 0 0 0 1e308 0 1\n1 0 0 0 0 0 3 3\n2 0 0 0 0 0 1e-5 -1e-5\n", encoding="utf-8")
+    _, poses = read_tum(path)
+    np.testing.assert_allclose(poses[:, 2], [math.pi, math.pi / 2, -math.pi / 2], atol=1e-12)

@@ -6,6 +6,7 @@ the yaw of the quaternion's rotation projected on the ground plane. ``#`` lines 
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -70,9 +71,12 @@ def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
             raise FormatError(f"{path}:{lineno}: TUM row has a non-numeric field: {line.strip()!r}") from None
         if not np.all(np.isfinite(row)):
             raise FormatError(f"{path}:{lineno}: TUM row has a non-finite field")
-        qx, qy, qz, qw = row[4:]
-        if qx * qx + qy * qy + qz * qz + qw * qw < 1e-12:
+        scale = max(abs(q) for q in row[4:])
+        if scale < 1e-6:
             raise FormatError(f"{path}:{lineno}: zero quaternion")
+        q = [v / scale for v in row[4:]]  # scaled first, so that the norm cannot overflow
+        norm = math.sqrt(sum(v * v for v in q))
+        row[4:] = [v / norm for v in q]
         rows.append(row)
     if not rows:
         raise FormatError(f"{path}: no poses in trajectory")
