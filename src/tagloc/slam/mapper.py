@@ -355,6 +355,7 @@ def run_slam(times, ranges, angles, valid, odom_poses, laser_in_base=(0.0, 0.0, 
     laser_odom = compose(np.asarray(odom_poses, float), laser_in_base)
     n_scans = len(times)
     graph = _Graph(cfg)
+    graph.laser_odom = laser_odom
     if markers is not None and len(markers):
         graph.marks = MarkerGraph(markers, anchors, laser_in_base, cfg)
     use = valid & (ranges <= cfg.max_range)
@@ -506,6 +507,8 @@ def _add_node(graph: _Graph, active: list[int], k: int, pose, hits, misses, cfg:
     if node > 0:
         z = relative(graph.node_local[node - 1], pose)
         graph.edges.append((1, node - 1, node, z, graph.t_odom, False))
+        if cfg.odometry_travel_sigma > 0:
+            graph.edges.append(_travel_edge(graph, node, cfg))
     if not active or graph.submaps[active[-1]].grid.inserted >= cfg.submaps_num_range_data:
         graph.submaps.append(_Submap(pose, cfg, graph.reach))
         graph.submap_global.append(compose(corr, graph.submaps[-1].pose_local))
@@ -525,6 +528,20 @@ def _add_node(graph: _Graph, active: list[int], k: int, pose, hits, misses, cfg:
         _finish(graph, active[0])
         active = active[1:]
     return active
+
+
+def _travel_edge(graph: _Graph, node: int, cfg: SlamConfig) -> tuple:
+    """The wheel odometry's motion from node − 1 to ``node``, weighed along the heading only.
+
+    Its along-track error grows as ``odometry_travel_sigma · √travel`` (the travel floored at the motion
+    filter's distance, for nodes made by turning); across the track and in heading it carries no weight:
+    there the odometry's error is systematic (wheel radii, track), and the scans are better.
+    """
+    z = relative(graph.laser_odom[graph.node_scan[node - 1]], graph.laser_odom[graph.node_scan[node]])
+    d = max(math.hypot(z[0], z[1]), cfg.motion_filter_max_distance)
+    sx = cfg.odometry_travel_sigma * math.sqrt(d)
+    wy = 1.0 / (sx * d / cfg.odometry_track) if cfg.odometry_track > 0 else 0.0
+    return (1, node - 1, node, z, np.array([1.0 / sx, wy, 0.0]), False)
 
 
 def _finish(graph: _Graph, s: int) -> None:
