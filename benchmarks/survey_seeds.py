@@ -9,10 +9,10 @@ map --markers off`` (LiDAR only), ``tagloc markers survey`` on that trajectory f
 ``--anchors`` at their Table 4.1 poses (the world's marker table, as if measured by hand), and
 ``tagloc markers survey --poses GRAPH``. Each surveyed database is scored against the markers the
 simulator placed (worst position and yaw of the 20, RMS position of the markers that are not
-anchors; the issue's bar is 2 cm and 0.5°), then S2+ (seed 0, tracking) runs on ``--routes`` with
-it and with the true database (the bar: within 10 %). Steps whose outputs exist are not redone, so
-a second call with other ``--anchors`` reuses the drives and the tilt surveys. Writes
-``results_<anchors>.json`` into ``--out`` and prints a markdown table.
+anchors; the issue's bar is 2 cm and 0.5°), then S2+ (tracking, the mean error over ``--s2-seeds``)
+runs on ``--routes`` with it and with the true database (the bar: within 10 %). Steps whose
+outputs exist are not redone, so a second call with other ``--anchors`` reuses the drives and the tilt surveys. Writes
+``results_<anchors>[_s2xN].json`` into ``--out`` and prints a markdown table.
 """
 
 from __future__ import annotations
@@ -86,9 +86,10 @@ def score(db: Path, run: Path, anchors: list[int]) -> dict:
             "bar": bool(err[worst][0] <= 0.02 and err[worst_yaw][1] <= math.radians(0.5))}
 
 
-def s2_plus(markers: str | None, routes) -> list[float]:
-    """S2+ (seed 0, tracking) mean position error [m] per route with a database (None: the true one)."""
-    return [float(run_one(RunSpec(SCENARIOS["S2+"], r, 0, markers_path=markers))[0]["err_mean_m"]) for r in routes]
+def s2_plus(markers: str | None, routes, seeds=(0,)) -> list[float]:
+    """S2+ (tracking) mean position error [m] per route with a database (None: the true one), mean over ``seeds``."""
+    return [float(np.mean([run_one(RunSpec(SCENARIOS["S2+"], r, s, markers_path=markers))[0]["err_mean_m"]
+                           for s in seeds])) for r in routes]
 
 
 def main() -> None:
@@ -97,20 +98,23 @@ def main() -> None:
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--anchors", type=int, nargs="+", default=[0, 19], help="anchor marker ids (Table 4.1 poses)")
     p.add_argument("--routes", type=int, nargs="*", default=[1, 2, 3])
+    p.add_argument("--s2-seeds", type=int, nargs="+", default=[0],
+                   help="S2+ runs per route (their mean error is compared) [0]")
     args = p.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     if not (args.out / "cam.yaml").exists():
         write_text_atomic(args.out / "cam.yaml", yaml.safe_dump(CAMERA))
-    true = s2_plus(None, args.routes)
+    true = s2_plus(None, args.routes, args.s2_seeds)
     rows = []
     for seed in args.seeds:
         db = survey_seed(args.out, seed, args.anchors)
         row = {"seed": seed, **score(db, args.out / f"run{seed}", args.anchors),
-               "s2_plus_m": s2_plus(str(db), args.routes)}
+               "s2_plus_m": s2_plus(str(db), args.routes, args.s2_seeds)}
         rows.append(row)
         print(json.dumps(row, default=float), flush=True)
     anchors = ", ".join(map(str, args.anchors))
-    print(f"\nS2+ with the true database: {' / '.join(f'{1000 * v:.1f}' for v in true)} mm (routes {args.routes})")
+    print(f"\nS2+ (seeds {args.s2_seeds}) with the true database: {' / '.join(f'{1000 * v:.1f}' for v in true)} mm "
+          f"(routes {args.routes})")
     print("| seed | anchors | worst position | worst yaw | RMS, not anchors | bar | S2+ per route (vs true) |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
@@ -119,9 +123,10 @@ def main() -> None:
         print(f"| {r['seed']} | {anchors} | {1000 * r['worst_m']:.1f} mm (marker {r['worst_id']}) | "
               f"{r['worst_yaw_deg']:.3f}° (marker {r['worst_yaw_id']}) | {1000 * r['rms_free_m']:.1f} mm | "
               f"{'met' if r['bar'] else 'missed'} | {s2} |")
-    result = {"anchors": args.anchors, "routes": args.routes, "s2_plus_true_m": true, "seeds": rows}
-    name = "results_" + "_".join(map(str, args.anchors)) + ".json"
-    write_text_atomic(args.out / name, json.dumps(result, indent=1, default=float) + "\n")
+    result = {"anchors": args.anchors, "routes": args.routes, "s2_seeds": args.s2_seeds, "s2_plus_true_m": true,
+              "seeds": rows}
+    name = "results_" + "_".join(map(str, args.anchors)) + ("" if args.s2_seeds == [0] else f"_s2x{len(args.s2_seeds)}")
+    write_text_atomic(args.out / (name + ".json"), json.dumps(result, indent=1, default=float) + "\n")
 
 
 if __name__ == "__main__":
