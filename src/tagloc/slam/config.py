@@ -80,8 +80,9 @@ class SlamConfig:
     intra_rotation_sigma: float = math.radians(2.0)
     odometry_translation_sigma: float = 0.01
     odometry_rotation_sigma: float = math.radians(0.3)
-    # Wheel odometry's travel between consecutive nodes as a graph edge (along the node's heading only), std
-    # per √metre of travel [m/√m]; 0: none. A property of the robot's encoders (docs/slam.md, *Markers in the graph*).
+    # Wheel odometry's motion between consecutive nodes as a graph edge, weighed along the heading (std per
+    # √metre of travel [m/√m]) and across it (that std × travel / track [m]), never in heading; 0: no edge, or
+    # along only. Properties of the robot's encoders and wheels (docs/slam.md, *Markers in the graph*).
     odometry_travel_sigma: float = 0.0
     odometry_track: float = 0.0
     loop_translation_sigma: float = 0.02
@@ -131,4 +132,5 @@ class SlamConfig:
                      "dcs_phi", "marker_anchor_translation_sigma", "marker_anchor_rotation_sigma"):
             check_range(name, getattr(self, name), 1e-9)
         check_range("odometry_travel_sigma", self.odometry_travel_sigma, 0.0)
+        check_range("odometry_track", self.odometry_track, 0.0)
         check_range("optimizer_max_iterations", self.optimizer_max_iterations, 1, 1000)

@@ -531,11 +531,13 @@ def _add_node(graph: _Graph, active: list[int], k: int, pose, hits, misses, cfg:
 
 
 def _travel_edge(graph: _Graph, node: int, cfg: SlamConfig) -> tuple:
-    """The wheel odometry's motion from node − 1 to ``node``, weighed along the heading only.
+    """The wheel odometry's motion from node − 1 to ``node`` as an edge, weighed along and across the heading.
 
-    Its along-track error grows as ``odometry_travel_sigma · √travel`` (the travel floored at the motion
-    filter's distance, for nodes made by turning); across the track and in heading it carries no weight:
-    there the odometry's error is systematic (wheel radii, track), and the scans are better.
+    Along the heading its error is the wheels' slip, ``σ = odometry_travel_sigma · √d`` (d the travel,
+    floored at the motion filter's distance for nodes made by turning). Across it, a differential drive
+    moves sideways only by turning: the slip's heading error ``σ·2/track`` over the step moves it by half
+    that times d, ``σ · d / odometry_track`` (0: no weight). The heading gets none: there the odometry's
+    error is systematic (unequal wheel radii turn it by 0.17°/m on the Magni), and the scans know better.
     """
     z = relative(graph.laser_odom[graph.node_scan[node - 1]], graph.laser_odom[graph.node_scan[node]])
     d = max(math.hypot(z[0], z[1]), cfg.motion_filter_max_distance)

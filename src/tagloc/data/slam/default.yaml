@@ -83,6 +83,11 @@ intra_translation_sigma: 0.1          # [m]
 intra_rotation_sigma: 0.0349066       # [rad] (2 deg)
 odometry_translation_sigma: 0.01      # consecutive-node constraints from local SLAM [m]
 odometry_rotation_sigma: 0.0052360    # [rad]
+# wheel odometry's motion between consecutive nodes as a second node-node edge, weighed along the heading
+# (std odometry_travel_sigma * sqrt(travel)) and across it (that std * travel / odometry_track), never in
+# heading; 0: no such edge (a property of the robot's encoders: the sim preset sets the Magni's)
+odometry_travel_sigma: 0.0            # [m/sqrt(m)]
+odometry_track: 0.0                   # wheel separation [m]; 0: along the heading only
 loop_translation_sigma: 0.02          # [m]
 loop_rotation_sigma: 0.0087266        # [rad]
 huber_scale: 3.0                      # in sigmas of the whitened residual
