@@ -66,7 +66,7 @@ def test_carmen_round_trip_and_mutations(fuzz_dir, log, suffix, data):
     got = read_carmen(path)
     order = np.argsort([s[0] for s in scans], kind="stable")
     np.testing.assert_array_equal(got.scan_times, [scans[i][0] for i in order])
-    np.testing.assert_array_equal(got.ranges, [scans[i][1] for i in order])
+    np.testing.assert_array_equal(got.ranges, np.float32([scans[i][1] for i in order]))  # as in a LaserScan
     np.testing.assert_array_equal(np.c_[got.laser_poses, got.odom_poses], [scans[i][2] for i in order])
     odom = sorted(odoms, key=lambda o: o[3])
     np.testing.assert_array_equal(np.c_[got.odom, got.odom_times].reshape(-1, 4), np.array(odom).reshape(-1, 4))

@@ -11,7 +11,7 @@ import pytest
 from tagloc.errors import FormatError, InputError
 from tagloc.geometry import transform_from_se2, transform_from_xyzrpy
 from tagloc.io import read_carmen
-from tagloc.io.bagwriter import RecordingWriter, pose
+from tagloc.io.bagwriter import RecordingWriter, header, pose
 from tagloc.io.recordings import CameraInfo, Fixes, GroundTruth, Image, Odom, ReadStats, Recording, Scan
 from tagloc.markers.camera import CameraModel
 from tests.conftest import shared_path
@@ -36,8 +36,8 @@ def test_intel_bag_scans_bit_identical_to_carmen_log():
                 odom += 1
     # PROVENANCE.md: the scan stamped t has the ranges of the FLASER line with ipc_timestamp t (float32 of the text)
     assert len(stamps) == len(log) == 13631 and odom == 26915
-    assert np.max(np.abs(np.array(stamps) - log.scan_times)) < 2e-7
-    np.testing.assert_array_equal(np.array(ranges), log.ranges.astype(np.float32))
+    np.testing.assert_array_equal(np.array(stamps), log.scan_times)  # the integer nanoseconds, correctly rounded
+    np.testing.assert_array_equal(np.array(ranges), log.ranges)
     assert stats.reordered == 0 and stats.late == 0
 
 
@@ -239,18 +239,25 @@ def test_equal_stamps_odometry_first_whatever_the_topic_order(tmp_path):
 
 
 def test_fr_clinic_bag_reads_as_its_carmen_log():
-    """The bag and the ROBOTLASER1 log give SLAM the same arrays: float32 ranges, per-scan beam angles."""
+    """The bag and the ROBOTLASER1 log give SLAM the same arrays, bit for bit (one data model, tagloc.io.laser).
+
+    The one exception is the odometry heading: the bag stores it as a quaternion, and for 607 of the 6,917
+    poses the yaw read back is one bit (2.2e-16 rad) off the log's text.
+    """
     from tagloc.io.recordings import read_laser_log
 
     bag = read_laser_log(shared_path(*CLINIC_BAG))
     clf = read_carmen(shared_path("datasets", "fr-clinic", "fr-clinic_robotlaser.clf.bz2"))
     assert len(bag) == len(clf) == 6917 and bag.stats.odom_jumps == 0
     np.testing.assert_array_equal(bag.scan_times, clf.scan_times)
-    np.testing.assert_allclose(bag.odom_poses, clf.odom_poses, atol=1e-12)
-    np.testing.assert_allclose(bag.laser_in_base, clf.laser_in_base, atol=1e-7)
+    assert bag.ranges.dtype == clf.ranges.dtype == np.float32
+    np.testing.assert_array_equal(bag.ranges, clf.ranges)  # float32 of the log's text, padding 0
+    np.testing.assert_array_equal(bag.angles, clf.angles)  # from float32 start and step, padding continues it
     np.testing.assert_array_equal(bag.valid, clf.valid)  # 81.91 m no-returns out, 81.83 m readings in, padding out
-    np.testing.assert_allclose(bag.angles[bag.valid], clf.angles[clf.valid], atol=1e-7)
-    np.testing.assert_allclose(bag.ranges[bag.valid], clf.ranges[clf.valid], rtol=6e-8)  # float32 of the text
+    np.testing.assert_array_equal(bag.laser_in_base, clf.laser_in_base)  # [0.22, 0, 0]
+    np.testing.assert_array_equal(bag.odom_poses[:, :2], clf.odom_poses[:, :2])
+    heading = np.abs(bag.odom_poses[:, 2] - clf.odom_poses[:, 2])
+    assert heading.max() <= 2.3e-16 and np.count_nonzero(heading) <= 700
     # four interleaved beam geometries, as in PROVENANCE.md
     starts, counts = np.unique(np.round(np.degrees(bag.angles[:, 0]), 2), return_counts=True)
     assert dict(zip(starts.tolist(), counts.tolist(), strict=True)) == {-90.0: 1748, -89.75: 1709, -89.5: 1725,
@@ -305,3 +312,33 @@ def test_a_damaged_mcap_that_fails_to_open_closes_its_file(tmp_path):
             gc.collect()
         assert not [w for w in caught if issubclass(w.category, ResourceWarning)]
     assert refused >= 1
+
+
+def test_odometry_read_back_as_the_log_gave_it(tmp_path):
+    """Yaw from a planar quaternion is 2·atan2(z, w), a scan at an odometry stamp gets that message's pose
+    untouched, stamps come back as the floats written, and interpolation stays in [-pi, pi)."""
+    rng = np.random.default_rng(11)
+    stamps = 1.2e9 + np.round(np.cumsum(rng.uniform(0.1, 1.0, 300)), 6)  # Unix times to the microsecond
+    poses = np.round(np.c_[rng.uniform(-80, 80, (300, 2)), rng.uniform(-math.pi, math.pi, 300)], 6)
+    path = tmp_path / "log.bag"
+    with RecordingWriter(path, "ros1") as w:
+        for t, (x, y, yaw) in zip(stamps, poses, strict=True):
+            # as tf's createQuaternionMsgFromYaw makes it
+            q = {"x": 0.0, "y": 0.0, "z": math.sin(0.5 * yaw), "w": math.cos(0.5 * yaw)}
+            w.write("/odom", "nav_msgs/msg/Odometry", t, {
+                "header": header(t, "odom"), "child_frame_id": "base_link",
+                "pose": {"pose": {"position": {"x": x, "y": y, "z": 0.0}, "orientation": q}}})
+            w.scan(t, [1.0, 2.0], -0.5, 0.5, 0.1, 5.0)
+        w.scan(stamps[-2] + 1e-3, [1.0, 2.0], -0.5, 0.5, 0.1, 5.0)  # between the last two messages
+    with Recording(path) as rec:
+        scans = [e for e in rec.replay(["scan"]) if isinstance(e, Scan)]
+    assert len(scans) == 301
+    at_odom = scans[:-2] + scans[-1:]
+    np.testing.assert_array_equal([s.stamp for s in at_odom], stamps)  # the header's ns, correctly rounded
+    got = np.array([s.base_in_odom for s in at_odom])
+    np.testing.assert_array_equal(got[:, :2], poses[:, :2])
+    off = np.abs(got[:, 2] - poses[:, 2])
+    assert off.max() <= 4.5e-16 and np.count_nonzero(off) <= 0.2 * len(off)  # the last bit at worst
+    between = scans[-2].base_in_odom
+    assert -math.pi <= between[2] < math.pi
+    assert math.hypot(*(between[:2] - poses[-2, :2])) < math.hypot(*(poses[-1, :2] - poses[-2, :2]))

@@ -10,6 +10,7 @@ package installed. The header stamp and the receive time are the same.
 
 from __future__ import annotations
 
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -123,7 +124,7 @@ class RecordingWriter:
         msg = self.build(msgtype, values)
         data = (self.store.serialize_ros1(msg, msgtype) if self.fmt == "ros1"
                 else self.store.serialize_cdr(msg, msgtype))
-        self._writer.write(self._conns[topic], int(round(stamp * 1e9)), data)
+        self._writer.write(self._conns[topic], stamp_ns(stamp), data)
         self.counts[topic] = self.counts.get(topic, 0) + 1
 
     # --- convenience for the messages tagloc reads ---------------------------------------------------
@@ -196,8 +197,17 @@ class RecordingWriter:
                         for i, m in observations]})
 
 
+def stamp_ns(stamp: float) -> int:
+    """``stamp`` [s] in integer nanoseconds, rounded from the float's exact value.
+
+    ``round(stamp * 1e9)`` would round the product first (256 ns steps at Unix times), so that a stamp
+    read back (:func:`tagloc.io.recordings._stamp`) could be the float next to the one written.
+    """
+    return round(Fraction(stamp) * 1_000_000_000)
+
+
 def header(stamp: float, frame_id: str) -> dict:
-    ns = int(round(stamp * 1e9))
+    ns = stamp_ns(stamp)
     return {"stamp": {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}, "frame_id": frame_id}
 
 

@@ -22,7 +22,11 @@ has them, otherwise the GMapping convention: first beam at −fov/2 (right), cou
 fov = π for 180/181 beams (step π/180) and 360/361 beams (step π/360), else π spread evenly.
 A ROBOTLASER1 line carries its own geometry: beam ``i`` at ``start_angle + i·angular_resolution``,
 which may change from line to line, as may the beam count (shorter scans are padded with invalid
-readings). Its laser pose sits at a fixed offset from the robot pose, which gives ``laser_in_base``.
+readings). Its laser pose sits at a fixed offset from the robot pose, which gives ``laser_in_base``
+(rounded to the text's 1e-6 m).
+
+Scans are held as a ROS ``sensor_msgs/LaserScan`` holds them (:mod:`tagloc.io.laser`): float32 ranges,
+and beam angles from a float32 start and step, so that a log and a ROS bag of it give the same arrays.
 
 No-return readings: a log marks them with one sentinel value, the largest reading (Intel 81.83 m,
 ACES 50.00 m). ``max_range`` is that value when it occurs at least twice and in at least 0.1 % of all
@@ -42,8 +46,10 @@ from pathlib import Path
 import numpy as np
 
 from tagloc.errors import FormatError
+from tagloc.io.laser import RANGE_DTYPE, scan_angles
 
 SENTINEL_MIN_FRACTION = 1e-3
+FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,11 +62,11 @@ class CarmenLog:
         The file read.
     scan_times : ndarray, shape (N,)
         FLASER (or ROBOTLASER1) ``ipc_timestamp`` [s] (the timestamps of the Kümmerle relation files).
-    ranges : ndarray, shape (N, B)
-        Range readings [m], raw (sentinels kept; see :attr:`valid`).
+    ranges : ndarray of float32, shape (N, B)
+        Range readings [m], raw (sentinels kept; see :attr:`valid`), float32 as in a LaserScan.
     angles : ndarray, shape (N, B)
         Beam angles of each scan in the laser frame [rad], counter-clockwise from the laser's x axis
-        (the same row for every FLASER scan).
+        (the same row for every FLASER scan): :func:`tagloc.io.laser.scan_angles` of the start and step.
     laser_poses : ndarray, shape (N, 3)
         FLASER ``x y theta`` (ROBOTLASER1 ``laser_x laser_y laser_theta``): laser pose in the odometry
         frame (raw odometry) [m, rad].
@@ -122,7 +128,10 @@ def open_text(path: Path):
 
 
 def beam_angles(n: int, fov: float | None = None, resolution: float | None = None) -> np.ndarray:
-    """Beam angles [rad] of an ``n``-beam scan; see the module docstring for the convention."""
+    """Beam angles [rad] of an ``n``-beam scan; see the module docstring for the convention.
+
+    The first angle and the step are held as float32, as in a LaserScan (:func:`tagloc.io.laser.scan_angles`).
+    """
     if resolution is not None:
         step = resolution
         first = -0.5 * (fov if fov is not None else step * (n - 1))
@@ -136,7 +145,7 @@ def beam_angles(n: int, fov: float | None = None, resolution: float | None = Non
     else:
         step = math.pi / max(n - 1, 1)
         first = -0.5 * math.pi
-    return first + step * np.arange(n)
+    return scan_angles(first, step, n)
 
 
 def _floats(tokens, where: str, names: str) -> list[float]:
@@ -147,6 +156,13 @@ def _floats(tokens, where: str, names: str) -> list[float]:
         raise FormatError(f"{where}: {names}: {bad!r} is not a number") from None
     if not all(math.isfinite(v) for v in values):
         raise FormatError(f"{where}: {names}: non-finite value")
+    return values
+
+
+def _ranges(tokens, where: str, names: str) -> list[float]:
+    values = _floats(tokens, where, names)
+    if max(map(abs, values)) > FLOAT32_MAX:
+        raise FormatError(f"{where}: {names}: a reading beyond float32 ({FLOAT32_MAX:.3g} m)")
     return values
 
 
@@ -212,7 +228,7 @@ def read_carmen(path: str | Path) -> CarmenLog:
             raise FormatError(f"{path}: FLASER lines have different beam counts {sorted(n_beams)}")
         times = np.array([s[0] for s in scans])
         order = np.argsort(times, kind="stable")
-        ranges = np.array([s[1] for s in scans])[order]
+        ranges = np.array([s[1] for s in scans], RANGE_DTYPE)[order]
         poses = np.array([s[2] for s in scans])[order]
         offset = _param_float(params, "robot_frontlaser_offset", path, 0.0)
         fov = _param_float(params, "laser_front_laser_fov", path, None)
@@ -257,7 +273,7 @@ def _parse_robotlaser(tok: list[str], where: str):
                           f"got {len(tok) - 1} (truncated line?)")
     start, _fov, res, max_range = _floats(tok[2:6], where, "ROBOTLASER1 start_angle fov angular_resolution "
                                           "maximum_range")
-    ranges = _floats(tok[9:9 + n], where, "ROBOTLASER1 ranges")
+    ranges = _ranges(tok[9:9 + n], where, "ROBOTLASER1 ranges")
     k = 10 + n + n_rem
     pose = _floats(tok[k:k + 6], where, "ROBOTLASER1 laser_x laser_y laser_theta robot_x robot_y robot_theta")
     (stamp,) = _floats(tok[k + 11:k + 12], where, "ROBOTLASER1 ipc_timestamp")
@@ -268,19 +284,17 @@ def _robotlaser_arrays(lines: list, path: Path):
     """Pad ROBOTLASER1 scans to one beam count: (times, ranges, angles, poses, max_range, offset)."""
     width = max(len(r[1]) for r in lines)
     times = np.array([r[0] for r in lines])
-    ranges = np.zeros((len(lines), width))
+    ranges = np.zeros((len(lines), width), RANGE_DTYPE)
     for i, r in enumerate(lines):
         ranges[i, :len(r[1])] = r[1]
-    start = np.array([r[3] for r in lines])
-    res = np.array([r[4] for r in lines])
-    angles = start[:, None] + res[:, None] * np.arange(width)
+    angles = scan_angles([r[3] for r in lines], [r[4] for r in lines], width)
     poses = np.array([r[2] for r in lines])
     # Laser pose in the robot frame, which must be the same on every line.
     dx, dy = poses[:, 0] - poses[:, 3], poses[:, 1] - poses[:, 4]
     c, s = np.cos(poses[:, 5]), np.sin(poses[:, 5])
     fwd, side = c * dx + s * dy, -s * dx + c * dy
     turn = np.angle(np.exp(1j * (poses[:, 2] - poses[:, 5])))
-    offset = float(np.median(fwd))
+    offset = round(float(np.median(fwd)), 6)  # the text's resolution: 0.220000 stays 0.22, not 0.22000000797
     if np.abs(fwd - offset).max() > 1e-3 or np.abs(side).max() > 1e-3 or np.abs(turn).max() > 1e-3:
         raise FormatError(f"{path}: ROBOTLASER1 laser poses are not at one fixed offset along the robot's heading")
     return times, ranges, angles, poses, float(min(r[5] for r in lines)), offset
@@ -297,7 +311,7 @@ def _parse_flaser(tok: list[str], where: str):
         raise FormatError(f"{where}: FLASER beam count {n} must be positive")
     if len(tok) != n + 11:
         raise FormatError(f"{where}: FLASER with {n} beams needs {n + 10} fields, got {len(tok) - 1} (truncated line?)")
-    ranges = _floats(tok[2:2 + n], where, "FLASER ranges")
+    ranges = _ranges(tok[2:2 + n], where, "FLASER ranges")
     pose = _floats(tok[2 + n:8 + n], where, "FLASER x y theta odom_x odom_y odom_theta")
     (stamp,) = _floats(tok[8 + n:9 + n], where, "FLASER ipc_timestamp")
     return stamp, ranges, pose

@@ -40,6 +40,7 @@ from tagloc.geometry import (
     wrap_angle,
     xyzrpy_from_transform,
 )
+from tagloc.io.laser import RANGE_DTYPE, scan_angles
 
 #: Accepted message types per stream kind (rosbags' ROS 2 style names, used for ROS 1 bags too).
 MSGTYPES: dict[str, tuple[str, ...]] = {
@@ -115,7 +116,7 @@ class Scan:
     @property
     def angles(self) -> np.ndarray:
         """Beam angles (B,) [rad]: ``angle_min + i * angle_increment`` (not derived from ``angle_max``)."""
-        return self.angle_min + self.angle_increment * np.arange(len(self.ranges))
+        return scan_angles(self.angle_min, self.angle_increment, len(self.ranges))
 
     @property
     def valid(self) -> np.ndarray:
@@ -213,8 +214,9 @@ class ReadStats:
 
 
 def _stamp(header, receive_ns: int) -> float:
-    s = header.stamp.sec + 1e-9 * header.stamp.nanosec
-    return s if s > 0 else receive_ns * 1e-9
+    """``header.stamp`` [s], the float nearest the integer nanoseconds (else the receive time)."""
+    ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+    return (ns if ns > 0 else receive_ns) / 1_000_000_000  # int / int: correctly rounded
 
 
 def _matrix(translation, rotation) -> np.ndarray:
@@ -223,6 +225,13 @@ def _matrix(translation, rotation) -> np.ndarray:
 
 
 def _planar(position, orientation) -> np.ndarray:
+    """(x, y, yaw) of a pose. A quaternion about z alone gives ``yaw = 2·atan2(z, w)``, the inverse of how a
+    yaw becomes one (``z = sin(yaw/2)``, ``w = cos(yaw/2)``): the yaw a log's text gave, to the last bit for
+    most poses, where the rotation matrix's ``atan2`` is often one or two bits off."""
+    q = orientation
+    if q.x == 0.0 and q.y == 0.0 and (q.z != 0.0 or q.w != 0.0):
+        z, w = (q.z, q.w) if q.w >= 0.0 else (-q.z, -q.w)
+        return np.array([position.x, position.y, 2.0 * math.atan2(z, w)])
     return se2_from_transform(_matrix(position, orientation))
 
 
@@ -576,15 +585,18 @@ class Recording:
         step = b.base_in_odom - a.base_in_odom
         turn = float(wrap_angle(step[2]))
         dist = math.hypot(step[0], step[1])
-        if dt <= 0:
+        if dt <= 0 or scan.stamp == b.stamp:
             return replace(scan, base_in_odom=b.base_in_odom.copy())
+        if scan.stamp == a.stamp:  # the message's own pose, not a + 0·step re-wrapped
+            return replace(scan, base_in_odom=a.base_in_odom.copy())
         if dist > max_speed * dt or abs(turn) > max_turn * dt:
             stats.odom_jumps += 1
             near = a if scan.stamp - a.stamp <= b.stamp - scan.stamp else b
             return replace(scan, base_in_odom=near.base_in_odom.copy())
         f = (scan.stamp - a.stamp) / dt
         pose = a.base_in_odom + f * np.array([step[0], step[1], turn])
-        pose[2] = wrap_angle(pose[2])
+        if not -math.pi <= pose[2] < math.pi:
+            pose[2] = wrap_angle(pose[2])
         return replace(scan, base_in_odom=pose)
 
 
@@ -672,10 +684,11 @@ class LaserLog:
     path : Path
     scan_times : ndarray, shape (N,)
         Scan ``header.stamp`` [s], non-decreasing.
-    ranges : ndarray, shape (N, B)
-        Ranges [m] (float32 values as recorded); scans with fewer than B beams are padded with 0.
+    ranges : ndarray of float32, shape (N, B)
+        Ranges [m] as recorded; scans with fewer than B beams are padded with 0.
     angles : ndarray, shape (N, B)
-        Beam angles of each scan [rad]: ``angle_min + i * angle_increment`` (padding continues the step).
+        Beam angles of each scan [rad]: ``angle_min + i * angle_increment`` (padding continues the step;
+        :func:`tagloc.io.laser.scan_angles`).
     valid : ndarray of bool, shape (N, B)
         Readings within ``[range_min, range_max]``; padding is invalid.
     odom_poses : ndarray, shape (N, 3)
@@ -724,10 +737,9 @@ def read_laser_log(path: str | Path, topics: Mapping[str, str] | None = None, **
             raise InputError(f"{rec.path}: scans from several laser frames {sorted(frames)}")
         laser_in_base = rec.laser_in_base(frames.pop())
     width = max(len(s.ranges) for s in scans)
-    ranges = np.zeros((len(scans), width))
+    ranges = np.zeros((len(scans), width), RANGE_DTYPE)
     valid = np.zeros((len(scans), width), bool)
-    steps = np.arange(width)
-    angles = np.array([s.angle_min + s.angle_increment * steps for s in scans])
+    angles = scan_angles([s.angle_min for s in scans], [s.angle_increment for s in scans], width)
     for k, s in enumerate(scans):
         ranges[k, :len(s.ranges)] = s.ranges
         valid[k, :len(s.ranges)] = s.valid
