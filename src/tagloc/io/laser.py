@@ -3,8 +3,8 @@
 A CARMEN log and a ROS bag of it must give SLAM the same arrays, so both readers hold a scan as a
 LaserScan does: ranges as float32, and the beam geometry as a float32 ``angle_min`` and
 ``angle_increment``, beam ``i`` at ``angle_min + i·angle_increment`` computed in float64 (never from
-``angle_max``). Nothing physical is lost: CARMEN text gives ranges to 0.01 m and angles to 1e-6 rad,
-while float32 resolves 8e-6 m at 80 m and 1.2e-7 rad at π/2.
+``angle_max``). Nothing physical is lost: CARMEN text gives ranges to 1 cm or 1 mm and angles to
+1e-6 rad, while float32 resolves 8e-6 m at 80 m and 1.2e-7 rad at π/2.
 """
 
 from __future__ import annotations
