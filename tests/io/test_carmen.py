@@ -60,6 +60,7 @@ def test_beam_angles_gmapping_convention():
         ("ODOM 1 0 x 0 0 0 1 nohost 0\n", "bad.clf:2: ODOM x y theta ipc_timestamp: 'x' is not a number"),
         ("ODOM 1 0 0 0 0\n", "bad.clf:2: ODOM needs 9 fields, got 5"),
         ("FLASER four 1\n", "bad.clf:2: FLASER beam count 'four' is not an integer"),
+        ("FLASER 1 1e39 0 0 0 0 0 0 2 nohost 0\n", "bad.clf:2: FLASER ranges: a reading beyond float32"),
     ],
 )
 def test_corrupt_line_names_line_number(tmp_path, bad, message):
