@@ -12,7 +12,12 @@ simulator placed (worst position and yaw of the 20, RMS position of the markers 
 anchors; the issue's bar is 2 cm and 0.5°), then S2+ (tracking, the mean error over ``--s2-seeds``)
 runs on ``--routes`` with it and with the true database (the bar: within 10 %). Steps whose
 outputs exist are not redone, so a second call with other ``--anchors`` reuses the drives and the tilt surveys. Writes
-``results_<anchors>[_s2xN].json`` into ``--out`` and prints a markdown table.
+``results_<anchors>[_s2xN][_nocov].json`` into ``--out`` and prints a markdown table.
+
+The surveyed database carries each marker's covariance, which the Localizer adds to its fixes
+(docs/markers.md). ``--drop-cov`` runs S2+ on a copy without it (``survey<seed>_<anchors>_nocov.yaml``,
+the same markers, trusted as exact): the figure before that change. ``--true-m A B C`` takes the
+true-database S2+ figures from an earlier call instead of running them again.
 """
 
 from __future__ import annotations
@@ -74,6 +79,16 @@ def survey_seed(out: Path, seed: int, anchors: list[int]) -> Path:
     return db
 
 
+def without_cov(db: Path) -> Path:
+    """A copy of the surveyed database without its ``survey`` section (the markers trusted as exact)."""
+    out = db.with_name(db.stem + "_nocov.yaml")
+    if not out.exists():
+        data = yaml.safe_load(db.read_text())
+        data.pop("survey", None)
+        write_text_atomic(out, yaml.safe_dump(data, sort_keys=False))
+    return out
+
+
 def score(db: Path, run: Path, anchors: list[int]) -> dict:
     """Worst position and yaw error of the surveyed markers against the run's truth, RMS of the non-anchors."""
     truth = {m.id: m for m in run_truth(run)}
@@ -100,14 +115,21 @@ def main() -> None:
     p.add_argument("--routes", type=int, nargs="*", default=[1, 2, 3])
     p.add_argument("--s2-seeds", type=int, nargs="+", default=[0],
                    help="S2+ runs per route (their mean error is compared) [0]")
+    p.add_argument("--drop-cov", action="store_true", help="S2+ on the surveyed markers without their covariance")
+    p.add_argument("--true-m", type=float, nargs="+", help="true-database S2+ per route [m], from an earlier call")
     args = p.parse_args()
+    if args.true_m is not None and len(args.true_m) != len(args.routes):
+        p.error(f"--true-m needs one figure per route ({len(args.routes)})")
     args.out.mkdir(parents=True, exist_ok=True)
     if not (args.out / "cam.yaml").exists():
         write_text_atomic(args.out / "cam.yaml", yaml.safe_dump(CAMERA))
-    true = s2_plus(None, args.routes, args.s2_seeds)
+    true = args.true_m or s2_plus(None, args.routes, args.s2_seeds)
+    print(f"true database: {true}", flush=True)
     rows = []
     for seed in args.seeds:
         db = survey_seed(args.out, seed, args.anchors)
+        if args.drop_cov:
+            db = without_cov(db)
         row = {"seed": seed, **score(db, args.out / f"run{seed}", args.anchors),
                "s2_plus_m": s2_plus(str(db), args.routes, args.s2_seeds)}
         rows.append(row)
@@ -123,9 +145,11 @@ def main() -> None:
         print(f"| {r['seed']} | {anchors} | {1000 * r['worst_m']:.1f} mm (marker {r['worst_id']}) | "
               f"{r['worst_yaw_deg']:.3f}° (marker {r['worst_yaw_id']}) | {1000 * r['rms_free_m']:.1f} mm | "
               f"{'met' if r['bar'] else 'missed'} | {s2} |")
-    result = {"anchors": args.anchors, "routes": args.routes, "s2_seeds": args.s2_seeds, "s2_plus_true_m": true,
+    result = {"anchors": args.anchors, "drop_cov": args.drop_cov, "routes": args.routes, "s2_seeds": args.s2_seeds,
+              "s2_plus_true_m": true,
               "seeds": rows}
     name = "results_" + "_".join(map(str, args.anchors)) + ("" if args.s2_seeds == [0] else f"_s2x{len(args.s2_seeds)}")
+    name += "_nocov" if args.drop_cov else ""
     write_text_atomic(args.out / (name + ".json"), json.dumps(result, indent=1, default=float) + "\n")
 
 

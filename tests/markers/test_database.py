@@ -84,3 +84,25 @@ def test_unseen_id_lookup():
     assert 42 not in db and db.get(42) is None
     with pytest.raises(InputError, match="no marker with id 42"):
         db[42]
+
+
+def test_survey_covariance_is_read_and_checked(tmp_path):
+    """A database written with a survey section carries each marker's 6×6 covariance; one without has none."""
+    db = MarkerDatabase([Marker(0, 0.0, 0.0, 2.5), Marker(4, 3.0, 1.0, 2.5)])
+    cov = np.diag([1e-4, 4e-4, 1e-6, 1e-5, 1e-5, 9e-6])
+    path = tmp_path / "surveyed.yaml"
+    save_marker_db(db, path, survey={"markers": {4: {"sightings": 9, "cov": cov.tolist()}, 0: {"anchor": True}}})
+    loaded = load_marker_db(path)
+    assert loaded.has_pose_covariances and loaded.pose_cov(0) is None
+    assert np.array_equal(loaded.pose_cov(4), cov)
+    plain = tmp_path / "plain.yaml"
+    save_marker_db(db, plain)
+    assert not load_marker_db(plain).has_pose_covariances and load_marker_db(plain).pose_cov(4) is None
+    for bad, message in ((np.eye(3).tolist(), "symmetric 6x6"), ((-np.eye(6)).tolist(), "positive semi-definite"),
+                         ([[1, 2], [3]], "6x6 matrix of numbers")):
+        save_marker_db(db, path, survey={"markers": {4: {"cov": bad}}})
+        with pytest.raises(FormatError, match=message):
+            load_marker_db(path)
+    save_marker_db(db, path, survey={"markers": {7: {"cov": cov.tolist()}}})
+    with pytest.raises(FormatError, match="marker 7, which is not in the database"):
+        load_marker_db(path)

@@ -1,5 +1,6 @@
 """Algorithm 1, both solvers, gating and covariance; accuracy on rendered ceiling images."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -207,3 +208,92 @@ def test_observe_pose_rejects_a_transform_that_is_not_rigid():
     for bad in (scaled, mirrored, projective, np.zeros((4, 4))):
         with pytest.raises(InputError, match="rigid"):
             loc.observe_pose(3, bad)
+
+
+# ------------------------------------------------------------ a surveyed marker's own covariance
+_SURVEYED = Marker(3, 6.0, 0.5, 2.5, yaw=0.3)
+_BASE = np.array([5.4, 0.9, 1.1])
+_KEYS = ("x", "y", "z", "roll", "pitch", "yaw")
+
+
+def _marker_cov(sigmas):
+    s = np.asarray(sigmas, float)
+    cov = np.diag(s**2)
+    cov[0, 5] = cov[5, 0] = 0.5 * s[0] * s[5]  # a position-yaw correlation, as a survey's
+    return cov
+
+
+def _perturbed(sample):
+    return dataclasses.replace(_SURVEYED, **{k: getattr(_SURVEYED, k) + v for k, v in zip(_KEYS, sample, strict=True)})
+
+
+def _share(solver, cov):
+    """The fix covariance a surveyed marker adds: observed with and without its pose covariance."""
+    corners = _project(_SURVEYED, _BASE)
+    out = []
+    for pose_cov in ({3: cov}, None):
+        db = MarkerDatabase([_SURVEYED], pose_covariances=pose_cov)
+        loc = MarkerLocalizer(MarkerLocalizerConfig(solver=solver), CAM, CAMERA_IN_BASE, db)
+        o = loc.observe_one(_det(3, corners))
+        assert o.accepted
+        out.append(o)
+    assert np.array_equal(out[0].base_in_map, out[1].base_in_map)
+    return out[0].cov - out[1].cov
+
+
+def test_surveyed_marker_covariance_planar_against_monte_carlo():
+    """The planar fix's share of the marker's (x, y, z, yaw) covariance against 2000 fits to the same
+    pixels with the marker drawn from it: each standard deviation within 5 % (variances' sampling
+    error about 3 %), the correlations within 0.1. Without the yaw's lever arm (0.72 m from the
+    marker centre) the position share would be off by more than 20 %."""
+    cov = _marker_cov([0.004, 0.003, 0.002, 0.0, 0.0, 0.004])
+    share = _share("planar", cov)
+    rng = np.random.default_rng(5)
+    corners = _project(_SURVEYED, _BASE)
+    fixes = []
+    for s in rng.multivariate_normal(np.zeros(6), cov, 2000):
+        m = _perturbed(s)
+        fixes.append(solve_planar(CAM, CAMERA_IN_BASE, m.corners_in_map(), corners, initial=_BASE).base_in_map)
+    d = np.array(fixes) - _BASE
+    d[:, 2] = wrap_angle(d[:, 2])
+    emp = np.cov(d.T)
+    assert np.sqrt(np.diag(emp)) == pytest.approx(np.sqrt(np.diag(share)), rel=0.05)
+    corr = lambda c: c / np.sqrt(np.outer(np.diag(c), np.diag(c)))  # noqa: E731
+    assert np.abs(corr(emp) - corr(share)).max() < 0.1
+    naive = cov[np.ix_([0, 1, 5], [0, 1, 5])]
+    assert np.abs(np.sqrt(np.diag(naive) / np.diag(emp)) - 1).max() > 0.2
+
+
+def test_surveyed_marker_covariance_ippe_against_monte_carlo():
+    """With ``ippe`` the marker's tilt swings the camera about it: the share of all six (2 mm, 0.2°)
+    against the composition ``marker_in_map · base_in_marker`` for 2000 draws, within 5 %."""
+    cov = _marker_cov([0.002, 0.002, 0.002, 0.0035, 0.0035, 0.0015])
+    share = _share("ippe", cov)
+    marker_in_base = invert(transform_from_se2(_BASE)) @ _SURVEYED.marker_in_map()
+    base_in_marker = invert(marker_in_base)
+    rng = np.random.default_rng(6)
+    d = np.array([se2_from_transform(_perturbed(s).marker_in_map() @ base_in_marker)
+                  for s in rng.multivariate_normal(np.zeros(6), cov, 2000)]) - _BASE
+    d[:, 2] = wrap_angle(d[:, 2])
+    emp = np.cov(d.T)
+    assert np.sqrt(np.diag(emp)) == pytest.approx(np.sqrt(np.diag(share)), rel=0.05)
+    assert np.sqrt(share[0, 0]) > 2.2 * 0.0035  # the tilt's lever arm, the camera 2.2 m below
+
+
+def test_database_without_pose_covariance_gives_the_fixes_it_gave_before():
+    """Without a survey covariance the fix covariance is exactly the module's model (bit for bit);
+    a zero covariance changes nothing either."""
+    corners = _project(_SURVEYED, _BASE)
+    results = []
+    for pose_cov in (None, {3: np.zeros((6, 6))}):
+        db = MarkerDatabase([_SURVEYED, Marker(5, 6.6, 1.0, 2.5)], pose_covariances=pose_cov)
+        loc = MarkerLocalizer(MarkerLocalizerConfig(), CAM, CAMERA_IN_BASE, db)
+        obs, fix = loc.observe([_det(3, corners), _det(5, _project(db[5], _BASE))])
+        o = obs[0]
+        model = loc.covariance(o.distance, abs(o.marker_in_camera[2, 3]), o.viewing_angle, o.reprojection_error,
+                               o.detection.side_px)
+        results.append((o.cov, fix.base_in_map, fix.cov))
+        if pose_cov is None:
+            assert np.array_equal(o.cov, model)
+    for a, b in zip(*results, strict=True):
+        assert np.array_equal(a, b)

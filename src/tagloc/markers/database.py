@@ -118,9 +118,13 @@ class MarkerDatabase:
         Ids must be unique.
     source : str
         Name used in error messages (a file path or builtin name).
+    pose_covariances : mapping, optional
+        Marker id -> 6×6 covariance of its pose over x, y, z, roll, pitch, yaw [m², rad²], what a
+        survey measured (the YAML's ``survey: markers: ID: cov``); markers without one are taken
+        as exact, as a hand-measured database is (:meth:`pose_cov`).
     """
 
-    def __init__(self, markers, source: str = "marker database"):
+    def __init__(self, markers, source: str = "marker database", pose_covariances=None):
         self._markers = tuple(markers)
         self.source = source
         by_id: dict[int, Marker] = {}
@@ -131,6 +135,17 @@ class MarkerDatabase:
                 raise FormatError(f"{source}: marker id {m.id} appears twice")
             by_id[m.id] = m
         self._by_id = by_id
+        self._pose_cov: dict[int, np.ndarray] = {}
+        for mid, cov in (pose_covariances or {}).items():
+            c = np.array(cov, float)
+            if int(mid) not in by_id:
+                raise FormatError(f"{source}: a pose covariance for marker {mid}, which is not in the database")
+            if c.shape != (6, 6) or not np.isfinite(c).all() or not np.allclose(c, c.T, rtol=1e-6, atol=1e-12):
+                raise FormatError(f"{source}: marker {mid}: the pose covariance must be a finite symmetric 6x6 matrix")
+            if np.linalg.eigvalsh(c).min() < -1e-9 * max(float(np.abs(c).max()), 1e-300):
+                raise FormatError(f"{source}: marker {mid}: the pose covariance is not positive semi-definite")
+            c.setflags(write=False)
+            self._pose_cov[int(mid)] = c
 
     def __len__(self) -> int:
         return len(self._markers)
@@ -150,6 +165,15 @@ class MarkerDatabase:
     def get(self, marker_id: int) -> Marker | None:
         """The marker with ``marker_id``, or None."""
         return self._by_id.get(marker_id)
+
+    def pose_cov(self, marker_id: int) -> np.ndarray | None:
+        """6×6 covariance of the marker's pose (x, y, z, roll, pitch, yaw) [m², rad²], or None (exact)."""
+        return self._pose_cov.get(marker_id)
+
+    @property
+    def has_pose_covariances(self) -> bool:
+        """True when some marker carries a pose covariance (a surveyed database)."""
+        return bool(self._pose_cov)
 
     @property
     def ids(self) -> tuple[int, ...]:
@@ -200,7 +224,28 @@ def marker_db_from_mapping(data: Mapping[str, Any], source: str = "marker databa
             markers.append(Marker(**{**defaults, **entry}))
         except (TypeError, ValueError) as exc:
             raise FormatError(f"{where}: {exc}") from None
-    return MarkerDatabase(markers, source)
+    return MarkerDatabase(markers, source, _survey_covariances(data.get("survey"), source))
+
+
+def _survey_covariances(survey, source: str) -> dict[int, Any]:
+    """Marker id -> ``cov`` of a ``survey`` section's ``markers`` (what ``tagloc markers survey`` writes)."""
+    if survey is None:
+        return {}
+    if not isinstance(survey, Mapping):
+        raise FormatError(f"{source}: 'survey' must be a mapping")
+    entries = survey.get("markers") or {}
+    if not isinstance(entries, Mapping):
+        raise FormatError(f"{source}: survey: 'markers' must be a mapping from id to its entry")
+    out = {}
+    for mid, entry in entries.items():
+        if isinstance(entry, Mapping) and entry.get("cov") is not None:
+            if isinstance(mid, bool) or not isinstance(mid, int):
+                raise FormatError(f"{source}: survey: markers: {mid!r} is not a marker id")
+            try:
+                out[mid] = np.array(entry["cov"], float)
+            except (TypeError, ValueError):
+                raise FormatError(f"{source}: survey: marker {mid}: cov is not a 6x6 matrix of numbers") from None
+    return out
 
 
 def load_marker_db(path_or_name: str | Path) -> MarkerDatabase:

@@ -22,10 +22,20 @@ side [px], ``sigma_eff² = sigma_px² + e²``)::
 
 The ``ippe`` term models its noisy marker tilt, which moves the camera sideways by ``d`` times the
 tilt error; ``k = ippe_rotation_gain``.
+
+A surveyed database carries each marker's pose covariance ``Σ_m`` (6×6 over x, y, z, roll, pitch,
+yaw, :meth:`MarkerDatabase.pose_cov <tagloc.markers.database.MarkerDatabase.pose_cov>`); the fix
+``base_in_map = marker_in_map ∘ base_in_marker`` then gets ``J Σ_m Jᵀ`` added
+(:func:`marker_pose_jacobian`). With ``planar`` the fit moves with a rigid motion of the marker in
+the plane: x and y pass through, its yaw turns the fix about the marker centre (the lever arm), and
+its height slides the camera along its ray to the marker; with ``ippe`` the marker's tilt turns the
+camera about the marker too and ``J`` is the full 3×6 Jacobian of the composition. A marker without
+a covariance adds nothing, so a hand-measured database gives the fixes it gave before.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import Counter
 from dataclasses import dataclass
@@ -153,6 +163,42 @@ def _as_transform(camera_in_base) -> np.ndarray:
     raise ValueError(f"camera_in_base must be a 4x4 transform or (x, y, z, roll, pitch, yaw), got shape {a.shape}")
 
 
+def marker_pose_jacobian(marker: Marker, base_in_map, camera_in_map=None, base_in_marker=None) -> np.ndarray:
+    """Jacobian (3, 6) of the fix ``[x, y, yaw]`` with respect to the marker's database pose.
+
+    Columns: the marker's x, y, z, roll, pitch, yaw (:class:`~tagloc.markers.database.Marker`).
+
+    - ``planar`` (give ``camera_in_map``, the camera's position (3,) in map): the fit moves with a
+      rigid motion of the marker in the plane, so x and y pass through and yaw turns the fix about
+      the marker centre (the lever arm ``[-(y_b - y_m), x_b - x_m]``); a marker higher by ``δz``
+      keeps the camera on the same ray, moving the fix by ``(camera - marker)_xy · δz / h`` (``h``
+      the marker's height above the camera). Its roll and pitch tilt the corners by a marker's
+      half side at most and are left out.
+    - ``ippe`` (give ``base_in_marker`` (4, 4), base_link in the marker frame): all six columns of
+      ``se2(marker_in_map(p) · base_in_marker)`` by central differences (step 1e-6 m or rad).
+    """
+    b = np.asarray(base_in_map, float)
+    if base_in_marker is None:
+        c = np.asarray(camera_in_map, float)
+        j = np.zeros((3, 6))
+        j[0, 0] = j[1, 1] = j[2, 5] = 1.0
+        j[:2, 2] = (c[:2] - (marker.x, marker.y)) / max(marker.z - c[2], 1e-3)
+        j[0, 5] = -(b[1] - marker.y)
+        j[1, 5] = b[0] - marker.x
+        return j
+    step = 1e-6
+    j = np.empty((3, 6))
+    for k, key in enumerate(("x", "y", "z", "roll", "pitch", "yaw")):
+        ends = []
+        for sign in (1.0, -1.0):
+            m = dataclasses.replace(marker, **{key: getattr(marker, key) + sign * step})
+            ends.append(se2_from_transform(m.marker_in_map() @ base_in_marker))
+        d = ends[0] - ends[1]
+        d[2] = wrap_angle(d[2])
+        j[:, k] = d / (2.0 * step)
+    return j
+
+
 def viewing_geometry(marker_in_camera) -> tuple[float, float]:
     """Distance [m] from the camera to the marker centre and viewing angle [rad] (0 = head-on)."""
     t = np.asarray(marker_in_camera, float)
@@ -205,6 +251,19 @@ class MarkerLocalizer:
             var_xy += sig2 * (distance * cfg.ippe_rotation_gain * f / max(side_px, 1.0) ** 2) ** 2
         var_yaw = cfg.sigma_yaw_min**2 + sig2 / (max(side_px, 1.0) * cos_t) ** 2
         return np.diag([var_xy, var_xy, var_yaw])
+
+    def _with_marker_share(self, cov, marker: Marker, base_in_map, marker_in_camera, solver=None) -> np.ndarray:
+        """``cov`` plus the marker's own pose uncertainty carried into the fix (module docstring)."""
+        pose_cov = self.markers.pose_cov(marker.id)
+        if pose_cov is None:
+            return cov
+        if (solver or self.config.solver) == "planar":
+            camera = transform_from_se2(base_in_map) @ self.camera_in_base
+            j = marker_pose_jacobian(marker, base_in_map, camera_in_map=camera[:3, 3])
+        else:
+            j = marker_pose_jacobian(marker, base_in_map, base_in_marker=invert(self.camera_in_base @ marker_in_camera))
+        share = j @ pose_cov @ j.T
+        return cov + 0.5 * (share + share.T)
 
     # ------------------------------------------------------------ one marker
     def _choose_ippe(self, pose: MarkerPose, marker: Marker) -> np.ndarray:
@@ -268,6 +327,7 @@ class MarkerLocalizer:
             return MarkerObservation(det, marker, False, "viewing_angle", **common)
         height = abs(marker_in_camera[2, 3])
         cov = self.covariance(distance, height, angle, error, det.side_px)
+        cov = self._with_marker_share(cov, marker, base_in_map, marker_in_camera)
         return MarkerObservation(det, marker, True, "", base_in_map=base_in_map, cov=cov, **common)
 
     def observe_pose(self, marker_id: int, marker_in_camera) -> MarkerObservation:
@@ -294,6 +354,7 @@ class MarkerLocalizer:
         base_in_map = se2_from_transform(base_from_marker(marker.marker_in_map(), t, self.camera_in_base))
         side_px = 0.5 * (self.camera.fx + self.camera.fy) * marker.size / max(distance, 1e-6)
         cov = self.covariance(distance, abs(t[2, 3]), angle, 0.0, side_px)
+        cov = self._with_marker_share(cov, marker, base_in_map, t, solver="ippe")
         return MarkerObservation(None, marker, True, "", base_in_map=base_in_map, cov=cov, **common)
 
     def count(self, observations) -> None:
