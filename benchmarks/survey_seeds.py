@@ -14,15 +14,17 @@ runs on ``--routes`` with it and with the true database (the bar: within 10 %). 
 outputs exist are not redone, so a second call with other ``--anchors`` reuses the drives and the tilt surveys. Writes
 ``results_<anchors>[_s2xN][_nocov].json`` into ``--out`` and prints a markdown table.
 
-The surveyed database carries each marker's covariance, which the Localizer adds to its fixes
-(docs/markers.md). ``--drop-cov`` runs S2+ on a copy without it (``survey<seed>_<anchors>_nocov.yaml``,
-the same markers, trusted as exact): the figure before that change. ``--true-m A B C`` takes the
+The surveyed database carries each marker's covariance; ``--survey-covariance`` sets where the
+Localizer puts it (``markers.survey_covariance``: ``screen``, the default, the consistency check only;
+``fuse``, the fix covariance too; docs/markers.md). ``--drop-cov`` runs S2+ on a copy without it
+(``survey<seed>_<anchors>_nocov.yaml``, the same markers, trusted as exact). ``--true-m A B C`` takes the
 true-database S2+ figures from an earlier call instead of running them again.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import subprocess
@@ -33,6 +35,7 @@ import numpy as np
 import yaml
 
 from tagloc.atomic import write_text_atomic
+from tagloc.experiments import runner
 from tagloc.experiments.runner import RunSpec, run_one
 from tagloc.experiments.scenarios import SCENARIOS
 from tagloc.experiments.survey import run_truth
@@ -107,6 +110,17 @@ def s2_plus(markers: str | None, routes, seeds=(0,)) -> list[float]:
                            for s in seeds])) for r in routes]
 
 
+def use_survey_covariance(mode: str) -> None:
+    """Run S2+ with ``markers.survey_covariance`` = ``mode`` (wraps the runner's config of a scenario)."""
+    base = runner.localizer_config
+
+    def config(*args, **kwargs):
+        cfg = base(*args, **kwargs)
+        return dataclasses.replace(cfg, markers=dataclasses.replace(cfg.markers, survey_covariance=mode))
+
+    runner.localizer_config = config
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, required=True)
@@ -116,10 +130,13 @@ def main() -> None:
     p.add_argument("--s2-seeds", type=int, nargs="+", default=[0],
                    help="S2+ runs per route (their mean error is compared) [0]")
     p.add_argument("--drop-cov", action="store_true", help="S2+ on the surveyed markers without their covariance")
+    p.add_argument("--survey-covariance", choices=("screen", "fuse", "off"), default="screen",
+                   help="where the Localizer puts a surveyed marker's covariance [screen]")
     p.add_argument("--true-m", type=float, nargs="+", help="true-database S2+ per route [m], from an earlier call")
     args = p.parse_args()
     if args.true_m is not None and len(args.true_m) != len(args.routes):
         p.error(f"--true-m needs one figure per route ({len(args.routes)})")
+    use_survey_covariance(args.survey_covariance)
     args.out.mkdir(parents=True, exist_ok=True)
     if not (args.out / "cam.yaml").exists():
         write_text_atomic(args.out / "cam.yaml", yaml.safe_dump(CAMERA))
@@ -145,11 +162,10 @@ def main() -> None:
         print(f"| {r['seed']} | {anchors} | {1000 * r['worst_m']:.1f} mm (marker {r['worst_id']}) | "
               f"{r['worst_yaw_deg']:.3f}° (marker {r['worst_yaw_id']}) | {1000 * r['rms_free_m']:.1f} mm | "
               f"{'met' if r['bar'] else 'missed'} | {s2} |")
-    result = {"anchors": args.anchors, "drop_cov": args.drop_cov, "routes": args.routes, "s2_seeds": args.s2_seeds,
-              "s2_plus_true_m": true,
-              "seeds": rows}
+    result = {"anchors": args.anchors, "drop_cov": args.drop_cov, "survey_covariance": args.survey_covariance,
+              "routes": args.routes, "s2_seeds": args.s2_seeds, "s2_plus_true_m": true, "seeds": rows}
     name = "results_" + "_".join(map(str, args.anchors)) + ("" if args.s2_seeds == [0] else f"_s2x{len(args.s2_seeds)}")
-    name += "_nocov" if args.drop_cov else ""
+    name += "_nocov" if args.drop_cov else ("" if args.survey_covariance == "screen" else f"_{args.survey_covariance}")
     write_text_atomic(args.out / (name + ".json"), json.dumps(result, indent=1, default=float) + "\n")
 
 

@@ -668,7 +668,8 @@ class Localizer:
             moved = []
             for o in accepted:
                 pose, cov = _carry(o.base_in_map, o.cov, delta)
-                moved.append(dataclasses.replace(o, base_in_map=pose, cov=cov))
+                extra = None if o.marker_cov is None else _carry(o.base_in_map, o.marker_cov, delta)[1]
+                moved.append(dataclasses.replace(o, base_in_map=pose, cov=cov, marker_cov=extra))
             scan_fit = None
             if self._latest_scan is not None:
                 # The latest scan, weighed at the poses (particles' instant) carried to its own instant.

@@ -1,8 +1,8 @@
-"""The consistency check with a surveyed marker's own covariance in its fixes.
+"""The consistency check with a surveyed marker's own covariance.
 
-The fixes' covariance carries the marker's survey covariance (tagloc.markers.localize), and the
-check weighs a fix's residual with it: a misplaced marker is still flagged, a marker that is off
-by less than its survey says is not.
+A fix of a surveyed marker carries the marker's covariance (``MarkerObservation.marker_cov``,
+tagloc.markers.localize), and MarkerCorrector.screen judges the fix with it: a misplaced marker is
+still flagged, a marker that is off by less than its survey says is not.
 """
 
 import dataclasses
@@ -11,8 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from tagloc.correction.consistency import ConsistencyMonitor
 from tagloc.correction.policies import PolicyConfig, floored_cov
+from tagloc.correction.triggers import CorrectorConfig, MarkerCorrector
 from tagloc.geometry import invert, transform_from_se2, transform_from_xyzrpy
 from tagloc.markers.camera import camera_preset
 from tagloc.markers.database import Marker, MarkerDatabase
@@ -33,19 +33,31 @@ def _detection(base):
     return Detection(TRUE.id, px, side, 190.0, 0.01)
 
 
-def _flagged(entry: Marker, sigmas) -> tuple[bool, list[float]]:
-    """Check the database ``entry`` (the marker really at TRUE) from POSES, the filter at the truth."""
+class _Filter:
+    """A filter well localized at ``pose``: all MarkerCorrector.screen asks of it."""
+
+    def __init__(self, pose):
+        self.pose, self.cov = np.asarray(pose, float), ESTIMATE_COV
+
+    def estimate(self):
+        return self
+
+
+def _flagged(entry: Marker, sigmas, mode="screen") -> tuple[bool, list[float]]:
+    """Screen the database ``entry`` (the marker really at TRUE) from POSES, the filter at the truth;
+    returns whether it ends flagged and the fixes' d² (floored as the screen floors them)."""
     cov = None if sigmas is None else {entry.id: np.diag(np.square(sigmas))}
-    loc = MarkerLocalizer(MarkerLocalizerConfig(), CAM, CAMERA_IN_BASE, MarkerDatabase([entry], pose_covariances=cov))
-    policy, monitor, d2 = PolicyConfig(), ConsistencyMonitor(), []
+    db = MarkerDatabase([entry], pose_covariances=cov)
+    loc = MarkerLocalizer(MarkerLocalizerConfig(survey_covariance=mode), CAM, CAMERA_IN_BASE, db)
+    policy, corrector, d2 = PolicyConfig(), MarkerCorrector(CorrectorConfig(), np.random.default_rng(0)), []
     for base in POSES:
         o = loc.observe_one(_detection(base))
         assert o.accepted
-        fix_cov = floored_cov(o.cov, policy.min_std_xy, policy.min_std_yaw)  # as MarkerCorrector.screen
-        monitor.check(entry.id, o.base_in_map, fix_cov, base, ESTIMATE_COV)
+        corrector.screen(_Filter(base), [o])
+        fix_cov = floored_cov(o.screen_cov, policy.min_std_xy, policy.min_std_yaw)
         r = o.base_in_map - base
         d2.append(float(r @ np.linalg.solve(fix_cov + ESTIMATE_COV, r)))
-    return monitor.is_flagged(entry.id), d2
+    return corrector.monitor.is_flagged(entry.id), d2
 
 
 SURVEYED = [0.010, 0.010, 0.002, 0.002, 0.002, math.radians(0.1)]  # a good survey: 1 cm, 0.1°
@@ -65,8 +77,10 @@ def test_surveyed_marker_within_its_own_sigma_is_not_flagged():
     loose = [0.08, 0.02, 0.002, 0.002, 0.002, math.radians(0.1)]
     flagged, d2 = _flagged(off, None)
     assert flagged and min(d2) > 16.27
-    flagged, d2 = _flagged(off, loose)
-    assert not flagged and max(d2) < 7.81
+    assert _flagged(off, loose, mode="off")[0]
+    for mode in ("screen", "fuse"):
+        flagged, d2 = _flagged(off, loose, mode)
+        assert not flagged and max(d2) < 7.81
 
 
 @pytest.mark.parametrize("sigmas", [None, SURVEYED])

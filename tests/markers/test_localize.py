@@ -228,17 +228,25 @@ def _perturbed(sample):
 
 
 def _share(solver, cov):
-    """The fix covariance a surveyed marker adds: observed with and without its pose covariance."""
+    """The fix covariance a surveyed marker adds: with ``survey_covariance`` fuse, the difference
+    to the fix without it; with screen (the default) ``marker_cov``, the fix's own ``cov`` unchanged."""
     corners = _project(_SURVEYED, _BASE)
-    out = []
-    for pose_cov in ({3: cov}, None):
+    out = {}
+    for mode, pose_cov in (("fuse", {3: cov}), ("screen", {3: cov}), ("off", {3: cov}), ("fuse", None)):
         db = MarkerDatabase([_SURVEYED], pose_covariances=pose_cov)
-        loc = MarkerLocalizer(MarkerLocalizerConfig(solver=solver), CAM, CAMERA_IN_BASE, db)
+        loc = MarkerLocalizer(MarkerLocalizerConfig(solver=solver, survey_covariance=mode), CAM, CAMERA_IN_BASE, db)
         o = loc.observe_one(_det(3, corners))
         assert o.accepted
-        out.append(o)
-    assert np.array_equal(out[0].base_in_map, out[1].base_in_map)
-    return out[0].cov - out[1].cov
+        out[mode, pose_cov is None] = o
+    fused, screened, off, plain = out["fuse", False], out["screen", False], out["off", False], out["fuse", True]
+    for o in (fused, screened, off):
+        assert np.array_equal(o.base_in_map, plain.base_in_map)
+    share = fused.cov - plain.cov
+    assert fused.marker_cov is None and off.marker_cov is None and plain.marker_cov is None
+    assert np.array_equal(screened.cov, plain.cov) and np.array_equal(off.cov, plain.cov)
+    assert np.allclose(screened.marker_cov, share, rtol=1e-9, atol=1e-15)
+    assert np.allclose(screened.screen_cov, fused.cov, rtol=1e-12, atol=0)
+    return share
 
 
 def test_surveyed_marker_covariance_planar_against_monte_carlo():
@@ -281,19 +289,20 @@ def test_surveyed_marker_covariance_ippe_against_monte_carlo():
 
 
 def test_database_without_pose_covariance_gives_the_fixes_it_gave_before():
-    """Without a survey covariance the fix covariance is exactly the module's model (bit for bit);
-    a zero covariance changes nothing either."""
+    """Without a survey covariance the fix covariance is exactly the module's model (bit for bit),
+    whatever ``survey_covariance`` says; a zero covariance changes nothing either."""
     corners = _project(_SURVEYED, _BASE)
     results = []
-    for pose_cov in (None, {3: np.zeros((6, 6))}):
+    for mode, pose_cov in (("screen", None), ("fuse", None), ("fuse", {3: np.zeros((6, 6))})):
         db = MarkerDatabase([_SURVEYED, Marker(5, 6.6, 1.0, 2.5)], pose_covariances=pose_cov)
-        loc = MarkerLocalizer(MarkerLocalizerConfig(), CAM, CAMERA_IN_BASE, db)
+        loc = MarkerLocalizer(MarkerLocalizerConfig(survey_covariance=mode), CAM, CAMERA_IN_BASE, db)
         obs, fix = loc.observe([_det(3, corners), _det(5, _project(db[5], _BASE))])
         o = obs[0]
         model = loc.covariance(o.distance, abs(o.marker_in_camera[2, 3]), o.viewing_angle, o.reprojection_error,
                                o.detection.side_px)
         results.append((o.cov, fix.base_in_map, fix.cov))
         if pose_cov is None:
-            assert np.array_equal(o.cov, model)
-    for a, b in zip(*results, strict=True):
-        assert np.array_equal(a, b)
+            assert np.array_equal(o.cov, model) and o.marker_cov is None and o.screen_cov is o.cov
+    for other in results[1:]:
+        for a, b in zip(results[0], other, strict=True):
+            assert np.array_equal(a, b)

@@ -115,7 +115,8 @@ class MarkerCorrector:
         """The accepted observations of one frame that may correct ``filt``; runs the consistency check.
 
         Each accepted :class:`~tagloc.markers.localize.MarkerObservation` is checked on its own
-        against the filter while the filter is well localized. A flagged marker is dropped. A
+        against the filter while the filter is well localized, with its ``screen_cov`` (a surveyed
+        marker's own covariance included). A flagged marker is dropped. A
         marker that disagrees with the filter is weighed against it with the LiDAR when
         ``scan_log_likelihood`` (callable: poses (K, 3) → log-likelihoods (K,) of the latest
         scan, e.g. :meth:`Amcl.scan_log_likelihood <tagloc.filters.amcl.Amcl.scan_log_likelihood>`)
@@ -142,7 +143,7 @@ class MarkerCorrector:
                 kept.append(obs)
                 continue
             policy = self.config.policy
-            cov = floored_cov(obs.cov, policy.min_std_xy, policy.min_std_yaw)
+            cov = floored_cov(obs.screen_cov, policy.min_std_xy, policy.min_std_yaw)
             agrees = self.monitor.agrees(obs.base_in_map, cov, est.pose, est.cov)
             if not agrees and scan_log_likelihood is not None:
                 at_estimate, at_marker = scan_log_likelihood(np.stack([est.pose, obs.base_in_map]))

@@ -26,7 +26,11 @@ tilt error; ``k = ippe_rotation_gain``.
 A surveyed database carries each marker's pose covariance ``Σ_m`` (6×6 over x, y, z, roll, pitch,
 yaw, :meth:`MarkerDatabase.pose_cov <tagloc.markers.database.MarkerDatabase.pose_cov>`); the fix
 ``base_in_map = marker_in_map ∘ base_in_marker`` then gets ``J Σ_m Jᵀ`` added
-(:func:`marker_pose_jacobian`). With ``planar`` the fit moves with a rigid motion of the marker in
+(:func:`marker_pose_jacobian`). Where that share goes is ``survey_covariance``: ``screen`` (the
+default) gives it to the consistency check only (``MarkerObservation.marker_cov``, added to ``cov``
+there: a marker is judged against what the survey knows of it), ``fuse`` adds it to ``cov`` too (the
+fix is weighed with it; measured in docs/markers.md, *A surveyed marker's covariance in its fixes*:
+no gain), ``off`` ignores it. With ``planar`` the fit moves with a rigid motion of the marker in
 the plane: x and y pass through, its yaw turns the fix about the marker centre (the lever arm), and
 its height slides the camera along its ray to the marker; with ``ippe`` the marker's tilt turns the
 camera about the marker too and ``J`` is the full 3×6 Jacobian of the composition. A marker without
@@ -52,6 +56,8 @@ from tagloc.markers.pose import MarkerPose, base_from_marker, solve_ippe, solve_
 
 SOLVERS = ("planar", "ippe")
 COMBINE = ("fused", "closest")
+#: Where a surveyed marker's covariance goes (module docstring).
+SURVEY_COVARIANCE = ("screen", "fuse", "off")
 #: Rejection reasons, in the order they are checked (``off_map``: by :class:`tagloc.localizer.Localizer`,
 #: a fix outside the map).
 REASONS = ("unknown_id", "image_edge", "solver_failed", "reprojection", "ambiguity", "viewing_angle", "off_map")
@@ -81,6 +87,9 @@ class MarkerLocalizerConfig:
     sigma_px, sigma_xy_min, sigma_yaw_min, sigma_tilt, ippe_rotation_gain : float
         Covariance model (module docstring): corner noise [px], floors [m], [rad], unmodelled
         camera tilt [rad], and the IPPE rotation-noise gain.
+    survey_covariance : str
+        A surveyed marker's own covariance: ``screen`` (the consistency check only), ``fuse``
+        (the fix covariance too) or ``off`` (module docstring).
     """
 
     solver: str = "planar"
@@ -95,12 +104,16 @@ class MarkerLocalizerConfig:
     sigma_yaw_min: float = 0.003
     sigma_tilt: float = math.radians(0.5)
     ippe_rotation_gain: float = 1.0
+    survey_covariance: str = "screen"
 
     def __post_init__(self):
         if self.solver not in SOLVERS:
             raise ValueError(f"solver={self.solver!r} is not one of {', '.join(SOLVERS)}")
         if self.combine not in COMBINE:
             raise ValueError(f"combine={self.combine!r} is not one of {', '.join(COMBINE)}")
+        if self.survey_covariance not in SURVEY_COVARIANCE:
+            raise ValueError(
+                f"survey_covariance={self.survey_covariance!r} is not one of {', '.join(SURVEY_COVARIANCE)}")
         check_range("max_viewing_angle", self.max_viewing_angle, 0.0, math.pi / 2)
         check_range("edge_margin", self.edge_margin, 0.0)
         check_range("max_reprojection_error", self.max_reprojection_error, 0.0)
@@ -119,7 +132,9 @@ class MarkerObservation:
     (4, 4) whenever a pose could be solved; ``ippe`` (both IPPE solutions) with the ``ippe``
     solver. ``reason`` is "" for an accepted marker, else one of
     :data:`REASONS`. ``distance`` [m], ``viewing_angle`` [rad] and ``reprojection_error`` [px] are
-    NaN when not computed.
+    NaN when not computed. ``marker_cov`` (3, 3): a surveyed marker's share of the fix covariance
+    that is not in ``cov`` and that the consistency check adds to it (``survey_covariance``
+    ``screen``), else None.
     """
 
     detection: Detection | None
@@ -133,6 +148,12 @@ class MarkerObservation:
     distance: float = float("nan")
     viewing_angle: float = float("nan")
     reprojection_error: float = float("nan")
+    marker_cov: np.ndarray | None = None
+
+    @property
+    def screen_cov(self) -> np.ndarray:
+        """The covariance the consistency check judges the fix with: ``cov`` plus ``marker_cov``."""
+        return self.cov if self.marker_cov is None else self.cov + self.marker_cov
 
 
 @dataclass(frozen=True)
@@ -252,18 +273,20 @@ class MarkerLocalizer:
         var_yaw = cfg.sigma_yaw_min**2 + sig2 / (max(side_px, 1.0) * cos_t) ** 2
         return np.diag([var_xy, var_xy, var_yaw])
 
-    def _with_marker_share(self, cov, marker: Marker, base_in_map, marker_in_camera, solver=None) -> np.ndarray:
-        """``cov`` plus the marker's own pose uncertainty carried into the fix (module docstring)."""
+    def _with_marker_share(self, cov, marker: Marker, base_in_map, marker_in_camera, solver=None):
+        """``(cov, marker_cov)`` of a fix with the marker's own pose uncertainty (module docstring)."""
+        mode = self.config.survey_covariance
         pose_cov = self.markers.pose_cov(marker.id)
-        if pose_cov is None:
-            return cov
+        if pose_cov is None or mode == "off":
+            return cov, None
         if (solver or self.config.solver) == "planar":
             camera = transform_from_se2(base_in_map) @ self.camera_in_base
             j = marker_pose_jacobian(marker, base_in_map, camera_in_map=camera[:3, 3])
         else:
             j = marker_pose_jacobian(marker, base_in_map, base_in_marker=invert(self.camera_in_base @ marker_in_camera))
         share = j @ pose_cov @ j.T
-        return cov + 0.5 * (share + share.T)
+        share = 0.5 * (share + share.T)
+        return (cov + share, None) if mode == "fuse" else (cov, share)
 
     # ------------------------------------------------------------ one marker
     def _choose_ippe(self, pose: MarkerPose, marker: Marker) -> np.ndarray:
@@ -327,8 +350,8 @@ class MarkerLocalizer:
             return MarkerObservation(det, marker, False, "viewing_angle", **common)
         height = abs(marker_in_camera[2, 3])
         cov = self.covariance(distance, height, angle, error, det.side_px)
-        cov = self._with_marker_share(cov, marker, base_in_map, marker_in_camera)
-        return MarkerObservation(det, marker, True, "", base_in_map=base_in_map, cov=cov, **common)
+        cov, extra = self._with_marker_share(cov, marker, base_in_map, marker_in_camera)
+        return MarkerObservation(det, marker, True, "", base_in_map=base_in_map, cov=cov, marker_cov=extra, **common)
 
     def observe_pose(self, marker_id: int, marker_in_camera) -> MarkerObservation:
         """Gate one marker pose solved elsewhere (aruco_detect, ar_track_alvar); no counters.
@@ -354,8 +377,8 @@ class MarkerLocalizer:
         base_in_map = se2_from_transform(base_from_marker(marker.marker_in_map(), t, self.camera_in_base))
         side_px = 0.5 * (self.camera.fx + self.camera.fy) * marker.size / max(distance, 1e-6)
         cov = self.covariance(distance, abs(t[2, 3]), angle, 0.0, side_px)
-        cov = self._with_marker_share(cov, marker, base_in_map, t, solver="ippe")
-        return MarkerObservation(None, marker, True, "", base_in_map=base_in_map, cov=cov, **common)
+        cov, extra = self._with_marker_share(cov, marker, base_in_map, t, solver="ippe")
+        return MarkerObservation(None, marker, True, "", base_in_map=base_in_map, cov=cov, marker_cov=extra, **common)
 
     def count(self, observations) -> None:
         """Add ``observations`` to the accepted and rejection counters."""
