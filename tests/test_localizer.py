@@ -486,3 +486,44 @@ def test_stale_particles_skip_the_screen(corridor, markers, monkeypatch):
     outcomes = _dropout_fixes(loc, corridor, markers)
     assert "applied" not in {o.fate for o in outcomes} and loc.status().unscreened == 0
     assert loc.corrector.monitor.is_flagged(3)
+
+
+def _make_surveyed(grid, db, mode):
+    cfg = LocalizerConfig(amcl=AmclConfig(laser_max_beams=60, max_particles=2000, min_particles=500))
+    cfg = dataclasses.replace(cfg, markers=dataclasses.replace(cfg.markers, survey_covariance=mode))
+    loc = Localizer(cfg, grid, LaserSpec(BEAMS, 0.05, 8.0), markers=db, camera=camera_preset("d435i_480"),
+                    camera_in_base=CAMERA_IN_BASE, rng=np.random.default_rng(3))
+    loc.set_pose([1.0, 0.0, 0.0], np.diag([0.05**2, 0.05**2, 0.03**2]))
+    return loc
+
+
+def test_a_surveyed_database_weighs_the_fixes_as_survey_covariance_says(corridor, markers):
+    """``screen``: the filter and the fixes bit-identical to the database without covariances;
+    ``fuse``: the same fates, each fix's covariance larger by the marker's share."""
+    cov = np.diag([0.01**2, 0.01**2, 0.002**2, 0.001**2, 0.001**2, 0.002**2])
+    surveyed = MarkerDatabase(list(markers), "surveyed", pose_covariances={m.id: cov for m in markers})
+    runs = {}
+    for name, db, mode in (("plain", markers, "screen"), ("screen", surveyed, "screen"), ("fuse", surveyed, "fuse")):
+        loc = _make_surveyed(corridor, db, mode)
+        runs[name] = (loc, drive(loc, corridor, markers))
+    (plain, out_plain), (screen, out_screen), (_, out_fuse) = runs["plain"], runs["screen"], runs["fuse"]
+    np.testing.assert_array_equal(plain.particles, screen.particles)
+    assert [o.fate for o in out_plain] == [o.fate for o in out_screen] == [o.fate for o in out_fuse]
+    for a, b, c in zip(out_plain, out_screen, out_fuse, strict=True):
+        np.testing.assert_array_equal(a.cov, b.cov)
+        assert np.all(np.diag(c.cov) - np.diag(a.cov) >= [0.01**2, 0.01**2, 0.002**2 * 0.99])
+
+
+def test_a_marker_off_within_its_survey_is_not_held(corridor, markers):
+    """Marker 2 entered 0.15 m off across the corridor (where the LiDAR backs the filter) where its
+    survey says 0.08 m: held back by the consistency check without its covariance (``off``), used
+    with it (``screen``)."""
+    moved = [dataclasses.replace(m, y=m.y + 0.15) if m.id == 2 else m for m in markers]
+    loose = {2: np.diag([0.02**2, 0.08**2, 0.002**2, 0.002**2, 0.002**2, 0.002**2])}
+    db = MarkerDatabase(moved, "marker 2 off", pose_covariances=loose)
+    fates = {}
+    for mode in ("off", "screen"):
+        loc = _make_surveyed(corridor, db, mode)
+        fates[mode] = [o.fate for o in drive(loc, corridor, markers) if 2 in o.marker_ids or o.fate == "held"]
+    assert fates["off"].count("held") >= 5, fates["off"]
+    assert "held" not in fates["screen"] and fates["screen"].count("applied") >= 20, fates["screen"]
