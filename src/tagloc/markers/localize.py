@@ -39,7 +39,6 @@ a covariance adds nothing, so a hand-measured database gives the fixes it gave b
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections import Counter
 from dataclasses import dataclass
@@ -48,7 +47,16 @@ import numpy as np
 
 from tagloc.config import check_range
 from tagloc.errors import InputError
-from tagloc.geometry import invert, se2_from_transform, transform_from_se2, transform_from_xyzrpy, wrap_angle
+from tagloc.geometry import (
+    invert,
+    matrix_from_rpy,
+    rot_x,
+    se2_from_transform,
+    transform,
+    transform_from_se2,
+    transform_from_xyzrpy,
+    wrap_angle,
+)
 from tagloc.markers.camera import CameraModel
 from tagloc.markers.database import Marker, MarkerDatabase
 from tagloc.markers.detection import Detection, MarkerDetector
@@ -58,6 +66,7 @@ SOLVERS = ("planar", "ippe")
 COMBINE = ("fused", "closest")
 #: Where a surveyed marker's covariance goes (module docstring).
 SURVEY_COVARIANCE = ("screen", "fuse", "off")
+_FACE_DOWN = rot_x(math.pi)  # the database's reference orientation (tagloc.markers.database)
 #: Rejection reasons, in the order they are checked (``off_map``: by :class:`tagloc.localizer.Localizer`,
 #: a fix outside the map).
 REASONS = ("unknown_id", "image_edge", "solver_failed", "reprojection", "ambiguity", "viewing_angle", "off_map")
@@ -208,12 +217,15 @@ def marker_pose_jacobian(marker: Marker, base_in_map, camera_in_map=None, base_i
         j[1, 5] = b[0] - marker.x
         return j
     step = 1e-6
+    pose = np.array([marker.x, marker.y, marker.z, marker.roll, marker.pitch, marker.yaw])
     j = np.empty((3, 6))
-    for k, key in enumerate(("x", "y", "z", "roll", "pitch", "yaw")):
+    for k in range(6):
         ends = []
         for sign in (1.0, -1.0):
-            m = dataclasses.replace(marker, **{key: getattr(marker, key) + sign * step})
-            ends.append(se2_from_transform(m.marker_in_map() @ base_in_marker))
+            p = pose.copy()
+            p[k] += sign * step
+            marker_in_map = transform(matrix_from_rpy(*p[3:]) @ _FACE_DOWN, p[:3])  # as Marker.marker_in_map
+            ends.append(se2_from_transform(marker_in_map @ base_in_marker))
         d = ends[0] - ends[1]
         d[2] = wrap_angle(d[2])
         j[:, k] = d / (2.0 * step)
