@@ -40,7 +40,7 @@ class SlamConfig:
     ceres_occupied_space_weight: float = 1.0
     ceres_translation_weight: float = 1.0
     ceres_rotation_weight: float = 4.0
-    refine_max_iterations: int = 50
+    refine_max_iterations: int = 20
     # Loop closure: branch-and-bound search of a node against older finished submaps.
     constraint_sampling: int = 8
     max_constraint_distance: float = 6.0

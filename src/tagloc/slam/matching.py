@@ -9,7 +9,7 @@ mean probability of the cells its transformed points fall in.
   correlative scan matching"), with Cartographer's penalty on the distance from the prediction.
 * :func:`branch_and_bound` — the same score over a large window, pruned with precomputed max-pooled
   grids (Hess et al. 2016, Section V.C; :func:`precompute_grids`).
-* :func:`refine` — Levenberg-Marquardt on the bilinearly interpolated grid with quadratic priors on the
+* :func:`refine` — Gauss-Newton on the bilinearly interpolated grid with quadratic priors on the
   translation and rotation (the Ceres scan matcher's cost, Hess et al. 2016 eq. (CS)).
 """
 
@@ -340,159 +340,65 @@ def _bilinear(prob, u, v, h, w, floor_value):
 
 
 @numba.njit(cache=True, nogil=True)
-def _cubic_weights(a):
-    """Catmull-Rom weights of the samples at −1, 0, 1, 2 for ``a`` ∈ [0, 1), and their 1st and 2nd derivatives."""
-    a2 = a * a
-    a3 = a2 * a
-    w = (-0.5 * a + a2 - 0.5 * a3, 1.0 - 2.5 * a2 + 1.5 * a3, 0.5 * a + 2.0 * a2 - 1.5 * a3, -0.5 * a2 + 0.5 * a3)
-    d = (-0.5 + 2.0 * a - 1.5 * a2, -5.0 * a + 4.5 * a2, 0.5 + 4.0 * a - 4.5 * a2, -a + 1.5 * a2)
-    dd = (2.0 - 3.0 * a, -5.0 + 9.0 * a, 4.0 - 9.0 * a, -1.0 + 3.0 * a)
-    return w, d, dd
-
-
-@numba.njit(cache=True, nogil=True)
-def _bicubic(prob, u, v, h, w, floor_value):
-    """Catmull-Rom interpolation of ``prob`` at (u, v) [cells]: value, 1st derivatives (u, v), 2nd (uu, uv, vv).
-
-    Its value and slope are continuous. The bilinear interpolation's slope jumps at every cell
-    centre, so that a local minimiser ends on those kinks, and where it ends jumps with the input.
-    Ceres's ``BiCubicInterpolator``, which Cartographer's scan matcher uses, is this interpolation.
-    """
-    c0 = int(math.floor(u))
-    r0 = int(math.floor(v))
-    wx, dx, ddx = _cubic_weights(u - c0)
-    wy, dy, ddy = _cubic_weights(v - r0)
-    val = du = dv = duu = duv = dvv = 0.0
-    for i in range(4):
-        r = r0 - 1 + i
-        row = row_d = row_dd = 0.0
-        for j in range(4):
-            c = c0 - 1 + j
-            m = prob[r, c] if 0 <= r < h and 0 <= c < w else floor_value
-            row += wx[j] * m
-            row_d += dx[j] * m
-            row_dd += ddx[j] * m
-        val += wy[i] * row
-        du += wy[i] * row_d
-        dv += dy[i] * row
-        duu += wy[i] * row_dd
-        duv += dy[i] * row_d
-        dvv += ddy[i] * row
-    return val, du, dv, duu, duv, dvv
-
-
-@numba.njit(cache=True, nogil=True)
-def _refine_terms(prob, points, x, prior, inv, scale, translation_weight, rotation_weight, floor_value, hm, g):
-    """Cost/2 of :func:`refine` at ``x``, its Hessian and gradient /2 (into ``hm``, ``g``), and the mean probability."""
-    h, w = prob.shape
-    n = points.shape[0]
-    hm[:, :] = 0.0
-    g[:] = 0.0
-    c, s = math.cos(x[2]), math.sin(x[2])
-    cost = 0.0
-    mean_p = 0.0
-    for i in range(n):
-        qx, qy = points[i, 0], points[i, 1]
-        px = x[0] + c * qx - s * qy
-        py = x[1] + s * qx + c * qy
-        val, du, dv, duu, duv, dvv = _bicubic(prob, px * inv - 0.5, py * inv - 0.5, h, w, floor_value)
-        mean_p += val
-        r = scale * (1.0 - val)
-        ax = -s * qx - c * qy  # d(px)/dθ
-        ay = c * qx - s * qy  # d(py)/dθ
-        j0 = -scale * du * inv
-        j1 = -scale * dv * inv
-        j2 = j0 * ax + j1 * ay
-        jac = (j0, j1, j2)
-        # Newton's Hessian: JᵀJ + r·∇²r, with ∇²r = −scale·∇²M (u = px/res − ½, v = py/res − ½)
-        k = -r * scale * inv * inv
-        su = (1.0, 0.0, ax)
-        sv = (0.0, 1.0, ay)
-        for a in range(3):
-            g[a] += jac[a] * r
-            for b in range(3):
-                hm[a, b] += jac[a] * jac[b] + k * (duu * su[a] * su[b] + duv * (su[a] * sv[b] + sv[a] * su[b])
-                                                   + dvv * sv[a] * sv[b])
-        hm[2, 2] += k / inv * (-du * ay + dv * ax)
-        cost += r * r
-    for a in range(2):
-        r = translation_weight * (x[a] - prior[a])
-        hm[a, a] += translation_weight * translation_weight
-        g[a] += translation_weight * r
-        cost += r * r
-    dth = math.atan2(math.sin(x[2] - prior[2]), math.cos(x[2] - prior[2]))
-    hm[2, 2] += rotation_weight * rotation_weight
-    g[2] += rotation_weight * rotation_weight * dth
-    cost += (rotation_weight * dth) ** 2
-    return cost, mean_p / n
-
-
-#: Levenberg-Marquardt stops when a step moves the pose by less than these [m], [rad].
-REFINE_STEP_TOLERANCE = (1e-9, 1e-10)
-#: The smallest eigenvalue of the damped Hessian, relative to the priors' weights.
-HESSIAN_FLOOR = 0.1
-#: The largest heading change of one step [rad]; the translation's is half a cell.
-MAX_ROTATION_STEP = math.radians(0.5)
-
-
-@numba.njit(cache=True, nogil=True)
 def refine(prob, points, pose, prior, res, occupied_weight, translation_weight, rotation_weight, max_iterations,
            floor_value):
-    """Damped Newton minimisation of Σ (w_occ/√n·(1 − M(T·p)))² + w_t²‖t − t_prior‖² + w_r²(θ − θ_prior)².
+    """Gauss-Newton minimisation of Σ (w_occ/√n·(1 − M(T·p)))² + w_t²‖t − t_prior‖² + w_r²(θ − θ_prior)².
 
-    ``M`` is the bicubic (Catmull-Rom) interpolation of ``prob`` between cell centres
-    (:func:`_bicubic`). The steps use the cost's full Hessian (Gauss-Newton's JᵀJ converges only
-    linearly here: the residuals 1 − M stay large), damped Levenberg-Marquardt style. A step that
-    raises the cost is not taken: the damping grows and the step is tried again. So the result is
-    the local minimum reached from ``pose`` (to :data:`REFINE_STEP_TOLERANCE`), which moves
-    continuously with the input. ``max_iterations`` counts cost evaluations. Returns the pose (3,) and the
-    mean interpolated probability at the result.
+    ``M`` is the bilinear interpolation of ``prob`` between cell centres. Returns the pose (3,) and
+    the mean interpolated probability at the result.
     """
+    h, w = prob.shape
     n = points.shape[0]
     x = np.array([pose[0], pose[1], pose[2]])
     scale = occupied_weight / math.sqrt(n)
     inv = 1.0 / res
-    hm = np.zeros((3, 3))
-    g = np.zeros(3)
-    hm_t = np.zeros((3, 3))
-    g_t = np.zeros(3)
-    damped = np.zeros((3, 3))
-    cost, mean_p = _refine_terms(prob, points, x, prior, inv, scale, translation_weight, rotation_weight,
-                                 floor_value, hm, g)
-    lam = 1e-4
-    tol_t, tol_r = REFINE_STEP_TOLERANCE
-    diag = np.array([translation_weight ** 2, translation_weight ** 2, rotation_weight ** 2]) + 1e-9
-    scaled = np.zeros((3, 3))
+    cost_prev = 1e300
+    mean_p = 0.0
+    x_prev = x.copy()
+    mean_prev = 0.0
     for _ in range(max_iterations):
-        # Newton's Hessian need not be positive definite away from a minimum. It is shifted by just enough
-        # (a continuous function of it, so that the step moves continuously with the input), in the scale
-        # of the priors' weights: damped = H + (λ + max(0, τ − e_min(D^-½ H D^-½)))·D.
+        hm = np.zeros((3, 3))
+        g = np.zeros(3)
+        c, s = math.cos(x[2]), math.sin(x[2])
+        cost = 0.0
+        mean_p = 0.0
+        for i in range(n):
+            qx, qy = points[i, 0], points[i, 1]
+            px = x[0] + c * qx - s * qy
+            py = x[1] + s * qx + c * qy
+            val, du, dv = _bilinear(prob, px * inv - 0.5, py * inv - 0.5, h, w, floor_value)
+            mean_p += val
+            r = scale * (1.0 - val)
+            j0 = -scale * du * inv
+            j1 = -scale * dv * inv
+            j2 = j0 * (-s * qx - c * qy) + j1 * (c * qx - s * qy)
+            jac = (j0, j1, j2)
+            for a in range(3):
+                g[a] += jac[a] * r
+                for b in range(3):
+                    hm[a, b] += jac[a] * jac[b]
+            cost += r * r
+        for a in range(2):
+            r = translation_weight * (x[a] - prior[a])
+            hm[a, a] += translation_weight * translation_weight
+            g[a] += translation_weight * r
+            cost += r * r
+        dth = math.atan2(math.sin(x[2] - prior[2]), math.cos(x[2] - prior[2]))
+        hm[2, 2] += rotation_weight * rotation_weight
+        g[2] += rotation_weight * rotation_weight * dth
+        cost += (rotation_weight * dth) ** 2
+        mean_p /= n
+        if cost > cost_prev:
+            x = x_prev
+            mean_p = mean_prev
+            break
+        cost_prev = cost
+        x_prev = x.copy()
+        mean_prev = mean_p
         for a in range(3):
-            for b in range(3):
-                scaled[a, b] = hm[a, b] / math.sqrt(diag[a] * diag[b])
-        e_min = np.linalg.eigvalsh(scaled)[0]
-        mu = lam + max(0.0, HESSIAN_FLOOR - e_min)
-        for a in range(3):
-            for b in range(3):
-                damped[a, b] = hm[a, b]
-            damped[a, a] += mu * diag[a]
-        step = np.linalg.solve(damped, -g)
-        # a trust region: at most half a cell and MAX_ROTATION_STEP per step (scaled, so still continuous)
-        shrink = min(1.0, 0.5 * res / max(math.hypot(step[0], step[1]), 1e-300),
-                     MAX_ROTATION_STEP / max(abs(step[2]), 1e-300))
-        step *= shrink
-        trial = x + step
-        cost_t, mean_t = _refine_terms(prob, points, trial, prior, inv, scale, translation_weight, rotation_weight,
-                                       floor_value, hm_t, g_t)
-        small = abs(step[0]) < tol_t and abs(step[1]) < tol_t and abs(step[2]) < tol_r
-        if cost_t < cost:
-            x = trial
-            cost, mean_p = cost_t, mean_t
-            hm[:, :] = hm_t
-            g[:] = g_t
-            lam = max(lam * 0.1, 1e-12)
-        else:
-            lam *= 10.0
-        if small or lam > 1e12:
+            hm[a, a] += 1e-9
+        step = np.linalg.solve(hm, -g)
+        x += step
+        if abs(step[0]) < 1e-5 and abs(step[1]) < 1e-5 and abs(step[2]) < 1e-6:
             break
     return x, mean_p

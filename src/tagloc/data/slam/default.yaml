@@ -28,7 +28,7 @@ csm_rotation_delta_cost_weight: 3.0
 ceres_occupied_space_weight: 1.0     # Gauss-Newton refinement: weight of the grid term
 ceres_translation_weight: 1.0        # pull towards the odometry-predicted position
 ceres_rotation_weight: 4.0           # pull towards the correlative-search heading
-refine_max_iterations: 50
+refine_max_iterations: 20
 
 # Loop closure: branch-and-bound search of every n-th node against nearby finished submaps
 constraint_sampling: 8
