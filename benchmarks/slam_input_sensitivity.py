@@ -15,7 +15,8 @@ changed by less than any sensor could tell:
 
 For each it reports the relation error, the loop closures and the first scans at which its
 trajectory departs from the reference by more than 1e-6, 1e-3, 1e-2 and 0.1 m; it prints a table and
-writes ``OUT`` (JSON).
+writes ``OUT`` (JSON). ``--save DIR`` writes each variant's trajectory as ``DIR/VARIANT.tum`` (for
+``slam_relation_breakdown.py``); ``--no-loops`` maps with local SLAM alone (no loop search).
 
     python benchmarks/slam_input_sensitivity.py --out /tmp/sens.json [--variants text offset] [--scans N]
 """
@@ -23,6 +24,7 @@ writes ``OUT`` (JSON).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import time
@@ -33,7 +35,7 @@ import numpy as np
 from slam_relations import shared_root  # benchmarks/ is on sys.path when run as a script
 from tagloc.eval import relation_errors
 from tagloc.experiments.mapping import slam_config
-from tagloc.io import read_carmen, read_relations
+from tagloc.io import read_carmen, read_relations, write_tum
 from tagloc.slam.mapper import run_slam
 
 VARIANTS = ("float32", "text", "text_ranges", "text_angles", "offset", "heading_ulp")
@@ -73,14 +75,18 @@ def main() -> int:
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--scans", type=int, default=None, help="only the first N scans")
+    parser.add_argument("--save", type=Path, default=None, help="write each variant's trajectory here (TUM)")
+    parser.add_argument("--no-loops", action="store_true", help="local SLAM alone: no loop-closure search")
     args = parser.parse_args()
     folder = shared_root() / "datasets" / "fr-clinic"
     log = read_carmen(folder / "fr-clinic_robotlaser.clf.bz2")
     relations = read_relations(folder / "fr-clinic.relations")
     cfg = slam_config("default")
+    if args.no_loops:
+        cfg = dataclasses.replace(cfg, max_submaps_per_node=0)
     n = args.scans or len(log)
     variants = ["float32"] + [v for v in args.variants if v != "float32"]
-    summary: dict = {"load_average_at_start": os.getloadavg(), "scans": n}
+    summary: dict = {"load_average_at_start": os.getloadavg(), "scans": n, "loops": not args.no_loops}
     reference = None
     for variant in variants:
         ranges, angles, odom, laser = inputs(log, variant)
@@ -88,6 +94,9 @@ def main() -> int:
         res = run_slam(log.scan_times[:n], ranges[:n], angles[:n], log.valid[:n], odom[:n], laser, cfg)
         cpu = time.process_time() - cpu0
         err = relation_errors(res.times, res.poses, relations)
+        if args.save is not None:
+            args.save.mkdir(parents=True, exist_ok=True)
+            write_tum(args.save / f"{variant}.tum", res.times, res.poses)
         row = {"trans_abs_mean_m": err.trans_abs_mean_m, "trans_abs_std_m": err.trans_abs_std_m,
                "trans_max_m": err.trans_max_m, "rot_abs_mean_deg": err.rot_abs_mean_deg,
                "relations_used": err.relations_used, "loop_closures": res.stats["loop_closures"], "cpu_s": cpu,
