@@ -154,3 +154,74 @@ def test_drift_distance_is_the_travel_through_the_graph_with_kept_closures_as_sh
     lin, ang = graph.windows(1e4)
     assert lin == graph.cfg.max_loop_linear_search_window and ang == graph.cfg.max_loop_angular_search_window
     assert graph.windows(0.0) == (graph.cfg.loop_linear_search_window, graph.cfg.loop_angular_search_window)
+
+
+def _return_graph(cfg, error):
+    """A graph whose newest node comes back into an old submap of the synthetic room.
+
+    Submap 0 holds ten scans taken across the room, turning on the spot (nodes 0–9); node 200, 200 m of
+    travel later, is at a pose that the graph estimates ``error`` (dx, dy, dyaw) off. A kept loop closure at node
+    140 (60 m back) ties its submap to submap 0, so the drift distance to submap 0 is 60 m.
+    """
+    from types import SimpleNamespace
+
+    from tagloc.slam.mapper import _Graph, _Submap, scan_points
+    from tests.slam.synthetic import ranges_at
+
+    angles = np.radians(np.arange(-90.0, 90.5, 1.0))
+    shift = np.array([0.012, 0.031, 0.0])  # keeps the room's walls off the cell boundaries of the map frame
+    graph = _Graph(cfg)
+    sm = _Submap(np.array([5.0, 3.0, 0.0]), cfg, reach=12.0)
+    for k, x in enumerate(np.linspace(0.8, 5.0, 10)):
+        pose = np.array([x, 1.2 + 0.3 * (k % 3), k * np.pi / 2])
+        hits, misses = scan_points(ranges_at(pose, angles), angles, np.ones(len(angles), bool), cfg)
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        rot = np.array([[c, -s], [s, c]])
+        at = pose[:2] + shift[:2]
+        sm.grid.insert(at, hits @ rot.T + at, misses @ rot.T + at)
+        sm.nodes.append(k)
+    sm.grid.crop()
+    sm.grid.freeze()
+    sm.finished = True
+    sm.center_in_submap = np.array([5.0 - sm.grid.origin[0], 3.0 - sm.grid.origin[1], 0.0])
+    # submaps of 10 nodes (1 m each), not searched; the closure at node 140 ties submap 14 to submap 0
+    graph.submaps = [sm] + [SimpleNamespace(nodes=list(range(10 * j, 10 * j + 10)), finished=False)
+                            for j in range(1, 21)]
+    graph.submap_global = [sm.pose_local] + [np.zeros(3)] * 20
+    graph.travel = [float(k) for k in range(201)]
+    graph.node_submaps = [[k // 10] for k in range(201)]
+    graph.shortcuts = [(0, 14)]
+    graph.kept_node = 140
+    truth = np.array([6.0, 3.5, np.pi - 0.1])
+    hits, _ = scan_points(ranges_at(truth, angles), angles, np.ones(len(angles), bool), cfg)
+    graph.node_global = [np.zeros(3)] * 200 + [truth + shift + np.asarray(error)]
+    return graph, hits, truth + shift
+
+
+def test_a_return_after_a_closure_is_found_within_the_heading_it_carried():
+    """A closure's heading error carried over 60 m puts the return 4.7 m off: the drift window (3 m) misses it.
+
+    With ``loop_window_heading`` 5° the window and the odometry check allow 60 m · tan 5° = 5.2 m, and the
+    match lands on the true pose.
+    """
+    from tagloc.geometry import relative
+    from tagloc.slam.config import SlamConfig
+
+    error = (4.5, -1.5, np.radians(4.0))  # 4.7 m and 4°: about 60 m at 4.5° of heading error
+    for heading, found in ((0.0, False), (np.radians(5.0), True)):
+        cfg = SlamConfig(loop_window_heading=heading)
+        graph, hits, truth = _return_graph(cfg, error)
+        graph.search_loops(200, hits)
+        if not found:
+            # ±3 m around the estimate (0.03 m per metre of drift distance is 1.8 m) holds no pose near the
+            # truth: the best match there is an alias, more than 1 m off (left to the group check)
+            for c in graph.pending:
+                delta = relative(truth, graph.implied(c))
+                assert np.hypot(delta[0], delta[1]) > 1.0
+            continue
+        # the window is 60 m · tan 5° = 5.2 m, the odometry check allows as much
+        assert graph.windows(60.0, 60.0)[0] == pytest.approx(60 * np.tan(np.radians(5.0)))
+        assert len(graph.pending) == 1
+        implied = graph.implied(graph.pending[0])
+        delta = relative(truth, implied)
+        assert np.hypot(delta[0], delta[1]) < 0.05 and abs(delta[2]) < np.radians(0.5)

@@ -53,6 +53,11 @@ class SlamConfig:
     loop_window_growth: float = 0.03
     loop_angular_window_growth: float = math.radians(0.1)
     max_loop_linear_search_window: float = 40.0
+    # ... and at least tan(loop_window_heading) times the travel since the newest kept loop closure (at most
+    # loop_window_heading_distance): the heading error a closure can leave, carried over that travel. The
+    # odometry check of a loop allows as much.
+    loop_window_heading: float = math.radians(5.0)
+    loop_window_heading_distance: float = 100.0
     max_loop_angular_search_window: float = math.radians(30.0)
     branch_and_bound_depth: int = 7
     min_score: float = 0.55
@@ -101,9 +106,11 @@ class SlamConfig:
         check_range("miss_probability", self.miss_probability, self.min_probability, 0.5 - 1e-6)
         for name in ("csm_linear_search_window", "csm_angular_search_window", "loop_linear_search_window",
                      "loop_angular_search_window", "csm_translation_delta_cost_weight", "loop_window_growth",
-                     "loop_angular_window_growth", "max_loop_linear_search_window", "max_loop_angular_search_window",
+                     "loop_angular_window_growth", "loop_window_heading_distance", "max_loop_linear_search_window",
+                     "max_loop_angular_search_window",
                      "csm_rotation_delta_cost_weight", "ceres_translation_weight", "ceres_rotation_weight"):
             check_range(name, getattr(self, name), 0.0)
+        check_range("loop_window_heading", self.loop_window_heading, 0.0, 1.0)
         check_range("csm_angular_step", self.csm_angular_step, 1e-4, 0.5)
         check_range("loop_angular_step", self.loop_angular_step, 1e-4, 0.5)
         check_range("ceres_occupied_space_weight", self.ceres_occupied_space_weight, 1e-6)

@@ -135,6 +135,7 @@ class _Graph:
         self.weights = np.ones(0)
         self.travel: list[float] = []
         self.shortcuts: list[tuple[int, int]] = []
+        self.kept_node = -1
         self.node_submaps: list[list[int]] = []
         self.reach = cfg.max_range
         self.cache: OrderedDict = OrderedDict()
@@ -186,6 +187,9 @@ class _Graph:
                                  if c.old and c.status == "accepted"
                                  and math.sqrt(self.weights[c.edge]) >= SWITCHED_OFF_SCALE
                                  for s in self.node_submaps[c.node]})
+        kept = [c.node for c in self.closures if c.old and c.status == "accepted"
+                and math.sqrt(self.weights[c.edge]) >= SWITCHED_OFF_SCALE]
+        self.kept_node = max(kept, default=-1)
 
     def search_loops(self, node: int, points: np.ndarray) -> None:
         """Match ``node`` against nearby finished submaps; verify each match that scores ``min_score``."""
@@ -196,9 +200,14 @@ class _Graph:
         finished = [s for s, sm in enumerate(self.submaps) if sm.finished and node not in sm.nodes]
         centres = self._submap_centres(finished)
         drift = self.drift_distances(node)
+        # travel since the newest kept loop closure: the heading that closure left (uncertain by
+        # loop_window_heading) has been carried over that distance; before any closure the map frame is the
+        # start's own, and only the drift distance counts
+        since = self.travel[node] - self.travel[self.kept_node] if self.kept_node >= 0 else 0.0
+        since = min(since, cfg.loop_window_heading_distance)
         for s, center in zip(finished, centres, strict=True):
             old = self.submaps[s].nodes[-1] < recent_limit
-            lin, ang = self.windows(drift[s]) if old else (cfg.loop_linear_search_window,
+            lin, ang = self.windows(drift[s], min(drift[s], since)) if old else (cfg.loop_linear_search_window,
                                                             cfg.loop_angular_search_window)
             # how far the submap lies beyond the drift it can have: the nearest in that sense are searched
             beyond = math.hypot(center[0] - g[0], center[1] - g[1]) - (lin - cfg.loop_linear_search_window)
@@ -226,7 +235,10 @@ class _Graph:
                 self._reject(closure, "markers")
                 continue
             travelled = drift[s] if old else self.travel[node] - self.travel[sm.nodes[-1]]
-            if not within_drift(relative(g, self.implied(closure)), travelled, cfg.loop_drift_translation,
+            # the heading a kept closure left carries into the position as in the windows (see windows())
+            carried = min(drift[s], since) * math.tan(cfg.loop_window_heading) if old else 0.0
+            base = cfg.loop_drift_translation + max(0.0, carried - cfg.loop_drift_growth * travelled)
+            if not within_drift(relative(g, self.implied(closure)), travelled, base,
                                 cfg.loop_drift_rotation, cfg.loop_drift_growth, cfg.loop_drift_angular_growth):
                 self._reject(closure, "odometry")
                 continue
@@ -235,11 +247,16 @@ class _Graph:
             else:
                 self._accept(closure)
 
-    def windows(self, distance: float) -> tuple[float, float]:
-        """Loop search windows (linear [m], angular [rad]) against an old submap ``distance`` metres of drift away."""
+    def windows(self, distance: float, since: float = 0.0) -> tuple[float, float]:
+        """Loop search windows (linear [m], angular [rad]) against an old submap ``distance`` metres of drift away.
+
+        ``since`` [m] is the part of that travel since the newest kept loop closure: a heading error of
+        ``loop_window_heading`` left by it moves the position by ``since · tan(loop_window_heading)``.
+        """
         cfg = self.cfg
         lin = min(cfg.max_loop_linear_search_window,
-                  max(cfg.loop_linear_search_window, cfg.loop_window_growth * distance))
+                  max(cfg.loop_linear_search_window, cfg.loop_window_growth * distance,
+                      since * math.tan(cfg.loop_window_heading)))
         ang = min(cfg.max_loop_angular_search_window,
                   max(cfg.loop_angular_search_window, cfg.loop_angular_window_growth * distance))
         return lin, ang

@@ -43,6 +43,11 @@ loop_angular_step: 0.0052360          # [rad] (0.3 deg)
 loop_window_growth: 0.03              # [m per m travelled]
 loop_angular_window_growth: 0.0017453 # [rad per m travelled] (0.1 deg)
 max_loop_linear_search_window: 40.0   # [m]
+# ... and at least tan(loop_window_heading) x the travel since the newest kept loop closure, counted up to
+# loop_window_heading_distance: the heading error a closure can leave, carried over that travel (the
+# odometry check of a loop allows as much)
+loop_window_heading: 0.0872665        # [rad] (5 deg)
+loop_window_heading_distance: 100.0   # [m]
 max_loop_angular_search_window: 0.5235988  # [rad] (30 deg)
 branch_and_bound_depth: 7
 min_score: 0.55                       # mean cell probability a match needs
