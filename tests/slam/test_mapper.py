@@ -194,8 +194,8 @@ def _return_graph(cfg, error):
 def test_a_return_after_a_closure_is_found_within_the_heading_it_carried():
     """A closure's heading error carried over 60 m puts the return 4.7 m off: the drift window (3 m) misses it.
 
-    With ``loop_window_heading`` 5° the window and the odometry check allow 60 m · tan 5° = 5.2 m, and the
-    match lands on the true pose.
+    With ``loop_window_heading`` 5° (and the heading's drift of 0.1°/m on top) the window and the odometry
+    check allow 8.4 m, and the match lands on the true pose.
     """
     from tagloc.geometry import relative
     from tagloc.slam.config import SlamConfig
@@ -212,8 +212,8 @@ def test_a_return_after_a_closure_is_found_within_the_heading_it_carried():
                 delta = relative(truth, graph.implied(c))
                 assert np.hypot(delta[0], delta[1]) > 1.0
             continue
-        # the window is 60 m · tan 5° = 5.2 m, the odometry check allows as much
-        assert graph.windows(60.0, 60.0)[0] == pytest.approx(60 * np.tan(np.radians(5.0)))
+        # the window is 60 m · tan 5° + 0.1°/m · (60 m)² / 2 = 8.4 m, the odometry check allows as much
+        assert graph.windows(60.0, 60.0)[0] == pytest.approx(60 * np.tan(np.radians(5.0)) + np.radians(0.1) * 1800)
         assert len(graph.pending) == 1
         implied = graph.implied(graph.pending[0])
         delta = relative(truth, implied)

@@ -236,7 +236,7 @@ class _Graph:
                 continue
             travelled = drift[s] if old else self.travel[node] - self.travel[sm.nodes[-1]]
             # the heading a kept closure left carries into the position as in the windows (see windows())
-            carried = min(drift[s], since) * math.tan(cfg.loop_window_heading) if old else 0.0
+            carried = self.carried_heading(min(drift[s], since)) if old else 0.0
             base = cfg.loop_drift_translation + max(0.0, carried - cfg.loop_drift_growth * travelled)
             if not within_drift(relative(g, self.implied(closure)), travelled, base,
                                 cfg.loop_drift_rotation, cfg.loop_drift_growth, cfg.loop_drift_angular_growth):
@@ -250,16 +250,23 @@ class _Graph:
     def windows(self, distance: float, since: float = 0.0) -> tuple[float, float]:
         """Loop search windows (linear [m], angular [rad]) against an old submap ``distance`` metres of drift away.
 
-        ``since`` [m] is the part of that travel since the newest kept loop closure: a heading error of
-        ``loop_window_heading`` left by it moves the position by ``since · tan(loop_window_heading)``.
+        ``since`` [m] is the part of that travel since the newest kept loop closure (see :meth:`carried_heading`).
         """
         cfg = self.cfg
         lin = min(cfg.max_loop_linear_search_window,
-                  max(cfg.loop_linear_search_window, cfg.loop_window_growth * distance,
-                      since * math.tan(cfg.loop_window_heading)))
+                  max(cfg.loop_linear_search_window, cfg.loop_window_growth * distance, self.carried_heading(since)))
         ang = min(cfg.max_loop_angular_search_window,
                   max(cfg.loop_angular_search_window, cfg.loop_angular_window_growth * distance))
         return lin, ang
+
+    def carried_heading(self, since: float) -> float:
+        """How far [m] a heading error moves the position over ``since`` metres after a kept loop closure.
+
+        The closure can leave the heading ``loop_window_heading`` off, and it drifts on by
+        ``loop_angular_window_growth`` per metre: ``since · tan(θ0) + growth · since² / 2``.
+        """
+        cfg = self.cfg
+        return since * math.tan(cfg.loop_window_heading) + 0.5 * cfg.loop_angular_window_growth * since * since
 
     def drift_distances(self, node: int) -> np.ndarray:
         """Travel [m] over which drift builds up between ``node`` and each submap (S,).
