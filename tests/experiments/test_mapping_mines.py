@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from tagloc.cli import main
-from tagloc.errors import FormatError
+from tagloc.errors import ConfigError, FormatError
 from tagloc.experiments.mapping import map_log
 from tagloc.experiments.scanfit import scan_fit
 from tagloc.io import load_robot, read_mines, read_tum
@@ -90,3 +90,13 @@ def test_unknown_format_lists_the_formats_read(tmp_path):
     with pytest.raises(FormatError, match=r"unsupported log format; tagloc map reads CARMEN logs .*BreezySLAM Mines "
                        r"logs .*recordings .*simulator run directories"):
         map_log(path, tmp_path / "out")
+
+
+def test_robot_on_a_log_with_its_own_odometry_is_an_error(tmp_path, capsys):
+    path = tmp_path / "log.clf"
+    path.write_text("ODOM 0 0 0 0 0 0 1.0 host 1.0\n")
+    with pytest.raises(ConfigError, match=r"--robot describes a BreezySLAM Mines log's rover"):
+        map_log(path, tmp_path / "out", robot=load_robot())
+    assert main(["map", str(path), "--out", str(tmp_path / "out2"), "--robot", "mines-rover", "--quiet"]) == 1
+    assert "--robot describes" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists() and not (tmp_path / "out2").exists()

@@ -325,6 +325,9 @@ def map_log(log_path: str | Path, out_dir: str | Path, config: SlamConfig | None
     sightings, graph_anchors = None, None
     if anchors and markers != "anchored":
         raise ConfigError(f"marker anchors need --markers anchored, not {markers!r}")
+    if robot is not None and not (log_path.is_file() and is_mines_log(log_path)):
+        raise ConfigError(f"{log_path}: --robot describes a BreezySLAM Mines log's rover; this log carries its "
+                          "own odometry")
     if log_path.is_dir() and is_sim_run(log_path):
         from tagloc.sim.log import load_run
 
