@@ -181,10 +181,11 @@ def test_scheduler_with_two_dask_workers_one_killed_mid_run(short_run, dask_clus
         now = time.monotonic()
         for worker, keys in client.processing().items():
             for key in keys:
-                if now - seen.setdefault((worker, key), now) > 1.0:
+                # a run takes 0.4-0.6 s on an idle machine, so a second (as before) was often never reached
+                if now - seen.setdefault((worker, key), now) > 0.2:
                     victim = by_pid[pids[worker]]
         time.sleep(0.1)
-    assert victim is not None, "no task ran for a second on a worker"
+    assert victim is not None, "no task ran for 0.2 s on a worker"
     victim.send_signal(signal.SIGKILL)
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 0, err
