@@ -7,11 +7,12 @@ dataclass fields; an unknown key is an error, and so is a value of the wrong typ
 from __future__ import annotations
 
 import dataclasses
+from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping, TypeVar
 
 from tagloc.errors import ConfigError
-from tagloc.yamlio import finite_number, key_names, read_yaml
+from tagloc.yamlio import finite_number, key_names, parse_yaml, read_yaml
 
 T = TypeVar("T")
 
@@ -70,6 +71,36 @@ def load_config(cls: type[T], path: str | Path, section: str | None = None) -> T
             raise ConfigError(f"{path}: no section '{section}'")
         data = data[section]
     return config_from_mapping(cls, data, str(path))
+
+
+def shipped_names(folder: str) -> list[str]:
+    """Names (without ``.yaml``) of the YAML files shipped in ``tagloc/data/<folder>``."""
+    files = resources.files("tagloc") / "data" / folder
+    return sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".yaml"))
+
+
+def yaml_mapping(text: str, source: str, what: str) -> dict:
+    """The mapping YAML ``text`` holds (empty: ``{}``); ConfigError naming ``source`` for anything else."""
+    data = parse_yaml(text, source, ConfigError) or {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{source}: expected a mapping of {what}")
+    return dict(data)
+
+
+def shipped_mapping(folder: str, name: str, source: str, what: str) -> dict:
+    """:func:`yaml_mapping` of the shipped ``tagloc/data/<folder>/<name>.yaml``."""
+    return yaml_mapping((resources.files("tagloc") / "data" / folder / f"{name}.yaml").read_text(), source, what)
+
+
+def mapping_file(path: Path, what: str) -> dict:
+    """:func:`yaml_mapping` of the file ``path``; ConfigError when it cannot be read or is not UTF-8."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    return yaml_mapping(text, str(path), what)
 
 
 def check_finite(name: str, value: float) -> None:

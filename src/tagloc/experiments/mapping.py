@@ -16,14 +16,13 @@ import json
 import math
 import time
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
 from tagloc.atomic import write_text_atomic
-from tagloc.config import config_from_mapping
+from tagloc.config import config_from_mapping, mapping_file, shipped_mapping, shipped_names
 from tagloc.errors import ConfigError, FormatError, InputError
 from tagloc.geometry import compose, relative, wrap_angle
 from tagloc.io.carmen import read_carmen
@@ -34,7 +33,6 @@ from tagloc.slam.align import align_to_markers, transform_grid
 from tagloc.slam.config import SlamConfig
 from tagloc.slam.landmarks import MarkerSightings
 from tagloc.slam.mapper import SlamResult, run_slam
-from tagloc.yamlio import parse_yaml
 
 OUTPUTS = ("map.yaml", "map.pgm", "trajectory.tum", "stats.json")
 #: How a simulator run's marker sightings enter the map (``tagloc map --markers``): in the graph, anchored on
@@ -251,36 +249,17 @@ def wall_errors(grid: OccupancyGrid, segments: np.ndarray, max_dist: float = 1.0
     }
 
 
-def preset_names() -> list[str]:
-    """Names of the parameter presets shipped in ``tagloc/data/slam``."""
-    folder = resources.files("tagloc") / "data" / "slam"
-    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".yaml"))
-
-
-def _yaml_mapping(text: str, source: str) -> dict:
-    data = parse_yaml(text, source, ConfigError) or {}
-    if not isinstance(data, Mapping):
-        raise ConfigError(f"{source}: expected a mapping of SLAM parameters")
-    return dict(data)
-
-
 def slam_config(preset: str = "default", config_path: str | Path | None = None,
                 overrides: Mapping[str, Any] | None = None) -> SlamConfig:
     """SlamConfig from a preset, then the keys of ``config_path``, then ``overrides`` (later wins)."""
-    if preset not in preset_names():
-        raise ConfigError(f"unknown SLAM preset {preset!r}; choose one of {', '.join(preset_names())}")
-    res = resources.files("tagloc") / "data" / "slam" / f"{preset}.yaml"
-    values = _yaml_mapping(res.read_text(), f"preset {preset}")
+    presets = shipped_names("slam")
+    if preset not in presets:
+        raise ConfigError(f"unknown SLAM preset {preset!r}; choose one of {', '.join(presets)}")
+    values = shipped_mapping("slam", preset, f"preset {preset}", "SLAM parameters")
     source = f"preset {preset}"
     if config_path is not None:
         path = Path(config_path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
-        except UnicodeDecodeError as exc:
-            raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start})") from None
-        values.update(_yaml_mapping(text, str(path)))
+        values.update(mapping_file(path, "SLAM parameters"))
         source = str(path)
     values.update(overrides or {})
     return config_from_mapping(SlamConfig, values, source)

@@ -23,16 +23,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
-from tagloc.config import check_range, config_from_mapping
+from tagloc.config import check_range, config_from_mapping, mapping_file, shipped_mapping, shipped_names
 from tagloc.errors import ConfigError, FormatError
 from tagloc.geometry import wrap_angle
-from tagloc.yamlio import parse_yaml
 
 FIELDS = 707
 HEADER = 24
@@ -96,19 +94,6 @@ class MinesRobot:
         return self.first_beam_angle + self.beam_increment * np.arange(self.beams)[self.used_beams()]
 
 
-def robot_names() -> list[str]:
-    """Names of the robot descriptions shipped in ``tagloc/data/robots``."""
-    folder = resources.files("tagloc") / "data" / "robots"
-    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".yaml"))
-
-
-def _yaml_values(text: str, source: str) -> dict:
-    data = parse_yaml(text, source, ConfigError) or {}
-    if not isinstance(data, Mapping):
-        raise ConfigError(f"{source}: expected a mapping of robot properties")
-    return dict(data)
-
-
 def load_robot(spec: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> MinesRobot:
     """A :class:`MinesRobot`: a shipped description by name (default ``mines-rover``) or a YAML file.
 
@@ -116,24 +101,17 @@ def load_robot(spec: str | Path | None = None, overrides: Mapping[str, Any] | No
     win over both. An unknown key or an out-of-range value is a :class:`ConfigError`.
     """
     spec = DEFAULT_ROBOT if spec is None else spec
-    base = resources.files("tagloc") / "data" / "robots" / f"{DEFAULT_ROBOT}.yaml"
-    values = _yaml_values(base.read_text(), f"robot {DEFAULT_ROBOT}")
+    values = shipped_mapping("robots", DEFAULT_ROBOT, f"robot {DEFAULT_ROBOT}", "robot properties")
     source = f"robot {DEFAULT_ROBOT}"
-    if str(spec) in robot_names():
-        res = resources.files("tagloc") / "data" / "robots" / f"{spec}.yaml"
-        values.update(_yaml_values(res.read_text(), f"robot {spec}"))
+    names = shipped_names("robots")
+    if str(spec) in names:
+        values.update(shipped_mapping("robots", str(spec), f"robot {spec}", "robot properties"))
         source = f"robot {spec}"
     else:
         path = Path(spec)
         if not path.is_file():
-            raise ConfigError(f"unknown robot {str(spec)!r}: not a YAML file nor one of {', '.join(robot_names())}")
-        try:
-            text = path.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
-        except UnicodeDecodeError as exc:
-            raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start})") from None
-        values.update(_yaml_values(text, str(path)))
+            raise ConfigError(f"unknown robot {str(spec)!r}: not a YAML file nor one of {', '.join(names)}")
+        values.update(mapping_file(path, "robot properties"))
         source = str(path)
     values.update(overrides or {})
     return config_from_mapping(MinesRobot, values, source)
