@@ -183,13 +183,10 @@ class _Graph:
 
     def _applied_loops(self) -> None:
         """Take the loop closures that the optimised graph keeps on as shortcuts of the drift distances."""
-        self.shortcuts = sorted({(c.submap, s) for c in self.closures
-                                 if c.old and c.status == "accepted"
-                                 and math.sqrt(self.weights[c.edge]) >= SWITCHED_OFF_SCALE
-                                 for s in self.node_submaps[c.node]})
-        kept = [c.node for c in self.closures if c.old and c.status == "accepted"
+        kept = [c for c in self.closures if c.old and c.status == "accepted"
                 and math.sqrt(self.weights[c.edge]) >= SWITCHED_OFF_SCALE]
-        self.kept_node = max(kept, default=-1)
+        self.shortcuts = sorted({(c.submap, s) for c in kept for s in self.node_submaps[c.node]})
+        self.kept_node = max((c.node for c in kept), default=-1)
 
     def search_loops(self, node: int, points: np.ndarray) -> None:
         """Match ``node`` against nearby finished submaps; verify each match that scores ``min_score``."""
