@@ -92,11 +92,15 @@ class Marker:
         return _geometry(self)[1]
 
 
+def marker_rotation(roll, pitch, yaw) -> np.ndarray:
+    """Rotation (3, 3) of a marker frame in map from its database angles (face-down reference)."""
+    return matrix_from_rpy(roll, pitch, yaw) @ _FACE_DOWN
+
+
 @lru_cache(maxsize=4096)
 def _geometry(marker: Marker) -> tuple[np.ndarray, np.ndarray]:
     """``marker_in_map`` (4, 4) and ``corners_in_map`` (4, 3) of a marker, computed once."""
-    r = matrix_from_rpy(marker.roll, marker.pitch, marker.yaw) @ _FACE_DOWN
-    t = transform(r, (marker.x, marker.y, marker.z))
+    t = transform(marker_rotation(marker.roll, marker.pitch, marker.yaw), (marker.x, marker.y, marker.z))
     corners = square_corners(marker.size) @ t[:3, :3].T + t[:3, 3]
     t.setflags(write=False)
     corners.setflags(write=False)
@@ -296,7 +300,7 @@ def load_fiducial_map(path: str | Path, size: float = 0.20, dictionary: str = DE
     Returns the database (every marker of side ``size`` [m] in ``dictionary``) and, by id, the
     variance [m²] and the observation count. A malformed line is a FormatError naming it.
     """
-    from tagloc.geometry import matrix_from_rpy, rpy_from_matrix
+    from tagloc.geometry import rpy_from_matrix
 
     path = Path(path)
     try:
@@ -320,7 +324,7 @@ def load_fiducial_map(path: str | Path, size: float = 0.20, dictionary: str = DE
             raise FormatError(f"{where}: a field is not a number: {line.strip()!r}") from None
         if not (np.all(np.isfinite([x, y, z, rx, ry, rz, var])) and var >= 0 and count >= 0):
             raise FormatError(f"{where}: the numbers must be finite, the variance and count >= 0: {line.strip()!r}")
-        face = matrix_from_rpy(*np.radians([rx, ry, rz])) @ _FACE_DOWN
+        face = marker_rotation(*np.radians([rx, ry, rz]))
         roll, pitch, yaw = rpy_from_matrix(face)
         try:
             markers.append(Marker(mid, x, y, z, float(roll), float(pitch), float(yaw), size, dictionary))

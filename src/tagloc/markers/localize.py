@@ -49,8 +49,6 @@ from tagloc.config import check_range
 from tagloc.errors import InputError
 from tagloc.geometry import (
     invert,
-    matrix_from_rpy,
-    rot_x,
     se2_from_transform,
     transform,
     transform_from_se2,
@@ -58,7 +56,7 @@ from tagloc.geometry import (
     wrap_angle,
 )
 from tagloc.markers.camera import CameraModel
-from tagloc.markers.database import Marker, MarkerDatabase
+from tagloc.markers.database import Marker, MarkerDatabase, marker_rotation
 from tagloc.markers.detection import Detection, MarkerDetector
 from tagloc.markers.pose import MarkerPose, base_from_marker, solve_ippe, solve_planar
 
@@ -66,7 +64,6 @@ SOLVERS = ("planar", "ippe")
 COMBINE = ("fused", "closest")
 #: Where a surveyed marker's covariance goes (module docstring).
 SURVEY_COVARIANCE = ("screen", "fuse", "off")
-_FACE_DOWN = rot_x(math.pi)  # the database's reference orientation (tagloc.markers.database)
 #: Rejection reasons, in the order they are checked (``off_map``: by :class:`tagloc.localizer.Localizer`,
 #: a fix outside the map).
 REASONS = ("unknown_id", "image_edge", "solver_failed", "reprojection", "ambiguity", "viewing_angle", "off_map")
@@ -224,7 +221,7 @@ def marker_pose_jacobian(marker: Marker, base_in_map, camera_in_map=None, base_i
         for sign in (1.0, -1.0):
             p = pose.copy()
             p[k] += sign * step
-            marker_in_map = transform(matrix_from_rpy(*p[3:]) @ _FACE_DOWN, p[:3])  # as Marker.marker_in_map
+            marker_in_map = transform(marker_rotation(*p[3:]), p[:3])  # as Marker.marker_in_map
             ends.append(se2_from_transform(marker_in_map @ base_in_marker))
         d = ends[0] - ends[1]
         d[2] = wrap_angle(d[2])

@@ -52,7 +52,7 @@ from tagloc.config import check_range
 from tagloc.errors import InputError
 from tagloc.geometry import invert, matrix_from_rpy, rot_x, rot_z, rpy_from_matrix, transform_from_se2, wrap_angle
 from tagloc.markers.camera import CameraModel
-from tagloc.markers.database import Marker, MarkerDatabase, square_corners
+from tagloc.markers.database import Marker, MarkerDatabase, marker_rotation, square_corners
 from tagloc.markers.pose import solve_ippe
 
 ORIGINS = ("first", "poses")
@@ -149,11 +149,6 @@ class SurveyResult:
             if s.marker.id == marker_id:
                 return s
         raise InputError(f"marker {marker_id} is not in the survey")
-
-
-def marker_rotation(roll, pitch, yaw) -> np.ndarray:
-    """Rotation (3, 3) of a marker frame in map from its database angles (face-down reference)."""
-    return matrix_from_rpy(roll, pitch, yaw) @ _FACE_DOWN
 
 
 def _marker_rotations(params: np.ndarray) -> np.ndarray:
